@@ -1,0 +1,13 @@
+//! The quadsim wire contract.
+//!
+//! * [`wire`]: `#[repr(C)]`, `Copy`, fixed-size samples exchanged through iceoryx2 shared memory.
+//! * [`services`]: service names, derived from a per-run prefix so that runs never collide.
+//! * [`config`]: the scenario file schema shared by all three processes (TOML, unknown keys rejected).
+//!
+//! Nothing heavy lives here: no maths library, no transport logic.
+
+pub mod config;
+pub mod services;
+pub mod wire;
+
+pub use wire::*;

@@ -1,0 +1,190 @@
+//! Fixed-layout samples. Every field is a plain number or a fixed array of numbers, so a sample is
+//! valid shared memory for any process built from the same [`CONTRACT_VERSION`].
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Version of the wire layout. Bump on any change to a sample below; peers refuse a mismatch.
+pub const CONTRACT_VERSION: u32 = 1;
+
+/// [`Header::flags`]: this is the last sample of the run; the receiver should finish and exit.
+pub const FLAG_END_OF_RUN: u32 = 1 << 0;
+/// [`Header::flags`]: the sample was produced in lockstep mode.
+pub const FLAG_LOCKSTEP: u32 = 1 << 1;
+
+/// Common header of every sample.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("quadsim::Header")]
+pub struct Header {
+    /// Sequence number; for state and reference samples it equals the tick index k.
+    pub seq: u64,
+    /// Simulation time of the sample, ns (t_k = k * dt).
+    pub sim_time_ns: u64,
+    /// CLOCK_MONOTONIC at publication, ns (same clock in every process of the machine).
+    pub publish_time_ns: u64,
+    /// [`CONTRACT_VERSION`] of the publisher.
+    pub version: u32,
+    /// Bit set of `FLAG_*`.
+    pub flags: u32,
+}
+
+impl Header {
+    pub fn new(seq: u64, sim_time_ns: u64) -> Self {
+        Self {
+            seq,
+            sim_time_ns,
+            publish_time_ns: 0,
+            version: CONTRACT_VERSION,
+            flags: 0,
+        }
+    }
+}
+
+/// Vehicle state, published by the plant every tick.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("quadsim::VehicleState")]
+pub struct VehicleState {
+    pub header: Header,
+    /// p = (x, y, z), earth frame RC, m (z up).
+    pub position: [f64; 3],
+    /// v = (v_x, v_y, v_z), earth frame, m/s.
+    pub velocity: [f64; 3],
+    /// alpha = (phi, theta, psi), ZYX (3-2-1) Euler angles, rad.
+    pub euler: [f64; 3],
+    /// omega = (omega_1, omega_2, omega_3) = (p, q, r), body frame RGamma, rad/s.
+    pub body_rates: [f64; 3],
+    /// Rotor speeds omega_{p,i} >= 0 of rotors 1..4, rad/s (signed only for reversed ideal rotors).
+    pub rotor_speeds: [f64; 4],
+}
+
+/// Bits of [`ActuatorCommand::saturation`].
+pub mod saturation {
+    /// u1 was raised to the minimum collective thrust (the law needs u1 > 0).
+    pub const THRUST_MIN: u32 = 1 << 0;
+    /// s_theta_ref was clipped to the maximum tilt.
+    pub const TILT_THETA: u32 = 1 << 1;
+    /// s_phi_ref was clipped to the maximum tilt.
+    pub const TILT_PHI: u32 = 1 << 2;
+    /// A cosine in a denominator was clamped away from zero.
+    pub const COSINE_GUARD: u32 = 1 << 3;
+    /// At least one rotor force was clipped to the actuator limits (set by the plant or the allocator).
+    pub const ROTOR_LIMIT: u32 = 1 << 4;
+    /// The command was produced by the plant's failsafe, not by the controller.
+    pub const FAILSAFE: u32 = 1 << 5;
+}
+
+/// Actuator command, published by the controller in answer to one state sample.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("quadsim::ActuatorCommand")]
+pub struct ActuatorCommand {
+    pub header: Header,
+    /// Sequence number of the [`VehicleState`] this command answers.
+    pub state_seq: u64,
+    /// (u1, u2, u3, u4) of eq. (3): u1 = sum F_i [N], u2 = F3 - F1 [N], u3 = F2 - F4 [N],
+    /// u4 = c (F1 - F2 + F3 - F4) [N m].
+    pub u: [f64; 4],
+    /// Bit set of [`saturation`] flags.
+    pub saturation: u32,
+    pub _reserved: u32,
+    /// Lyapunov values V_z, V_x (x and theta), V_y (y and phi), V_psi of the four subsystems.
+    pub lyapunov: [f64; 4],
+    /// The reference the command was computed for: (x_ref, y_ref, z_ref, psi_ref), echoed for logs.
+    pub reference: [f64; 4],
+}
+
+/// One reference sample for tick k, published ahead of time by the planner.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("quadsim::ReferenceSample")]
+pub struct ReferenceSample {
+    pub header: Header,
+    /// p_ref, m.
+    pub position: [f64; 3],
+    /// dp_ref/dt, m/s.
+    pub velocity: [f64; 3],
+    /// d2p_ref/dt2, m/s^2.
+    pub acceleration: [f64; 3],
+    /// d3p_ref/dt3, m/s^3.
+    pub jerk: [f64; 3],
+    /// d4p_ref/dt4, m/s^4.
+    pub snap: [f64; 3],
+    /// (psi_ref, psi_ref_dot, psi_ref_ddot), rad, rad/s, rad/s^2.
+    pub psi: [f64; 3],
+}
+
+/// True when every number in the slice is finite.
+fn all_finite(values: &[f64]) -> bool {
+    values.iter().all(|v| v.is_finite())
+}
+
+/// Samples that can be checked for non-finite numbers before use.
+pub trait Finite {
+    /// True when every floating-point field is finite.
+    fn is_finite(&self) -> bool;
+}
+
+impl Finite for VehicleState {
+    fn is_finite(&self) -> bool {
+        all_finite(&self.position)
+            && all_finite(&self.velocity)
+            && all_finite(&self.euler)
+            && all_finite(&self.body_rates)
+            && all_finite(&self.rotor_speeds)
+    }
+}
+
+impl Finite for ActuatorCommand {
+    fn is_finite(&self) -> bool {
+        all_finite(&self.u)
+    }
+}
+
+impl Finite for ReferenceSample {
+    fn is_finite(&self) -> bool {
+        all_finite(&self.position)
+            && all_finite(&self.velocity)
+            && all_finite(&self.acceleration)
+            && all_finite(&self.jerk)
+            && all_finite(&self.snap)
+            && all_finite(&self.psi)
+    }
+}
+
+// Layout assertions: a change here is a contract change and must bump CONTRACT_VERSION.
+const _: () = {
+    use core::mem::{align_of, size_of};
+    assert!(size_of::<Header>() == 32);
+    assert!(align_of::<Header>() == 8);
+    assert!(size_of::<VehicleState>() == 32 + 16 * 8);
+    assert!(size_of::<ActuatorCommand>() == 32 + 8 + 32 + 8 + 32 + 32);
+    assert!(size_of::<ReferenceSample>() == 32 + 18 * 8);
+    assert!(align_of::<VehicleState>() == 8);
+    assert!(align_of::<ActuatorCommand>() == 8);
+    assert!(align_of::<ReferenceSample>() == 8);
+};
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn header_carries_contract_version() {
+        assert_eq!(Header::new(3, 3_000_000).version, CONTRACT_VERSION);
+    }
+
+    #[test]
+    fn finite_checks_catch_nan_and_inf() {
+        let mut s = VehicleState::default();
+        assert!(s.is_finite());
+        s.euler[1] = f64::NAN;
+        assert!(!s.is_finite());
+        let mut c = ActuatorCommand::default();
+        c.u[3] = f64::INFINITY;
+        assert!(!c.is_finite());
+        let mut r = ReferenceSample::default();
+        r.snap[0] = f64::NEG_INFINITY;
+        assert!(!r.is_finite());
+    }
+}
