@@ -1,1 +1,53 @@
+//! The paper's backstepping controller as a pure library: no IPC, no clock, no allocation per step.
+//!
+//! * [`ControlLaw`]: state + reference -> command, so another law can be added later without
+//!   touching the plant or the transport.
+//! * [`Backstepping`]: eqs. (11)-(42) with Table 2 gains, errata corrected.
+//! * [`model`]: the design model (8).
 
+pub mod backstepping;
+pub mod jet;
+pub mod lyapunov;
+pub mod model;
+
+pub use backstepping::{rotor_relative_speed, Backstepping, ControllerError, Errors};
+
+use shared_types::{ActuatorCommand, Header, ReferenceSample, VehicleState};
+
+/// What a control law produces each step.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ControlOutput {
+    /// (u1, u2, u3, u4) of eq. (3).
+    pub u: [f64; 4],
+    /// Bit set of [`shared_types::saturation`] flags.
+    pub saturation: u32,
+    /// Lyapunov values (V_z, V_x, V_y, V_psi).
+    pub lyapunov: [f64; 4],
+}
+
+impl ControlOutput {
+    /// The wire command answering `state`, computed for `reference`.
+    pub fn to_command(&self, state: &VehicleState, reference: &ReferenceSample) -> ActuatorCommand {
+        ActuatorCommand {
+            header: Header::new(state.header.seq, state.header.sim_time_ns),
+            state_seq: state.header.seq,
+            u: self.u,
+            saturation: self.saturation,
+            _reserved: 0,
+            lyapunov: self.lyapunov,
+            reference: [
+                reference.position[0],
+                reference.position[1],
+                reference.position[2],
+                reference.psi[0],
+            ],
+        }
+    }
+}
+
+/// A control law: state + reference -> command.
+pub trait ControlLaw {
+    fn compute(&mut self, state: &VehicleState, reference: &ReferenceSample) -> ControlOutput;
+    /// Forgets any memory (e.g. when control is handed back after a failsafe).
+    fn reset(&mut self);
+}

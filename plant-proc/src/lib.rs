@@ -1,1 +1,13 @@
+//! The quadrotor plant as a pure library (no IPC, no clock), and the in-process closed loop.
+//!
+//! * [`dynamics`]: the Newton-Euler model of eqs. (1)-(6) and the RK4 integrator.
+//! * [`plant`]: actuators, zero-order hold, ground, non-finite detection.
+//! * [`scenario`]: the paper's scenario in one thread, the reference for multi-process runs.
 
+pub mod dynamics;
+pub mod metrics;
+pub mod plant;
+pub mod scenario;
+pub mod trajectory;
+
+pub use plant::{Plant, PlantError};

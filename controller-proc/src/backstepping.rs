@@ -1,0 +1,455 @@
+//! The backstepping laws of Section 4: altitude (13), longitudinal x via theta (24)+(30),
+//! lateral y via phi (34)+(38) and yaw (41), errata C7, C8 and E11 corrected.
+
+use crate::jet::{Affine, Jet};
+use crate::lyapunov::{LyapunovError, Quadratic};
+use crate::model::euler_rates;
+use crate::{ControlLaw, ControlOutput};
+use nalgebra::Matrix2;
+use shared_types::config::{ControllerConfig, DerivativeMode, InvalidValue, VehicleParams};
+use shared_types::{saturation, ReferenceSample, VehicleState};
+
+/// Errors of building a controller.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ControllerError {
+    #[error(transparent)]
+    Invalid(#[from] InvalidValue),
+    #[error("Lyapunov function of the {subsystem} subsystem: {source}")]
+    Lyapunov {
+        subsystem: &'static str,
+        source: LyapunovError,
+    },
+}
+
+/// The tracking errors and virtual controls of the last step (for tests, logs and plots).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Errors {
+    /// eq. (11): (e_z1, e_z2).
+    pub z: [f64; 2],
+    /// eqs. (20)-(21): (e_x1, e_x2).
+    pub x: [f64; 2],
+    /// eqs. (25), (28): (e_theta1, e_theta2).
+    pub theta: [f64; 2],
+    /// eqs. (32)-(33): (e_y1, e_y2).
+    pub y: [f64; 2],
+    /// eqs. (34), (36): (e_phi1, e_phi2).
+    pub phi: [f64; 2],
+    /// eq. (39): (e_psi1, e_psi2).
+    pub psi: [f64; 2],
+    /// eq. (24): s_theta_ref and its first two time derivatives (after the tilt limit).
+    pub s_theta_ref: [f64; 3],
+    /// eq. (34): s_phi_ref and its first two time derivatives (after the tilt limit).
+    pub s_phi_ref: [f64; 3],
+    /// eq. (27): omega_theta_ref and its time derivative.
+    pub omega_theta_ref: [f64; 2],
+    /// eq. (36): omega_phi_ref and its time derivative.
+    pub omega_phi_ref: [f64; 2],
+}
+
+/// Memory of the finite-difference variant.
+#[derive(Debug, Clone, Copy, Default)]
+struct FiniteDifference {
+    valid: bool,
+    s_theta: f64,
+    s_phi: f64,
+    omega_theta_ref: f64,
+    omega_phi_ref: f64,
+}
+
+/// The paper's backstepping controller, designed on model (8).
+#[derive(Debug, Clone)]
+pub struct Backstepping {
+    vehicle: VehicleParams,
+    gains: ControllerConfig,
+    dt: f64,
+    max_sine: f64,
+    min_thrust: f64,
+    v_z: Quadratic,
+    v_x: Quadratic,
+    v_theta: Quadratic,
+    v_y: Quadratic,
+    v_phi: Quadratic,
+    v_psi: Quadratic,
+    fd: FiniteDifference,
+    last: Errors,
+}
+
+/// A cosine kept at least `min` away from zero, sign preserved; flags when it had to act.
+fn guard_cosine(c: Jet, min: f64, flags: &mut u32) -> Jet {
+    if c.v.abs() < min {
+        *flags |= saturation::COSINE_GUARD;
+        Jet::constant(if c.v < 0.0 { -min } else { min })
+    } else {
+        c
+    }
+}
+
+/// Wraps an angle difference into (-pi, pi].
+fn wrap_angle(a: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    let w = (a + PI).rem_euclid(TAU) - PI;
+    if w <= -PI {
+        w + TAU
+    } else {
+        w
+    }
+}
+
+/// w_p of eq. (6): w_{p,1} - w_{p,2} + w_{p,3} - w_{p,4}.
+pub fn rotor_relative_speed(rotor_speeds: &[f64; 4]) -> f64 {
+    rotor_speeds[0] - rotor_speeds[1] + rotor_speeds[2] - rotor_speeds[3]
+}
+
+impl Backstepping {
+    /// `dt` is the control period (used only by the finite-difference variant).
+    pub fn new(
+        vehicle: &VehicleParams,
+        gains: &ControllerConfig,
+        dt: f64,
+    ) -> Result<Self, ControllerError> {
+        vehicle.validate()?;
+        gains.validate()?;
+        shared_types::config::positive("plant.dt", dt)?;
+        let g = gains;
+        let identity = Matrix2::identity();
+        let quad = |subsystem: &'static str, a: Matrix2<f64>, q: Matrix2<f64>| {
+            Quadratic::new(a, q).map_err(|source| ControllerError::Lyapunov { subsystem, source })
+        };
+        let cascade = |k1: f64, k2: f64| Matrix2::new(-k1, 1.0, 0.0, -k2);
+        Ok(Self {
+            vehicle: vehicle.clone(),
+            gains: gains.clone(),
+            dt,
+            max_sine: g.max_tilt_deg.to_radians().sin(),
+            min_thrust: g.min_thrust_ratio * vehicle.mass * vehicle.gravity,
+            // eq. (14) and (17).
+            v_z: quad(
+                "altitude",
+                Matrix2::new(-g.kz1, 1.0, -g.k3, -g.k4),
+                identity * g.qz,
+            )?,
+            v_x: quad("x", cascade(g.kx1, g.kx2), identity)?,
+            v_theta: quad("theta", cascade(g.ktheta1, g.ktheta2), identity)?,
+            v_y: quad("y", cascade(g.ky1, g.ky2), identity)?,
+            v_phi: quad("phi", cascade(g.kphi1, g.kphi2), identity)?,
+            // eq. (42).
+            v_psi: quad("yaw", cascade(g.kpsi1, g.kpsi2), identity)?,
+            fd: FiniteDifference::default(),
+            last: Errors::default(),
+        })
+    }
+
+    /// Errors and virtual controls of the last step.
+    pub fn errors(&self) -> &Errors {
+        &self.last
+    }
+
+    /// The altitude Lyapunov function V_z of eq. (15) (P_z from eq. (17)).
+    pub fn altitude_lyapunov(&self) -> &Quadratic {
+        &self.v_z
+    }
+
+    fn step(&mut self, state: &VehicleState, r: &ReferenceSample) -> ControlOutput {
+        // Plain-number structs: copies, so the memory updates below can borrow self.
+        let veh = self.vehicle.clone();
+        let g = self.gains.clone();
+        let m = veh.mass;
+        let l = veh.arm_length;
+        let (jx, jy, jz, jp) = (veh.jx, veh.jy, veh.jz, veh.jp);
+        let mut flags = 0u32;
+
+        let [x, y, z] = state.position;
+        let [vx, vy, vz] = state.velocity;
+        let [phi, theta, psi] = state.euler;
+        // Model (8) is written in Euler-angle rates; the plant reports body rates: eq. (5).
+        let [w_phi, w_theta, w_psi] = euler_rates(&state.euler, &state.body_rates);
+        let wp = rotor_relative_speed(&state.rotor_speeds);
+        let [xr, yr, zr] = r.position;
+        let [xr_d, yr_d, zr_d] = r.velocity;
+        let [xr_dd, yr_dd, zr_dd] = r.acceleration;
+        let [xr_ddd, yr_ddd, zr_ddd] = r.jerk;
+        let [xr_dddd, yr_dddd, zr_dddd] = r.snap;
+        let [psi_r, psi_r_d, psi_r_dd] = r.psi;
+
+        // Yaw, eqs. (39)-(41).
+        let e_psi1 = wrap_angle(psi - psi_r);
+        let w_psi_ref = psi_r_d - g.kpsi1 * e_psi1;
+        let e_psi2 = w_psi - w_psi_ref;
+        let w_psi_ref_d = psi_r_dd + g.kpsi1 * g.kpsi1 * e_psi1 - g.kpsi1 * e_psi2;
+        let u4 = -(jx - jy) * w_phi * w_theta + jz * w_psi_ref_d - g.kpsi2 * jz * e_psi2;
+        // psi_ddot along model (8) (errata E11: gain 1/J_z) under u4: eq. (42).
+        let psi_dd = w_psi_ref_d - g.kpsi2 * e_psi2;
+
+        // Angle jets along model (8): omega_dot is affine in (u2, u3).
+        let f_phi = (jy - jz) / jx * w_theta * w_psi - jp / jx * wp * w_theta;
+        let f_theta = (jz - jx) / jy * w_phi * w_psi + jp / jy * wp * w_phi;
+        let phi_j = Jet::new(
+            phi,
+            w_phi,
+            Affine {
+                c: f_phi,
+                u2: 0.0,
+                u3: l / jx,
+            },
+        );
+        let theta_j = Jet::new(
+            theta,
+            w_theta,
+            Affine {
+                c: f_theta,
+                u2: l / jy,
+                u3: 0.0,
+            },
+        );
+        let psi_j = Jet::known(psi, w_psi, psi_dd);
+        let (s_phi, c_phi) = (phi_j.sin(), phi_j.cos());
+        let (s_theta, c_theta) = (theta_j.sin(), theta_j.cos());
+        let (s_psi, c_psi) = (psi_j.sin(), psi_j.cos());
+        let c_phi_g = guard_cosine(c_phi, g.min_cosine, &mut flags);
+        let c_theta_g = guard_cosine(c_theta, g.min_cosine, &mut flags);
+        let c_psi_g = guard_cosine(c_psi, g.min_cosine, &mut flags);
+
+        // Altitude, eqs. (11)-(13); v_z,ref := z_ref_dot, so (13)'s v_zref - z_ref_dot = 0 (C1).
+        let kz1 = g.kz1;
+        let e_z1 = z - zr;
+        let e_z2 = vz - zr_d + kz1 * e_z1;
+        let n = veh.gravity + zr_dd - kz1 * (e_z2 - kz1 * e_z1) - g.k3 * e_z1 - g.k4 * e_z2;
+        let tilt = c_phi_g * c_theta_g;
+        let u1_raw = m * n / tilt.v;
+        let u1_j = if u1_raw < self.min_thrust {
+            flags |= saturation::THRUST_MIN;
+            Jet::constant(self.min_thrust)
+        } else {
+            // Along model (8) with (13): v_z_dot = N - g exactly, so N's derivatives follow (14).
+            let e_z1_d = vz - zr_d;
+            let e_z2_d = (n - veh.gravity) - zr_dd + kz1 * e_z1_d;
+            let n_d = zr_ddd - kz1 * (e_z2_d - kz1 * e_z1_d) - g.k3 * e_z1_d - g.k4 * e_z2_d;
+            let e_z1_dd = (n - veh.gravity) - zr_dd;
+            let e_z2_dd = n_d - zr_ddd + kz1 * e_z1_dd;
+            let n_dd = zr_dddd - kz1 * (e_z2_dd - kz1 * e_z1_dd) - g.k3 * e_z1_dd - g.k4 * e_z2_dd;
+            Jet::known(n, n_d, n_dd).scale(m).div(tilt)
+        };
+        let u1 = u1_j.v;
+
+        // Thrust accelerations of model (8) (as jets: their first derivatives are x''', y''').
+        let a_x = (c_phi * s_theta * c_psi + s_phi * s_psi) * u1_j.scale(1.0 / m);
+        let a_y = (c_phi * s_theta * s_psi - s_phi * c_psi) * u1_j.scale(1.0 / m);
+
+        // Longitudinal x, eqs. (19)-(24).
+        let (kx1, kx2) = (g.kx1, g.kx2);
+        let e_x1 = Jet::known(x - xr, vx - xr_d, a_x.v - xr_dd);
+        let e_x2 = Jet::known(
+            vx - xr_d + kx1 * e_x1.v,
+            a_x.v - xr_dd + kx1 * e_x1.d,
+            a_x.d - xr_ddd + kx1 * e_x1.dd.c,
+        );
+        let bx = Jet::known(xr_dd, xr_ddd, xr_dddd) + e_x1.scale(kx1 * kx1) - e_x2.scale(kx1 + kx2);
+        // eq. (24).
+        let s_theta_ref =
+            bx.scale(m).div(c_phi_g * c_psi_g * u1_j) - (s_phi * s_psi).div(c_phi_g * c_psi_g);
+
+        // Lateral y, eqs. (32)-(34) with -y_ref_ddot (errata C8).
+        let (ky1, ky2) = (g.ky1, g.ky2);
+        let e_y1 = Jet::known(y - yr, vy - yr_d, a_y.v - yr_dd);
+        let e_y2 = Jet::known(
+            vy - yr_d + ky1 * e_y1.v,
+            a_y.v - yr_dd + ky1 * e_y1.d,
+            a_y.d - yr_ddd + ky1 * e_y1.dd.c,
+        );
+        let by =
+            -Jet::known(yr_dd, yr_ddd, yr_dddd) - e_y1.scale(ky1 * ky1) + e_y2.scale(ky1 + ky2);
+        // eq. (34).
+        let s_phi_ref = by.scale(m).div(c_psi_g * u1_j) + (s_psi * c_phi * s_theta).div(c_psi_g);
+
+        let s_theta_ref = self.limit_tilt(s_theta_ref, saturation::TILT_THETA, &mut flags);
+        let s_phi_ref = self.limit_tilt(s_phi_ref, saturation::TILT_PHI, &mut flags);
+        let (s_theta_ref, s_phi_ref) = self.derivatives(s_theta_ref, s_phi_ref);
+
+        // Pitch, eqs. (25)-(30) with the sign of (30)'s first term corrected (errata C7).
+        let (kt1, kt2) = (g.ktheta1, g.ktheta2);
+        let e_theta1 = s_theta.v - s_theta_ref.v;
+        let e_theta1_d = c_theta.v * w_theta - s_theta_ref.d;
+        let w_theta_ref = (s_theta_ref.d - kt1 * e_theta1) / c_theta_g.v;
+        let e_theta2 = w_theta - w_theta_ref;
+        let w_theta_ref_d = s_theta_ref
+            .dd
+            .plus(-kt1 * e_theta1_d)
+            .scale(1.0 / c_theta_g.v)
+            .plus(w_theta_ref * s_theta.v * w_theta / c_theta_g.v);
+
+        // Roll, eqs. (35)-(38).
+        let (kp1, kp2) = (g.kphi1, g.kphi2);
+        let e_phi1 = s_phi.v - s_phi_ref.v;
+        let e_phi1_d = c_phi.v * w_phi - s_phi_ref.d;
+        let w_phi_ref = (s_phi_ref.d - kp1 * e_phi1) / c_phi_g.v;
+        let e_phi2 = w_phi - w_phi_ref;
+        let w_phi_ref_d = s_phi_ref
+            .dd
+            .plus(-kp1 * e_phi1_d)
+            .scale(1.0 / c_phi_g.v)
+            .plus(w_phi_ref * s_phi.v * w_phi / c_phi_g.v);
+
+        let (w_theta_ref_d, w_phi_ref_d) =
+            self.rate_derivatives(w_theta_ref, w_phi_ref, w_theta_ref_d, w_phi_ref_d);
+
+        // eq. (30) corrected and eq. (38), affine in (u2, u3) through omega_ref_dot.
+        let u2_form = w_theta_ref_d
+            .scale(jy / l)
+            .plus(-(jz - jx) / l * w_phi * w_psi - jp / l * wp * w_phi - kt2 * jy / l * e_theta2);
+        let u3_form = w_phi_ref_d
+            .scale(jx / l)
+            .plus(-(jy - jz) / l * w_theta * w_psi + jp / l * wp * w_theta - kp2 * jx / l * e_phi2);
+        let (u2, u3) = solve_inputs(u2_form, u3_form, &mut flags);
+
+        // Evaluate the affine second derivatives at the chosen inputs for the diagnostics.
+        self.last = Errors {
+            z: [e_z1, e_z2],
+            x: [e_x1.v, e_x2.v],
+            theta: [e_theta1, e_theta2],
+            y: [e_y1.v, e_y2.v],
+            phi: [e_phi1, e_phi2],
+            psi: [e_psi1, e_psi2],
+            s_theta_ref: [s_theta_ref.v, s_theta_ref.d, s_theta_ref.dd.eval(u2, u3)],
+            s_phi_ref: [s_phi_ref.v, s_phi_ref.d, s_phi_ref.dd.eval(u2, u3)],
+            omega_theta_ref: [w_theta_ref, w_theta_ref_d.eval(u2, u3)],
+            omega_phi_ref: [w_phi_ref, w_phi_ref_d.eval(u2, u3)],
+        };
+        let lyapunov = [
+            self.v_z.value(e_z1, e_z2),
+            self.v_x.value(e_x1.v, e_x2.v) + self.v_theta.value(e_theta1, e_theta2),
+            self.v_y.value(e_y1.v, e_y2.v) + self.v_phi.value(e_phi1, e_phi2),
+            self.v_psi.value(e_psi1, e_psi2),
+        ];
+        ControlOutput {
+            u: [u1, u2, u3, u4],
+            saturation: flags,
+            lyapunov,
+        }
+    }
+
+    /// Keeps |s_ref| <= sin(max tilt) (errata C6): a clipped reference is held (zero derivatives).
+    fn limit_tilt(&self, s: Jet, flag: u32, flags: &mut u32) -> Jet {
+        if s.v.abs() > self.max_sine || !s.v.is_finite() {
+            *flags |= flag;
+            let v = if s.v.is_nan() {
+                0.0
+            } else {
+                self.max_sine.copysign(s.v)
+            };
+            Jet::constant(v)
+        } else {
+            s
+        }
+    }
+
+    /// Finite-difference variant: replaces the analytic first derivatives of s_ref.
+    fn derivatives(&mut self, s_theta: Jet, s_phi: Jet) -> (Jet, Jet) {
+        if self.gains.derivative == DerivativeMode::Analytic {
+            return (s_theta, s_phi);
+        }
+        let fd = self.fd;
+        let (d_theta, d_phi) = if fd.valid {
+            (
+                (s_theta.v - fd.s_theta) / self.dt,
+                (s_phi.v - fd.s_phi) / self.dt,
+            )
+        } else {
+            (0.0, 0.0)
+        };
+        self.fd.s_theta = s_theta.v;
+        self.fd.s_phi = s_phi.v;
+        (
+            Jet::known(s_theta.v, d_theta, 0.0),
+            Jet::known(s_phi.v, d_phi, 0.0),
+        )
+    }
+
+    /// Finite-difference variant: replaces omega_ref_dot by a backward difference.
+    fn rate_derivatives(
+        &mut self,
+        w_theta_ref: f64,
+        w_phi_ref: f64,
+        w_theta_ref_d: Affine,
+        w_phi_ref_d: Affine,
+    ) -> (Affine, Affine) {
+        if self.gains.derivative == DerivativeMode::Analytic {
+            return (w_theta_ref_d, w_phi_ref_d);
+        }
+        let out = if self.fd.valid {
+            (
+                Affine::constant((w_theta_ref - self.fd.omega_theta_ref) / self.dt),
+                Affine::constant((w_phi_ref - self.fd.omega_phi_ref) / self.dt),
+            )
+        } else {
+            (Affine::default(), Affine::default())
+        };
+        self.fd.omega_theta_ref = w_theta_ref;
+        self.fd.omega_phi_ref = w_phi_ref;
+        self.fd.valid = true;
+        out
+    }
+}
+
+/// Solves u2 = f2(u2, u3), u3 = f3(u2, u3) for affine f2, f3.
+fn solve_inputs(f2: Affine, f3: Affine, flags: &mut u32) -> (f64, f64) {
+    let a = 1.0 - f2.u2;
+    let b = -f2.u3;
+    let c = -f3.u2;
+    let d = 1.0 - f3.u3;
+    let det = a * d - b * c;
+    if det.abs() < 1e-9 || !det.is_finite() {
+        *flags |= saturation::COSINE_GUARD;
+        return (f2.c, f3.c);
+    }
+    ((f2.c * d - b * f3.c) / det, (a * f3.c - c * f2.c) / det)
+}
+
+impl ControlLaw for Backstepping {
+    fn compute(&mut self, state: &VehicleState, reference: &ReferenceSample) -> ControlOutput {
+        self.step(state, reference)
+    }
+
+    fn reset(&mut self) {
+        self.fd = FiniteDifference::default();
+        self.last = Errors::default();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn angle_wrap_stays_in_half_open_interval() {
+        use std::f64::consts::PI;
+        assert!((wrap_angle(3.0 * PI) - PI).abs() < 1e-12);
+        assert!((wrap_angle(-PI) - PI).abs() < 1e-12);
+        assert!((wrap_angle(0.5) - 0.5).abs() < 1e-15);
+        assert!((wrap_angle(-0.5 - 2.0 * PI) + 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn first_command_of_the_paper_scenario_asks_19_weights() {
+        let v = VehicleParams::default();
+        let mut c = Backstepping::new(&v, &ControllerConfig::default(), 1e-3).unwrap();
+        let mut r = ReferenceSample::default();
+        r.position[2] = 1.0;
+        let out = c.compute(&VehicleState::default(), &r);
+        // eq. (13) at rest on the ground, z_ref = 1: u1 = m (g + k3 + k4 kz1) = 208.8 N.
+        let expected = v.mass * (v.gravity + 120.0 + 60.0);
+        assert!((out.u[0] - expected).abs() < 1e-9, "{}", out.u[0]);
+        assert!((out.u[0] / (v.mass * v.gravity) - 19.35).abs() < 0.01);
+    }
+
+    #[test]
+    fn bad_gains_are_refused_with_the_field_name() {
+        let mut g = ControllerConfig::default();
+        g.kphi2 = f64::NAN;
+        let err = Backstepping::new(&VehicleParams::default(), &g, 1e-3).unwrap_err();
+        assert!(err.to_string().contains("controller.kphi2"), "{err}");
+        let mut v = VehicleParams::default();
+        v.mass = 0.0;
+        let err = Backstepping::new(&v, &ControllerConfig::default(), 1e-3).unwrap_err();
+        assert!(err.to_string().contains("vehicle.mass"), "{err}");
+    }
+}

@@ -1,0 +1,119 @@
+//! Tracking metrics computed as the run goes (no allocation): settle times in a band and RMS
+//! errors, for x, y, z and psi.
+
+use crate::trajectory::Row;
+use serde::Serialize;
+
+/// Metrics of one tracked signal.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct Channel {
+    /// First time after which |error| stays inside the band until the end, s (None: never).
+    pub settle_time: Option<f64>,
+    /// RMS error over the whole run.
+    pub rms: f64,
+    /// RMS error over t >= `steady_from`.
+    pub rms_steady: f64,
+    /// Largest |error| over t >= `steady_from`.
+    pub max_steady: f64,
+    #[serde(skip)]
+    last_outside: Option<f64>,
+    #[serde(skip)]
+    sum_sq: f64,
+    #[serde(skip)]
+    sum_sq_steady: f64,
+}
+
+/// Settle times (band), RMS errors, peaks of the command.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Metrics {
+    pub band: f64,
+    pub steady_from: f64,
+    pub rows: u64,
+    pub x: Channel,
+    pub y: Channel,
+    pub z: Channel,
+    pub psi: Channel,
+    /// Largest collective thrust u1, N, and the time it was asked.
+    pub peak_u1: f64,
+    pub peak_u1_time: f64,
+    /// Largest |phi| and |theta|, rad.
+    pub peak_tilt: f64,
+    #[serde(skip)]
+    steady_rows: u64,
+    #[serde(skip)]
+    dt: f64,
+}
+
+impl Metrics {
+    /// `band`: settle band (m, and rad for psi); `steady_from`: start of the steady window, s.
+    pub fn new(band: f64, steady_from: f64, dt: f64) -> Self {
+        Self {
+            band,
+            steady_from,
+            rows: 0,
+            x: Channel::default(),
+            y: Channel::default(),
+            z: Channel::default(),
+            psi: Channel::default(),
+            peak_u1: f64::NEG_INFINITY,
+            peak_u1_time: 0.0,
+            peak_tilt: 0.0,
+            steady_rows: 0,
+            dt,
+        }
+    }
+
+    pub fn add(&mut self, row: &Row) {
+        let steady = row.t >= self.steady_from - 1e-12;
+        let band = self.band;
+        let errors = [
+            row.position[0] - row.reference[0],
+            row.position[1] - row.reference[1],
+            row.position[2] - row.reference[2],
+            row.euler[2] - row.reference[3],
+        ];
+        for (ch, e) in [&mut self.x, &mut self.y, &mut self.z, &mut self.psi]
+            .into_iter()
+            .zip(errors)
+        {
+            ch.sum_sq += e * e;
+            if e.abs() >= band {
+                ch.last_outside = Some(row.t);
+            }
+            if steady {
+                ch.sum_sq_steady += e * e;
+                ch.max_steady = ch.max_steady.max(e.abs());
+            }
+        }
+        if row.u[0] > self.peak_u1 {
+            self.peak_u1 = row.u[0];
+            self.peak_u1_time = row.t;
+        }
+        self.peak_tilt = self
+            .peak_tilt
+            .max(row.euler[0].abs())
+            .max(row.euler[1].abs());
+        self.rows += 1;
+        if steady {
+            self.steady_rows += 1;
+        }
+    }
+
+    /// Completes the derived numbers.
+    pub fn finish(mut self) -> Self {
+        let n = self.rows.max(1) as f64;
+        let ns = self.steady_rows.max(1) as f64;
+        let end = self.rows as f64 * self.dt;
+        let dt = self.dt;
+        for ch in [&mut self.x, &mut self.y, &mut self.z, &mut self.psi] {
+            ch.rms = (ch.sum_sq / n).sqrt();
+            ch.rms_steady = (ch.sum_sq_steady / ns).sqrt();
+            ch.settle_time = match ch.last_outside {
+                None => Some(0.0),
+                Some(t) if t + dt < end - 1e-9 => Some(t + dt),
+                Some(_) => None,
+            };
+        }
+        self
+    }
+}
