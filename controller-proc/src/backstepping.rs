@@ -227,7 +227,7 @@ impl Backstepping {
             let e_z1_dd = (n - veh.gravity) - zr_dd;
             let e_z2_dd = n_d - zr_ddd + kz1 * e_z1_dd;
             let n_dd = zr_dddd - kz1 * (e_z2_dd - kz1 * e_z1_dd) - g.k3 * e_z1_dd - g.k4 * e_z2_dd;
-            Jet::known(n, n_d, n_dd).scale(m).div(tilt)
+            Jet::known(n, n_d, n_dd).scale(m).over(tilt)
         };
         let u1 = u1_j.v;
 
@@ -246,7 +246,7 @@ impl Backstepping {
         let bx = Jet::known(xr_dd, xr_ddd, xr_dddd) + e_x1.scale(kx1 * kx1) - e_x2.scale(kx1 + kx2);
         // eq. (24).
         let s_theta_ref =
-            bx.scale(m).div(c_phi_g * c_psi_g * u1_j) - (s_phi * s_psi).div(c_phi_g * c_psi_g);
+            bx.scale(m).over(c_phi_g * c_psi_g * u1_j) - (s_phi * s_psi).over(c_phi_g * c_psi_g);
 
         // Lateral y, eqs. (32)-(34) with -y_ref_ddot (errata C8).
         let (ky1, ky2) = (g.ky1, g.ky2);
@@ -259,7 +259,7 @@ impl Backstepping {
         let by =
             -Jet::known(yr_dd, yr_ddd, yr_dddd) - e_y1.scale(ky1 * ky1) + e_y2.scale(ky1 + ky2);
         // eq. (34).
-        let s_phi_ref = by.scale(m).div(c_psi_g * u1_j) + (s_psi * c_phi * s_theta).div(c_psi_g);
+        let s_phi_ref = by.scale(m).over(c_psi_g * u1_j) + (s_psi * c_phi * s_theta).over(c_psi_g);
 
         let s_theta_ref = self.limit_tilt(s_theta_ref, saturation::TILT_THETA, &mut flags);
         let s_phi_ref = self.limit_tilt(s_phi_ref, saturation::TILT_PHI, &mut flags);
@@ -443,12 +443,16 @@ mod tests {
 
     #[test]
     fn bad_gains_are_refused_with_the_field_name() {
-        let mut g = ControllerConfig::default();
-        g.kphi2 = f64::NAN;
+        let g = ControllerConfig {
+            kphi2: f64::NAN,
+            ..ControllerConfig::default()
+        };
         let err = Backstepping::new(&VehicleParams::default(), &g, 1e-3).unwrap_err();
         assert!(err.to_string().contains("controller.kphi2"), "{err}");
-        let mut v = VehicleParams::default();
-        v.mass = 0.0;
+        let v = VehicleParams {
+            mass: 0.0,
+            ..VehicleParams::default()
+        };
         let err = Backstepping::new(&v, &ControllerConfig::default(), 1e-3).unwrap_err();
         assert!(err.to_string().contains("vehicle.mass"), "{err}");
     }

@@ -122,7 +122,7 @@ impl Jet {
     }
 
     /// self / o (o.v != 0 is the caller's guard).
-    pub fn div(self, o: Jet) -> Self {
+    pub fn over(self, o: Jet) -> Self {
         let q = self.v / o.v;
         let qd = (self.d - q * o.d) / o.v;
         let qdd = (self.dd - o.dd.scale(q))
@@ -184,7 +184,7 @@ mod tests {
     /// differences of the jet's own lower derivative.
     fn f(t: f64) -> Jet {
         let t = Jet::known(t, 1.0, 0.0);
-        (t * t).sin().div(Jet::constant(2.0) + t.cos())
+        (t * t).sin().over(Jet::constant(2.0) + t.cos())
     }
 
     #[test]

@@ -4,6 +4,7 @@
 //! * [`plant`]: actuators, zero-order hold, ground, non-finite detection.
 //! * [`scenario`]: the paper's scenario in one thread, the reference for multi-process runs.
 
+pub mod deadline;
 pub mod dynamics;
 pub mod metrics;
 pub mod plant;

@@ -38,6 +38,8 @@ pub struct Metrics {
     pub peak_u1_time: f64,
     /// Largest |phi| and |theta|, rad.
     pub peak_tilt: f64,
+    /// m g, N (to express u1 in weights).
+    pub weight: f64,
     #[serde(skip)]
     steady_rows: u64,
     #[serde(skip)]
@@ -46,7 +48,7 @@ pub struct Metrics {
 
 impl Metrics {
     /// `band`: settle band (m, and rad for psi); `steady_from`: start of the steady window, s.
-    pub fn new(band: f64, steady_from: f64, dt: f64) -> Self {
+    pub fn new(band: f64, steady_from: f64, dt: f64, weight: f64) -> Self {
         Self {
             band,
             steady_from,
@@ -58,6 +60,7 @@ impl Metrics {
             peak_u1: f64::NEG_INFINITY,
             peak_u1_time: 0.0,
             peak_tilt: 0.0,
+            weight,
             steady_rows: 0,
             dt,
         }
@@ -116,4 +119,34 @@ impl Metrics {
         }
         self
     }
+}
+
+/// A short human-readable table of the metrics.
+pub fn report(m: &Metrics) -> String {
+    let fmt_settle = |c: &Channel| match c.settle_time {
+        Some(t) => format!("{t:8.3} s"),
+        None => "   never  ".to_string(),
+    };
+    let mut s = format!(
+        "{} steps; settle band {} m (rad for psi); steady window t >= {} s\n",
+        m.rows, m.band, m.steady_from
+    );
+    s.push_str("signal  settle       RMS(all)     RMS(steady)  max(steady)\n");
+    for (name, c) in [("x", &m.x), ("y", &m.y), ("z", &m.z), ("psi", &m.psi)] {
+        s.push_str(&format!(
+            "{name:<6}  {}   {:.3e}    {:.3e}    {:.3e}\n",
+            fmt_settle(c),
+            c.rms,
+            c.rms_steady,
+            c.max_steady
+        ));
+    }
+    s.push_str(&format!(
+        "peak u1 {:.1} N ({:.1} x weight) at t = {:.3} s; peak tilt {:.1} deg\n",
+        m.peak_u1,
+        m.peak_u1 / m.weight,
+        m.peak_u1_time,
+        m.peak_tilt.to_degrees()
+    ));
+    s
 }

@@ -44,6 +44,7 @@ pub struct ClosedLoop {
     pub controller: Backstepping,
     pub planner: Planner,
     ticks: u64,
+    weight: f64,
 }
 
 impl ClosedLoop {
@@ -57,18 +58,20 @@ impl ClosedLoop {
             scenario.vehicle.arm_length,
             scenario.run.duration,
         )?;
+        let weight = scenario.vehicle.mass * scenario.vehicle.gravity;
         Ok(Self {
             plant,
             controller,
             planner,
             ticks: scenario.ticks(),
+            weight,
         })
     }
 
     /// Runs the scenario; `observe` sees every step (tick k: x_k, r_k, u_k).
     pub fn run(&mut self, mut observe: impl FnMut(&StepView<'_>)) -> Result<Metrics, SimError> {
         let dt = self.plant.dt();
-        let mut metrics = Metrics::new(SETTLE_BAND, STEADY_FROM, dt);
+        let mut metrics = Metrics::new(SETTLE_BAND, STEADY_FROM, dt, self.weight);
         for k in 0..self.ticks {
             let state = self.plant.sample();
             let reference = self.planner.slalom().sample(k, dt);

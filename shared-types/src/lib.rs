@@ -11,3 +11,6 @@ pub mod services;
 pub mod wire;
 
 pub use wire::*;
+
+#[cfg(feature = "runtime")]
+pub mod rt;

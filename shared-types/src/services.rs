@@ -13,12 +13,11 @@ pub const COMMAND_EVENT: &str = "quadsim/command/event";
 pub const REFERENCE: &str = "quadsim/reference";
 /// Wake-up event for [`REFERENCE`]: "new reference samples were published".
 pub const REFERENCE_EVENT: &str = "quadsim/reference/event";
-/// Requests to the planner, controller -> planner. The event id is the first tick index the
-/// controller wants covered beyond what it has ([`REQUEST_END`] asks the planner to exit).
+/// Requests to the planner ([`crate::ReferenceRequest`]), controller -> planner; a request with
+/// [`crate::FLAG_END_OF_RUN`] ends the planner.
 pub const REFERENCE_REQUEST: &str = "quadsim/reference/request";
-
-/// Event id on [`REFERENCE_REQUEST`] that ends the planner.
-pub const REQUEST_END: usize = usize::MAX >> 1;
+/// Wake-up event for [`REFERENCE_REQUEST`].
+pub const REFERENCE_REQUEST_EVENT: &str = "quadsim/reference/request/event";
 
 /// Default iceoryx2 prefix when none is given.
 pub const DEFAULT_PREFIX: &str = "quadsim_";

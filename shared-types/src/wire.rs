@@ -82,6 +82,9 @@ pub struct ActuatorCommand {
     pub header: Header,
     /// Sequence number of the [`VehicleState`] this command answers.
     pub state_seq: u64,
+    /// CLOCK_MONOTONIC when the controller took that state, ns (lets the plant tell a late
+    /// wake-up of the controller from a slow computation).
+    pub state_received_ns: u64,
     /// (u1, u2, u3, u4) of eq. (3): u1 = sum F_i [N], u2 = F3 - F1 [N], u3 = F2 - F4 [N],
     /// u4 = c (F1 - F2 + F3 - F4) [N m].
     pub u: [f64; 4],
@@ -112,6 +115,16 @@ pub struct ReferenceSample {
     pub snap: [f64; 3],
     /// (psi_ref, psi_ref_dot, psi_ref_ddot), rad, rad/s, rad/s^2.
     pub psi: [f64; 3],
+}
+
+/// A request to the planner, controller -> planner: publish every tick up to `horizon` (exclusive).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("quadsim::ReferenceRequest")]
+pub struct ReferenceRequest {
+    pub header: Header,
+    /// First tick index the planner need not publish yet.
+    pub horizon: u64,
 }
 
 /// True when every number in the slice is finite.
@@ -158,7 +171,8 @@ const _: () = {
     assert!(size_of::<Header>() == 32);
     assert!(align_of::<Header>() == 8);
     assert!(size_of::<VehicleState>() == 32 + 16 * 8);
-    assert!(size_of::<ActuatorCommand>() == 32 + 8 + 32 + 8 + 32 + 32);
+    assert!(size_of::<ActuatorCommand>() == 32 + 16 + 32 + 8 + 32 + 32);
+    assert!(size_of::<ReferenceRequest>() == 40);
     assert!(size_of::<ReferenceSample>() == 32 + 18 * 8);
     assert!(align_of::<VehicleState>() == 8);
     assert!(align_of::<ActuatorCommand>() == 8);

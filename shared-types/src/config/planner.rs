@@ -68,6 +68,15 @@ impl Default for PlannerConfig {
 
 impl PlannerConfig {
     pub fn validate(&self) -> Result<(), InvalidValue> {
+        if let Some(scene) = &self.scene {
+            if scene.trim().is_empty() {
+                return Err(invalid(
+                    "planner.scene",
+                    format!("{scene:?}"),
+                    "must name a scene file (or be left out for the paper's scene)",
+                ));
+            }
+        }
         non_negative("planner.amplitude", self.amplitude)?;
         positive("planner.speed", self.speed)?;
         finite("planner.altitude", self.altitude)?;

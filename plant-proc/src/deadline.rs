@@ -1,0 +1,236 @@
+//! Deadline accounting of the plant's 1 kHz loop: which commands count, and why a miss happened.
+//!
+//! Tick k publishes state k at P_k (nominal T_k); the command answering it is due at T_{k+1}.
+//! A command counts when it was *published* by the deadline (CLOCK_MONOTONIC is shared by all
+//! processes, so this does not depend on when the plant happened to look). Otherwise the plant
+//! holds the last command and counts a miss, attributed to:
+//! * a **host stall** when one of the clock owner's own wake-ups was late beyond the threshold
+//!   (state k left late, or the plant woke late at the deadline), or when the controller's
+//!   wake-up for the state was late beyond the threshold (its vCPU did not run);
+//! * a **loop miss** otherwise: the state left on time, the controller woke on time, and still the
+//!   command came late (or never).
+//!
+//! Pure bookkeeping: no clock, no I/O, no allocation.
+
+/// Kinds of misses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MissKind {
+    HostStall,
+    LoopMiss,
+}
+
+const RING: usize = 64;
+/// A miss still waiting for the controller's answer is called a loop miss after this many ticks.
+pub const RESOLVE_TICKS: u64 = 50;
+
+/// Counters of the loop.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct Counts {
+    /// Deadlines settled (one per tick after the first).
+    pub deadlines: u64,
+    /// Commands applied on time.
+    pub on_time: u64,
+    /// Misses attributed to host stalls.
+    pub host_stalls: u64,
+    /// Misses attributed to our own loop.
+    pub loop_misses: u64,
+    /// Commands that arrived after their deadline (already counted as misses).
+    pub late_commands: u64,
+    /// Commands refused (non-finite, wrong contract version, unknown state).
+    pub rejected_commands: u64,
+}
+
+impl Counts {
+    pub fn misses(&self) -> u64 {
+        self.host_stalls + self.loop_misses
+    }
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct Pending {
+    tick: u64,
+    active: bool,
+}
+
+/// The bookkeeping.
+#[derive(Debug, Clone)]
+pub struct DeadlineBook {
+    threshold_ns: u64,
+    publish_ns: [u64; RING],
+    published_late: [bool; RING],
+    pending: [Pending; RING],
+    counts: Counts,
+}
+
+impl DeadlineBook {
+    /// `threshold_ns`: lateness of a wake-up that counts as a host stall.
+    pub fn new(threshold_ns: u64) -> Self {
+        Self {
+            threshold_ns,
+            publish_ns: [0; RING],
+            published_late: [false; RING],
+            pending: [Pending::default(); RING],
+            counts: Counts::default(),
+        }
+    }
+
+    pub fn counts(&self) -> &Counts {
+        &self.counts
+    }
+
+    /// State k left at `publish_ns` for nominal tick time `nominal_ns`.
+    pub fn state_published(&mut self, k: u64, nominal_ns: u64, publish_ns: u64) {
+        let i = (k % RING as u64) as usize;
+        self.publish_ns[i] = publish_ns;
+        self.published_late[i] = publish_ns.saturating_sub(nominal_ns) > self.threshold_ns;
+    }
+
+    /// Publish time of state k, if still remembered.
+    pub fn publish_time(&self, k: u64, current: u64) -> Option<u64> {
+        (current.saturating_sub(k) < RING as u64)
+            .then(|| self.publish_ns[(k % RING as u64) as usize])
+    }
+
+    /// Settles the deadline of state k: `timely` when a command for k was published by the
+    /// deadline; `woke_at_ns` is when the plant looked, `deadline_ns` the deadline.
+    /// Returns a miss that is already attributed (the clock owner itself was late).
+    pub fn settle(
+        &mut self,
+        k: u64,
+        timely: bool,
+        deadline_ns: u64,
+        woke_at_ns: u64,
+    ) -> Option<MissKind> {
+        self.counts.deadlines += 1;
+        if timely {
+            self.counts.on_time += 1;
+            return None;
+        }
+        let i = (k % RING as u64) as usize;
+        let plant_late =
+            self.published_late[i] || woke_at_ns.saturating_sub(deadline_ns) > self.threshold_ns;
+        if plant_late {
+            self.counts.host_stalls += 1;
+            return Some(MissKind::HostStall);
+        }
+        self.pending[i] = Pending {
+            tick: k,
+            active: true,
+        };
+        None
+    }
+
+    /// A command answering state `seq` arrived; the controller took that state at
+    /// `state_received_ns`. Resolves the pending misses up to `seq`.
+    pub fn command_arrived(&mut self, seq: u64, state_received_ns: u64, current: u64) {
+        let controller_late = match self.publish_time(seq, current) {
+            Some(p) => state_received_ns.saturating_sub(p) > self.threshold_ns,
+            None => false,
+        };
+        for p in self
+            .pending
+            .iter_mut()
+            .filter(|p| p.active && p.tick <= seq)
+        {
+            p.active = false;
+            if controller_late {
+                self.counts.host_stalls += 1;
+            } else {
+                self.counts.loop_misses += 1;
+            }
+        }
+    }
+
+    /// Counts a late command.
+    pub fn late_command(&mut self) {
+        self.counts.late_commands += 1;
+    }
+
+    /// Counts a refused command.
+    pub fn rejected_command(&mut self) {
+        self.counts.rejected_commands += 1;
+    }
+
+    /// Misses with no answer for [`RESOLVE_TICKS`] become loop misses; `flush` resolves all.
+    pub fn expire(&mut self, current: u64, flush: bool) {
+        for p in self.pending.iter_mut().filter(|p| p.active) {
+            if flush || current.saturating_sub(p.tick) >= RESOLVE_TICKS {
+                p.active = false;
+                self.counts.loop_misses += 1;
+            }
+        }
+    }
+
+    /// Misses not yet attributed.
+    pub fn unresolved(&self) -> u64 {
+        self.pending.iter().filter(|p| p.active).count() as u64
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MS: u64 = 1_000_000;
+    const THR: u64 = 300_000;
+
+    #[test]
+    fn on_time_commands_are_not_misses() {
+        let mut b = DeadlineBook::new(THR);
+        b.state_published(0, 0, 10_000);
+        assert_eq!(b.settle(0, true, MS, MS + 5_000), None);
+        assert_eq!(b.counts().on_time, 1);
+        assert_eq!(b.counts().misses(), 0);
+    }
+
+    #[test]
+    fn a_late_state_is_a_host_stall() {
+        let mut b = DeadlineBook::new(THR);
+        b.state_published(3, 3 * MS, 3 * MS + 2 * MS);
+        assert_eq!(
+            b.settle(3, false, 4 * MS, 4 * MS),
+            Some(MissKind::HostStall)
+        );
+        assert_eq!(b.counts().host_stalls, 1);
+    }
+
+    #[test]
+    fn a_late_plant_wake_at_the_deadline_is_a_host_stall() {
+        let mut b = DeadlineBook::new(THR);
+        b.state_published(3, 3 * MS, 3 * MS + 20_000);
+        assert_eq!(
+            b.settle(3, false, 4 * MS, 4 * MS + 9 * MS),
+            Some(MissKind::HostStall)
+        );
+    }
+
+    #[test]
+    fn controller_wake_decides_a_pending_miss() {
+        let mut b = DeadlineBook::new(THR);
+        b.state_published(5, 5 * MS, 5 * MS + 20_000);
+        assert_eq!(b.settle(5, false, 6 * MS, 6 * MS + 10_000), None);
+        assert_eq!(b.unresolved(), 1);
+        // The controller took state 5 only 8 ms after it left: its vCPU was stalled.
+        b.command_arrived(5, 5 * MS + 8 * MS, 13);
+        assert_eq!(b.counts().host_stalls, 1);
+        assert_eq!(b.unresolved(), 0);
+
+        b.state_published(20, 20 * MS, 20 * MS + 20_000);
+        b.settle(20, false, 21 * MS, 21 * MS);
+        // It woke in time but answered late: our loop was slow.
+        b.command_arrived(20, 20 * MS + 60_000, 21);
+        assert_eq!(b.counts().loop_misses, 1);
+    }
+
+    #[test]
+    fn an_unanswered_miss_becomes_a_loop_miss() {
+        let mut b = DeadlineBook::new(THR);
+        b.state_published(1, MS, MS + 1_000);
+        b.settle(1, false, 2 * MS, 2 * MS);
+        b.expire(1 + RESOLVE_TICKS - 1, false);
+        assert_eq!(b.unresolved(), 1);
+        b.expire(1 + RESOLVE_TICKS, false);
+        assert_eq!(b.counts().loop_misses, 1);
+        assert_eq!(b.counts().deadlines, 1);
+    }
+}

@@ -1,0 +1,157 @@
+//! Latency histograms with fixed bounds (no allocation when recording), written in
+//! HdrHistogram's standard `.hgrm` percentile text format.
+
+use hdrhistogram::Histogram;
+use std::fmt::Write as _;
+
+/// Highest value a latency histogram holds, ns (10 s); larger values are clamped and counted.
+pub const MAX_NS: u64 = 10_000_000_000;
+
+/// A latency histogram in ns.
+#[derive(Debug, Clone)]
+pub struct Latency {
+    pub name: &'static str,
+    hist: Histogram<u64>,
+    clamped: u64,
+}
+
+impl Latency {
+    /// 1 ns .. 10 s, 3 significant digits; all memory is allocated here.
+    pub fn new(name: &'static str) -> Self {
+        let hist =
+            Histogram::new_with_bounds(1, MAX_NS, 3).expect("static histogram bounds are valid");
+        Self {
+            name,
+            hist,
+            clamped: 0,
+        }
+    }
+
+    /// Records one value, ns (values above 10 s are clamped and counted).
+    #[inline]
+    pub fn record(&mut self, ns: u64) {
+        let v = if ns > MAX_NS {
+            self.clamped += 1;
+            MAX_NS
+        } else {
+            ns.max(1)
+        };
+        // Cannot fail: v is inside the fixed bounds.
+        let _ = self.hist.record(v);
+    }
+
+    pub fn count(&self) -> u64 {
+        self.hist.len()
+    }
+
+    pub fn histogram(&self) -> &Histogram<u64> {
+        &self.hist
+    }
+
+    /// Value at quantile q, in microseconds.
+    pub fn quantile_us(&self, q: f64) -> f64 {
+        self.hist.value_at_quantile(q) as f64 / 1000.0
+    }
+
+    /// The `.hgrm` text, values in microseconds (HdrHistogram's outputPercentileDistribution
+    /// with 5 ticks per half distance and a unit scaling ratio of 1000).
+    pub fn to_hgrm(&self) -> String {
+        let scale = 1000.0;
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "{:>12} {:>14} {:>10} {:>14}\n",
+            "Value", "Percentile", "TotalCount", "1/(1-Percentile)"
+        );
+        if self.hist.is_empty() {
+            let _ = writeln!(
+                s,
+                "#[Mean    = {:12.3}, StdDeviation   = {:12.3}]",
+                0.0, 0.0
+            );
+            let _ = writeln!(s, "#[Max     = {:12.3}, Total count    = {:12}]", 0.0, 0);
+            let _ = writeln!(
+                s,
+                "#[Buckets = {:12}, SubBuckets     = {:12}]",
+                self.hist.buckets(),
+                self.hist.distinct_values()
+            );
+            return s;
+        }
+        let mut total = 0u64;
+        for v in self.hist.iter_quantiles(5) {
+            total += v.count_since_last_iteration();
+            let q = v.quantile_iterated_to();
+            let value = self.hist.highest_equivalent(v.value_iterated_to()) as f64 / scale;
+            if q < 1.0 {
+                let _ = writeln!(
+                    s,
+                    "{:12.3} {:2.12} {:10} {:14.2}",
+                    value,
+                    q,
+                    total,
+                    1.0 / (1.0 - q)
+                );
+            } else {
+                let _ = writeln!(s, "{:12.3} {:2.12} {:10}", value, q, total);
+            }
+        }
+        let _ = writeln!(
+            s,
+            "#[Mean    = {:12.3}, StdDeviation   = {:12.3}]",
+            self.hist.mean() / scale,
+            self.hist.stdev() / scale
+        );
+        let _ = writeln!(
+            s,
+            "#[Max     = {:12.3}, Total count    = {:12}]",
+            self.hist.max() as f64 / scale,
+            self.hist.len()
+        );
+        let _ = writeln!(
+            s,
+            "#[Buckets = {:12}, SubBuckets     = {:12}]",
+            self.hist.buckets(),
+            self.hist.distinct_values()
+        );
+        s
+    }
+
+    /// p50, p90, p99, p99.9, p99.99 and max in us, with the count.
+    pub fn summary(&self) -> serde_json::Value {
+        serde_json::json!({
+            "count": self.count(),
+            "p50_us": self.quantile_us(0.5),
+            "p90_us": self.quantile_us(0.9),
+            "p99_us": self.quantile_us(0.99),
+            "p99_9_us": self.quantile_us(0.999),
+            "p99_99_us": self.quantile_us(0.9999),
+            "max_us": self.hist.max() as f64 / 1000.0,
+            "mean_us": self.hist.mean() / 1000.0,
+            "clamped": self.clamped,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hgrm_has_header_rows_and_footer() {
+        let mut h = Latency::new("test");
+        for v in 1..=1000u64 {
+            h.record(v * 1000);
+        }
+        let text = h.to_hgrm();
+        assert!(text.starts_with("       Value     Percentile TotalCount 1/(1-Percentile)"));
+        assert!(
+            text.contains("#[Max     =     1000.447, Total count    =         1000]")
+                || text.contains("Total count    =         1000]"),
+            "{text}"
+        );
+        let s = h.summary();
+        assert_eq!(s["count"], 1000);
+        assert!((s["p50_us"].as_f64().unwrap() - 500.0).abs() < 1.0);
+    }
+}

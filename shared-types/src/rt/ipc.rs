@@ -1,0 +1,293 @@
+//! iceoryx2 wiring shared by the three binaries: per-run config, the services of the contract
+//! with one set of QoS settings (every process must open them alike), fd-based waits and
+//! termination signals.
+//!
+//! The hot loops never use a WaitSet (each wake-up allocates in iceoryx2 0.10) nor
+//! `Listener::timed_wait` (jiffy resolution): they `ppoll` the listener's file descriptor, whose
+//! timeout is exact to the microsecond with a timer slack of 1 ns.
+
+use crate::services;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+/// The iceoryx2 service variant of every quadsim port.
+pub type Svc = ipc::Service;
+
+/// Subscriber buffer of the state service (large enough for a recorder to ride out a host stall).
+pub const STATE_BUFFER: usize = 4096;
+/// Subscriber buffer of the command service.
+pub const COMMAND_BUFFER: usize = 256;
+/// Subscriber buffer of the reference service; `planner.lead_ticks` must fit twice.
+pub const REFERENCE_BUFFER: usize = 8192;
+/// Subscriber buffer of the request service.
+pub const REQUEST_BUFFER: usize = 64;
+
+/// Errors of the transport.
+#[derive(Debug, thiserror::Error)]
+pub enum IpcError {
+    #[error("{what}: {detail}")]
+    Setup { what: String, detail: String },
+    #[error(
+        "service {service} exists with an incompatible sample layout: a peer was built from a \
+         different contract version (this binary: v{ours}); rebuild all three binaries"
+    )]
+    IncompatibleContract { service: String, ours: u32 },
+}
+
+fn setup(what: impl Into<String>, e: impl std::fmt::Debug) -> IpcError {
+    IpcError::Setup {
+        what: what.into(),
+        detail: format!("{e:?}"),
+    }
+}
+
+/// Keeps iceoryx2 quiet unless IOX2_LOG_LEVEL says otherwise.
+pub fn quiet_logs() {
+    set_log_level_from_env_or(LogLevel::Error);
+}
+
+/// An iceoryx2 config whose files all start with `prefix` (one prefix per run).
+pub fn config(prefix: &str) -> Result<Config, IpcError> {
+    services::validate_run_prefix(prefix).map_err(|e| setup("run prefix", e))?;
+    let mut cfg = Config::default();
+    cfg.global.prefix =
+        FileName::new(prefix.as_bytes()).map_err(|e| setup(format!("run prefix {prefix:?}"), e))?;
+    Ok(cfg)
+}
+
+/// A node named `name` under `cfg` (dead nodes of earlier runs are cleaned up on creation).
+pub fn node(cfg: &Config, name: &str) -> Result<Node<Svc>, IpcError> {
+    let node_name = NodeName::new(name).map_err(|e| setup(format!("node name {name:?}"), e))?;
+    NodeBuilder::new()
+        .config(cfg)
+        .name(&node_name)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Svc>()
+        .map_err(|e| setup(format!("creating node {name}"), e))
+}
+
+fn service_name(name: &str) -> Result<ServiceName, IpcError> {
+    ServiceName::new(name).map_err(|e| setup(format!("service name {name}"), e))
+}
+
+/// Opens (or creates) a publish-subscribe service of the contract with its fixed QoS.
+pub fn pubsub<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
+    node: &Node<Svc>,
+    name: &str,
+    buffer: usize,
+) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, T, ()>, IpcError> {
+    node.service_builder(&service_name(name)?)
+        .publish_subscribe::<T>()
+        .subscriber_max_buffer_size(buffer)
+        .subscriber_max_borrowed_samples(4)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .max_publishers(4)
+        .max_subscribers(8)
+        .max_nodes(16)
+        .open_or_create()
+        .map_err(|e| {
+            let text = format!("{e:?}");
+            if text.contains("IncompatibleTypes") {
+                IpcError::IncompatibleContract {
+                    service: name.to_string(),
+                    ours: crate::CONTRACT_VERSION,
+                }
+            } else {
+                setup(format!("opening service {name}"), text)
+            }
+        })
+}
+
+/// Opens (or creates) an event service of the contract.
+pub fn event(
+    node: &Node<Svc>,
+    name: &str,
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<Svc>, IpcError> {
+    node.service_builder(&service_name(name)?)
+        .event()
+        .max_listeners(8)
+        .max_notifiers(8)
+        .max_nodes(16)
+        .open_or_create()
+        .map_err(|e| setup(format!("opening event service {name}"), e))
+}
+
+/// A publisher that never blocks: a full subscriber loses its oldest sample (safe overflow) and
+/// the receiver sees the gap in the sequence numbers.
+pub fn publisher<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
+    node: &Node<Svc>,
+    name: &str,
+    buffer: usize,
+) -> Result<Publisher<Svc, T, ()>, IpcError> {
+    pubsub::<T>(node, name, buffer)?
+        .publisher_builder()
+        .max_loaned_samples(2)
+        .backpressure_strategy(BackpressureStrategy::DiscardData)
+        .create()
+        .map_err(|e| setup(format!("publisher on {name}"), e))
+}
+
+/// A subscriber with a buffer of `depth` samples.
+pub fn subscriber<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
+    node: &Node<Svc>,
+    name: &str,
+    buffer: usize,
+    depth: usize,
+) -> Result<Subscriber<Svc, T, ()>, IpcError> {
+    pubsub::<T>(node, name, buffer)?
+        .subscriber_builder()
+        .buffer_size(depth.min(buffer))
+        .create()
+        .map_err(|e| setup(format!("subscriber on {name}"), e))
+}
+
+pub fn notifier(node: &Node<Svc>, name: &str) -> Result<Notifier<Svc>, IpcError> {
+    event(node, name)?
+        .notifier_builder()
+        .create()
+        .map_err(|e| setup(format!("notifier on {name}"), e))
+}
+
+pub fn listener(node: &Node<Svc>, name: &str) -> Result<Listener<Svc>, IpcError> {
+    event(node, name)?
+        .listener_builder()
+        .create()
+        .map_err(|e| setup(format!("listener on {name}"), e))
+}
+
+/// Publishes one sample through a zero-copy loan. Returns the number of receivers.
+#[inline]
+pub fn publish<T: std::fmt::Debug + ZeroCopySend + Copy>(
+    publisher: &Publisher<Svc, T, ()>,
+    value: T,
+) -> Result<usize, IpcError> {
+    let sample = publisher.loan_uninit().map_err(|e| setup("loan", e))?;
+    sample
+        .write_payload(value)
+        .send()
+        .map_err(|e| setup("send", e))
+}
+
+/// Number of subscribers and publishers currently connected to a service.
+pub fn peers<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
+    node: &Node<Svc>,
+    name: &str,
+    buffer: usize,
+) -> Result<(usize, usize), IpcError> {
+    let svc = pubsub::<T>(node, name, buffer)?;
+    let d = svc.dynamic_config();
+    Ok((d.number_of_subscribers(), d.number_of_publishers()))
+}
+
+/// Why a wait ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Wake {
+    /// The listener has events.
+    Ready,
+    /// The timeout passed.
+    Timeout,
+    /// A signal arrived (check [`termination_requested`]).
+    Interrupted,
+}
+
+/// Raw fd of a listener, for `ppoll`.
+pub fn listener_fd(listener: &Listener<Svc>) -> i32 {
+    // SAFETY: the fd stays valid as long as the listener lives; we only poll it.
+    unsafe { listener.file_descriptor().native_handle() }
+}
+
+/// Waits until `fd` is readable or `timeout_ns` passes (None: forever). One `ppoll`.
+#[inline]
+pub fn wait_readable(fd: i32, timeout_ns: Option<u64>) -> Wake {
+    let mut pfd = libc::pollfd {
+        fd,
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    let ts;
+    let ts_ptr = match timeout_ns {
+        Some(ns) => {
+            ts = libc::timespec {
+                tv_sec: (ns / 1_000_000_000) as libc::time_t,
+                tv_nsec: (ns % 1_000_000_000) as libc::c_long,
+            };
+            &ts as *const libc::timespec
+        }
+        None => std::ptr::null(),
+    };
+    // SAFETY: one valid pollfd; ts_ptr is null or points to a live timespec.
+    let rc = unsafe { libc::ppoll(&mut pfd, 1, ts_ptr, std::ptr::null()) };
+    if rc > 0 {
+        Wake::Ready
+    } else if rc == 0 {
+        Wake::Timeout
+    } else {
+        Wake::Interrupted
+    }
+}
+
+/// Drains every pending event of a listener (non-blocking); returns how many there were.
+#[inline]
+pub fn drain(listener: &Listener<Svc>) -> u64 {
+    listener.try_wait(|_| {}).unwrap_or(0)
+}
+
+static TERMINATE: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_terminate(_: libc::c_int) {
+    TERMINATE.store(true, Ordering::SeqCst);
+}
+
+/// Installs SIGINT/SIGTERM handlers that only set a flag (no SA_RESTART, so a blocked `ppoll`
+/// returns at once), and sets this thread's timer slack to 1 ns.
+pub fn install_termination_handler() {
+    // SAFETY: installs an async-signal-safe handler (one atomic store).
+    unsafe {
+        let mut action: libc::sigaction = std::mem::zeroed();
+        action.sa_sigaction = on_terminate as *const () as usize;
+        libc::sigemptyset(&mut action.sa_mask);
+        action.sa_flags = 0;
+        libc::sigaction(libc::SIGINT, &action, std::ptr::null_mut());
+        libc::sigaction(libc::SIGTERM, &action, std::ptr::null_mut());
+        libc::prctl(libc::PR_SET_TIMERSLACK, 1, 0, 0, 0);
+    }
+}
+
+/// True once SIGINT or SIGTERM arrived.
+#[inline]
+pub fn termination_requested() -> bool {
+    TERMINATE.load(Ordering::Relaxed)
+}
+
+/// Writes `line` to the readiness file (a FIFO opened by the launch script), if one was given.
+pub fn signal_ready(path: Option<&std::path::Path>, line: &str) -> std::io::Result<()> {
+    use std::io::Write;
+    if let Some(p) = path {
+        let mut f = std::fs::OpenOptions::new().write(true).open(p)?;
+        writeln!(f, "{line}")?;
+    }
+    Ok(())
+}
+
+/// Polls `ready` every millisecond until it returns true or `timeout` passes (start-up only).
+pub fn wait_until(
+    timeout: Duration,
+    mut ready: impl FnMut() -> Result<bool, IpcError>,
+) -> Result<bool, IpcError> {
+    let start = std::time::Instant::now();
+    loop {
+        if ready()? {
+            return Ok(true);
+        }
+        if start.elapsed() >= timeout || termination_requested() {
+            return Ok(false);
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+}

@@ -1,0 +1,7 @@
+//! Runtime helpers shared by the three binaries (feature `runtime`): the clock, real-time
+//! settings, latency histograms. Not part of the wire contract.
+
+pub mod clock;
+pub mod histogram;
+pub mod ipc;
+pub mod realtime;
