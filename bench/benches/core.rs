@@ -1,1 +1,155 @@
-fn main() {}
+//! Criterion benchmarks of the quadsim kernels on inputs from the paper's scenario in flight.
+//!
+//! * `controller_step`, `controller_step_finite_difference`: one backstepping step
+//!   ([`ControlLaw::compute`]) at the state and reference of t = 5 s.
+//! * `plant_step`: one plant tick (RK4, one substep) from the state of t = 5 s, hover command held.
+//! * `reference_sample/{constant,path_tangent}`: one slalom sample at varying tick k.
+//! * `closed_loop_step`: one whole in-process tick (reference, controller, plant), the loop
+//!   flying the paper's scenario between 5 s and 40 s.
+//!
+//! Plots stay off (`without_plots`): no plotters backend is built.
+
+use bench::{closed_loop_tick, mid_flight, mid_flight_in, mid_flight_loop, MID_FLIGHT_SECONDS};
+use controller::ControlLaw;
+use criterion::{criterion_group, criterion_main, Criterion};
+use planner::Planner;
+use shared_types::config::{DerivativeMode, PsiMode, Scenario};
+use std::hint::black_box;
+use std::time::{Duration, Instant};
+
+/// Ticks of `plant_step` between two resets of the state (0.256 s with the hover command held,
+/// far from the ground and from any singularity; checked before timing).
+const PLANT_RESET_TICKS: u64 = 256;
+
+fn controller_step(c: &mut Criterion) {
+    let (_, mut controller, _, state, reference) = mid_flight(MID_FLIGHT_SECONDS);
+    c.bench_function("controller_step", |b| {
+        b.iter(|| controller.compute(black_box(&state), black_box(&reference)))
+    });
+
+    let mut scenario = Scenario::paper();
+    scenario.controller.derivative = DerivativeMode::FiniteDifference;
+    let (_, mut controller, _, state, reference) = mid_flight_in(&scenario, MID_FLIGHT_SECONDS)
+        .expect("the paper's scenario flies in finite-difference mode");
+    c.bench_function("controller_step_finite_difference", |b| {
+        b.iter(|| controller.compute(black_box(&state), black_box(&reference)))
+    });
+}
+
+fn plant_step(c: &mut Criterion) {
+    let (mut plant, ..) = mid_flight(MID_FLIGHT_SECONDS);
+    let vehicle = plant.model().vehicle.clone();
+    let [phi, theta, _] = plant.state().euler;
+    // Hover-ish: the collective thrust that carries the weight at the current tilt, no torques.
+    let hover = [
+        vehicle.mass * vehicle.gravity / (phi.cos() * theta.cos()),
+        0.0,
+        0.0,
+        0.0,
+    ];
+    plant.set_command(&hover).expect("finite hover command");
+    // With ideal actuators set_command also sets the rotor speeds: keep them in the start state.
+    let start = *plant.state();
+
+    // Every timed tick must be a genuine flight step: check a whole reset period first.
+    for _ in 0..PLANT_RESET_TICKS {
+        plant.step().expect("plant step from the mid-flight state");
+    }
+    let end = *plant.state();
+    assert!(
+        end.position[2] > 0.5 && end.euler.iter().all(|a| a.abs() < 1.0),
+        "the held hover command must keep the vehicle in flight for {PLANT_RESET_TICKS} ticks: \
+         {start:?} -> {end:?}"
+    );
+
+    c.bench_function("plant_step", |b| {
+        b.iter_custom(|iters| {
+            let mut total = Duration::ZERO;
+            let mut left = iters;
+            while left > 0 {
+                let n = left.min(PLANT_RESET_TICKS);
+                plant.set_state(black_box(start));
+                let t0 = Instant::now();
+                for _ in 0..n {
+                    black_box(plant.step()).expect("plant step in flight");
+                }
+                total += t0.elapsed();
+                left -= n;
+            }
+            total
+        })
+    });
+}
+
+fn reference_sample(c: &mut Criterion) {
+    let scenario = Scenario::paper();
+    let dt = scenario.plant.dt;
+    let ticks = scenario.ticks();
+    let planner_for = |psi_mode: PsiMode| {
+        let mut cfg = scenario.planner.clone();
+        cfg.psi_mode = psi_mode;
+        Planner::from_config(
+            &cfg,
+            scenario.base_dir.as_deref(),
+            scenario.vehicle.arm_length,
+            scenario.run.duration,
+        )
+        .expect("the paper's planner")
+    };
+    let mut group = c.benchmark_group("reference_sample");
+    for (name, mode) in [
+        ("constant", PsiMode::Constant),
+        ("path_tangent", PsiMode::PathTangent),
+    ] {
+        let planner = planner_for(mode);
+        // k walks the whole run, 0..40 000, so every phase of the slalom is sampled.
+        let mut k = 0u64;
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                k = if k + 1 >= ticks { 0 } else { k + 1 };
+                planner.sample(black_box(k), black_box(dt))
+            })
+        });
+    }
+    group.finish();
+}
+
+fn closed_loop_step(c: &mut Criterion) {
+    let scenario = Scenario::paper();
+    let mut sim = mid_flight_loop(&scenario, MID_FLIGHT_SECONDS).expect("the paper's scenario");
+    // Snapshot at 5 s; the loop flies on to the end of the scenario (40 s), then starts again
+    // from the snapshot (outside the timed region).
+    let plant_at_start = sim.plant.clone();
+    let controller_at_start = sim.controller.clone();
+    let end_tick = scenario.ticks();
+    assert!(sim.plant.tick() < end_tick);
+
+    c.bench_function("closed_loop_step", |b| {
+        b.iter_custom(|iters| {
+            let mut total = Duration::ZERO;
+            let mut left = iters;
+            while left > 0 {
+                if sim.plant.tick() >= end_tick {
+                    sim.plant = plant_at_start.clone();
+                    sim.controller = controller_at_start.clone();
+                }
+                let n = left.min(end_tick - sim.plant.tick());
+                let t0 = Instant::now();
+                for _ in 0..n {
+                    black_box(closed_loop_tick(black_box(&mut sim)))
+                        .expect("closed loop in flight");
+                }
+                total += t0.elapsed();
+                left -= n;
+            }
+            total
+        })
+    });
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().without_plots();
+    targets = controller_step, plant_step, reference_sample, closed_loop_step
+}
+criterion_main!(benches);

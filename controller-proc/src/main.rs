@@ -1,1 +1,340 @@
-fn main() {}
+//! `controller-proc`: answers every state sample with the backstepping command over iceoryx2.
+//!
+//! Wakes on the state event (ppoll on the listener fd, no busy spinning), takes the newest state,
+//! looks up the reference for its tick in a ring filled ahead of time by the planner, computes
+//! and publishes the command, then (off the critical path) asks the planner for more.
+
+use anyhow::{bail, Context, Result};
+use clap::Parser;
+use controller::{Backstepping, ControlLaw};
+use shared_types::rt::alloc::{thread_allocations, CountingAlloc};
+use shared_types::rt::cli::{write_outputs, CommonArgs};
+use shared_types::rt::clock::monotonic_ns;
+use shared_types::rt::histogram::Latency;
+use shared_types::rt::ipc::{self, Wake};
+use shared_types::rt::realtime;
+use shared_types::{
+    services, Finite, Header, ReferenceRequest, ReferenceSample, VehicleState, CONTRACT_VERSION,
+    FLAG_END_OF_RUN, FLAG_LOCKSTEP,
+};
+use std::time::Duration;
+
+#[global_allocator]
+static ALLOC: CountingAlloc = CountingAlloc;
+
+/// Reference ring size (a power of two above twice the largest planner lead).
+const RING: usize = 4096;
+/// Steady state starts after this many commands (allocation accounting).
+const WARMUP: u64 = 1000;
+
+/// The controller process of quadsim.
+#[derive(Parser, Debug)]
+#[command(version, about, long_about = None)]
+struct Cli {
+    #[command(flatten)]
+    common: CommonArgs,
+    /// Seconds to wait for the planner's first reference at start-up.
+    #[arg(long, value_name = "SECONDS", default_value_t = 10.0)]
+    startup_timeout: f64,
+    /// Seconds without any state before concluding the plant is gone.
+    #[arg(long, value_name = "SECONDS", default_value_t = 30.0)]
+    plant_timeout: f64,
+}
+
+fn main() {
+    ipc::quiet_logs();
+    ipc::install_termination_handler();
+    if let Err(e) = run() {
+        eprintln!("controller-proc: error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+/// The references received so far, indexed by tick.
+struct References {
+    ring: Vec<ReferenceSample>,
+    highest: Option<u64>,
+    rejected: u64,
+}
+
+impl References {
+    fn new() -> Self {
+        let empty = ReferenceSample {
+            header: Header {
+                seq: u64::MAX,
+                ..Header::default()
+            },
+            ..Default::default()
+        };
+        Self {
+            ring: vec![empty; RING],
+            highest: None,
+            rejected: 0,
+        }
+    }
+
+    fn insert(&mut self, r: &ReferenceSample) -> Result<()> {
+        if r.header.version != CONTRACT_VERSION {
+            bail!(
+                "the planner was built with contract v{}, this controller has v{}; rebuild all three binaries",
+                r.header.version,
+                CONTRACT_VERSION
+            );
+        }
+        if !r.is_finite() {
+            self.rejected += 1;
+            return Ok(());
+        }
+        let k = r.header.seq;
+        self.ring[(k as usize) % RING] = *r;
+        self.highest = Some(self.highest.map_or(k, |h| h.max(k)));
+        Ok(())
+    }
+
+    fn get(&self, k: u64) -> Option<&ReferenceSample> {
+        let r = &self.ring[(k as usize) % RING];
+        (r.header.seq == k).then_some(r)
+    }
+}
+
+fn run() -> Result<()> {
+    let cli = Cli::parse();
+    let scenario = cli.common.scenario()?;
+    let mut law = Backstepping::new(&scenario.vehicle, &scenario.controller, scenario.plant.dt)
+        .context("building the controller")?;
+    let lead = u64::from(scenario.planner.lead_ticks);
+
+    let cfg = ipc::config(&cli.common.prefix)?;
+    let node = ipc::node(&cfg, "controller")?;
+    let states = ipc::subscriber::<VehicleState>(&node, services::STATE, ipc::STATE_BUFFER, 64)?;
+    let state_event = ipc::listener(&node, services::STATE_EVENT)?;
+    let commands = ipc::publisher(&node, services::COMMAND, ipc::COMMAND_BUFFER)?;
+    let command_event = ipc::notifier(&node, services::COMMAND_EVENT)?;
+    let refs_in = ipc::subscriber::<ReferenceSample>(
+        &node,
+        services::REFERENCE,
+        ipc::REFERENCE_BUFFER,
+        (2 * lead as usize + 64).min(ipc::REFERENCE_BUFFER),
+    )?;
+    let ref_event = ipc::listener(&node, services::REFERENCE_EVENT)?;
+    let requests = ipc::publisher::<ReferenceRequest>(
+        &node,
+        services::REFERENCE_REQUEST,
+        ipc::REQUEST_BUFFER,
+    )?;
+    let request_event = ipc::notifier(&node, services::REFERENCE_REQUEST_EVENT)?;
+    let state_fd = ipc::listener_fd(&state_event);
+    let ref_fd = ipc::listener_fd(&ref_event);
+
+    let request = |horizon: u64, flags: u32| -> Result<()> {
+        let mut header = Header::new(0, 0);
+        header.flags = flags;
+        header.publish_time_ns = monotonic_ns();
+        ipc::publish(&requests, ReferenceRequest { header, horizon })?;
+        let _ = request_event.notify();
+        Ok(())
+    };
+    let mut refs = References::new();
+    let drain_refs = |refs: &mut References| -> Result<()> {
+        ipc::drain(&ref_event);
+        while let Some(r) = refs_in.receive().context("receiving references")? {
+            refs.insert(&r)?;
+        }
+        Ok(())
+    };
+
+    // Start-up: the planner must be there and fill the first window.
+    let timeout = Duration::from_secs_f64(cli.startup_timeout);
+    let planner_up =
+        ipc::wait_until(timeout, || {
+            Ok(ipc::peers::<ReferenceRequest>(
+                &node,
+                services::REFERENCE_REQUEST,
+                ipc::REQUEST_BUFFER,
+            )?
+            .0 > 0)
+        })?;
+    if !planner_up {
+        bail!(
+            "no planner after {} s: start planner-proc with --prefix {} first (or use ./launch.sh)",
+            cli.startup_timeout,
+            cli.common.prefix
+        );
+    }
+    request(lead, 0)?;
+    let t_start = monotonic_ns();
+    while refs.get(0).is_none() {
+        if ipc::termination_requested() {
+            return Ok(());
+        }
+        if monotonic_ns() - t_start > (cli.startup_timeout * 1e9) as u64 {
+            bail!(
+                "the planner did not publish the first reference within {} s",
+                cli.startup_timeout
+            );
+        }
+        ipc::wait_readable(ref_fd, Some(10_000_000));
+        drain_refs(&mut refs)?;
+    }
+
+    for w in realtime::apply(&cli.common.rt_settings()) {
+        eprintln!("controller-proc: warning: {w}");
+    }
+    ipc::signal_ready(cli.common.ready_file.as_deref(), "controller ready")
+        .context("readiness file")?;
+
+    let mut wake_hist = Latency::new("controller_wake");
+    let mut compute_hist = Latency::new("controller_compute");
+    let mut expected: Option<u64> = None;
+    let mut received: u64 = 0;
+    let mut gaps: u64 = 0;
+    let mut skipped: u64 = 0;
+    let mut answered: u64 = 0;
+    let mut rejected_states: u64 = 0;
+    let mut held_references: u64 = 0;
+    let mut saturated: u64 = 0;
+    let mut last_ref = *refs.get(0).context("first reference")?;
+    let mut requested = lead;
+    let mut alloc_mark: Option<(u64, u64)> = None;
+    let mut last_state_ns = monotonic_ns();
+    let plant_timeout_ns = (cli.plant_timeout * 1e9) as u64;
+
+    let outcome = loop {
+        let wake = ipc::wait_readable(state_fd, Some(500_000_000));
+        let t_wake = monotonic_ns();
+        if ipc::termination_requested() {
+            break "interrupted";
+        }
+        if wake == Wake::Timeout && t_wake - last_state_ns > plant_timeout_ns {
+            bail!(
+                "no state from the plant for {} s; is plant-proc running with --prefix {}?",
+                cli.plant_timeout,
+                cli.common.prefix
+            );
+        }
+        ipc::drain(&state_event);
+        let mut latest: Option<VehicleState> = None;
+        while let Some(s) = states.receive().context("receiving states")? {
+            let s = *s;
+            if s.header.version != CONTRACT_VERSION {
+                bail!(
+                    "the plant was built with contract v{}, this controller has v{}; rebuild all three binaries",
+                    s.header.version,
+                    CONTRACT_VERSION
+                );
+            }
+            received += 1;
+            if let Some(e) = expected {
+                if s.header.seq > e {
+                    gaps += s.header.seq - e;
+                }
+            }
+            expected = Some(s.header.seq + 1);
+            if latest.is_some() {
+                skipped += 1;
+            }
+            latest = Some(s);
+        }
+        let Some(state) = latest else { continue };
+        last_state_ns = t_wake;
+        if state.header.flags & FLAG_END_OF_RUN != 0 {
+            break "end of run";
+        }
+        wake_hist.record(t_wake.saturating_sub(state.header.publish_time_ns));
+        if !state.is_finite() {
+            rejected_states += 1;
+            continue;
+        }
+        let k = state.header.seq;
+        drain_refs(&mut refs)?;
+        if refs.get(k).is_none() && state.header.flags & FLAG_LOCKSTEP != 0 {
+            // Lockstep is exact: wait for the planner rather than hold a reference.
+            request(k + lead, 0)?;
+            let since = monotonic_ns();
+            while refs.get(k).is_none() {
+                if ipc::termination_requested() {
+                    break;
+                }
+                if monotonic_ns() - since > 5_000_000_000 {
+                    bail!("the planner stopped publishing (no reference for tick {k} within 5 s)");
+                }
+                ipc::wait_readable(ref_fd, Some(10_000_000));
+                drain_refs(&mut refs)?;
+            }
+        }
+        let reference = match refs.get(k) {
+            Some(r) => {
+                last_ref = *r;
+                last_ref
+            }
+            None => {
+                // Stale or missing reference: hold the last good position (hover), no extrapolation.
+                held_references += 1;
+                ReferenceSample {
+                    velocity: [0.0; 3],
+                    acceleration: [0.0; 3],
+                    jerk: [0.0; 3],
+                    snap: [0.0; 3],
+                    psi: [last_ref.psi[0], 0.0, 0.0],
+                    ..last_ref
+                }
+            }
+        };
+        let out = law.compute(&state, &reference);
+        let mut command = out.to_command(&state, &reference);
+        command.state_received_ns = t_wake;
+        command.header.flags = state.header.flags & FLAG_LOCKSTEP;
+        if out.saturation != 0 {
+            saturated += 1;
+        }
+        let t_pub = monotonic_ns();
+        command.header.publish_time_ns = t_pub;
+        ipc::publish(&commands, command)?;
+        let _ = command_event.notify();
+        compute_hist.record(t_pub - t_wake);
+        answered += 1;
+        // Off the critical path: keep the planner ahead.
+        if k + lead / 2 > requested {
+            requested = k + lead;
+            request(requested, 0)?;
+        }
+        if answered == WARMUP {
+            alloc_mark = Some((thread_allocations(), answered));
+        }
+    };
+    let _ = request(0, FLAG_END_OF_RUN);
+    let steady = alloc_mark.map(|(a, n)| {
+        let cycles = answered - n;
+        (thread_allocations() - a, cycles)
+    });
+    let summary = serde_json::json!({
+        "process": "controller",
+        "outcome": outcome,
+        "states_received": received,
+        "state_gaps": gaps,
+        "states_skipped": skipped,
+        "states_rejected": rejected_states,
+        "commands_sent": answered,
+        "held_references": held_references,
+        "rejected_references": refs.rejected,
+        "saturated_commands": saturated,
+        "steady_allocations": steady.map(|s| s.0),
+        "steady_cycles": steady.map(|s| s.1),
+        "rss_bytes": realtime::rss_bytes(),
+        "histograms": {
+            "controller_wake": wake_hist.summary(),
+            "controller_compute": compute_hist.summary(),
+        },
+    });
+    write_outputs(
+        &cli.common.out,
+        "controller",
+        &summary,
+        &[&wake_hist, &compute_hist],
+    )
+    .context("writing controller outputs")?;
+    eprintln!(
+        "controller-proc: {outcome}: {answered} commands, {gaps} state gaps, {skipped} skipped"
+    );
+    Ok(())
+}

@@ -1,1 +1,322 @@
-fn main() {}
+//! `plant-proc`: the simulated quadrotor, owner of the clock.
+//!
+//! Each tick k it publishes state k; the command answering it is due at the next tick
+//! (absolute deadlines on CLOCK_MONOTONIC, no drift). A command published by the deadline is
+//! applied; otherwise the last one is held and the miss is attributed (see `plant::deadline`).
+//! In lockstep mode the plant waits for every command instead of the clock: deterministic, and
+//! as fast as the loop allows.
+
+#[path = "app/recorder.rs"]
+mod recorder;
+
+use anyhow::{bail, Context, Result};
+use clap::Parser;
+use plant::deadline::DeadlineBook;
+use plant::metrics::Metrics;
+use plant::scenario::{SETTLE_BAND, STEADY_FROM};
+use plant::trajectory::Row;
+use plant::Plant;
+use recorder::{CycleRecord, Live, Recorder};
+use shared_types::rt::alloc::{thread_allocations, CountingAlloc};
+use shared_types::rt::cli::{write_outputs, CommonArgs};
+use shared_types::rt::clock::{monotonic_ns, sleep_until};
+use shared_types::rt::histogram::Latency;
+use shared_types::rt::ipc;
+use shared_types::rt::realtime;
+use shared_types::{
+    services, ActuatorCommand, Finite, VehicleState, CONTRACT_VERSION, FLAG_END_OF_RUN,
+    FLAG_LOCKSTEP,
+};
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+use std::time::Duration;
+
+#[global_allocator]
+static ALLOC: CountingAlloc = CountingAlloc;
+
+/// Steady state starts after this many ticks (allocation accounting).
+const WARMUP: u64 = 1000;
+
+/// The plant process of quadsim (owns the simulation clock).
+#[derive(Parser, Debug)]
+#[command(version, about, long_about = None)]
+struct Cli {
+    #[command(flatten)]
+    common: CommonArgs,
+    /// Wait for every command instead of the clock (deterministic, as fast as possible).
+    #[arg(long)]
+    lockstep: bool,
+    /// Overrides run.duration, seconds.
+    #[arg(long, value_name = "SECONDS")]
+    duration: Option<f64>,
+    /// Lateness of a wake-up, in microseconds, that counts as a host stall.
+    #[arg(long, value_name = "US", default_value_t = 300)]
+    stall_threshold_us: u64,
+    /// Seconds to wait for the controller at start-up.
+    #[arg(long, value_name = "SECONDS", default_value_t = 10.0)]
+    startup_timeout: f64,
+    /// Lockstep only: seconds without a command before the controller is declared gone.
+    #[arg(long, value_name = "SECONDS", default_value_t = 5.0)]
+    command_timeout: f64,
+}
+
+fn main() {
+    ipc::quiet_logs();
+    ipc::install_termination_handler();
+    if let Err(e) = run() {
+        eprintln!("plant-proc: error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn run() -> Result<()> {
+    let cli = Cli::parse();
+    let mut scenario = cli.common.scenario()?;
+    if let Some(d) = cli.duration {
+        scenario.run.duration = d;
+        scenario.run.validate().context("--duration")?;
+    }
+    let mut plant = Plant::new(&scenario.vehicle, &scenario.plant).context("building the plant")?;
+    let ticks = scenario.ticks();
+    let period = (scenario.plant.dt * 1e9).round() as u64;
+    let lockstep = cli.lockstep;
+    std::fs::create_dir_all(&cli.common.out)
+        .with_context(|| format!("cannot create output folder {}", cli.common.out.display()))?;
+
+    let cfg = ipc::config(&cli.common.prefix)?;
+    let node = ipc::node(&cfg, "plant")?;
+    let states = ipc::publisher::<VehicleState>(&node, services::STATE, ipc::STATE_BUFFER)?;
+    let state_event = ipc::notifier(&node, services::STATE_EVENT)?;
+    let commands =
+        ipc::subscriber::<ActuatorCommand>(&node, services::COMMAND, ipc::COMMAND_BUFFER, 64)?;
+    let command_event = ipc::listener(&node, services::COMMAND_EVENT)?;
+    let fd = ipc::listener_fd(&command_event);
+
+    let controller_up = ipc::wait_until(Duration::from_secs_f64(cli.startup_timeout), || {
+        let (subs, _) = ipc::peers::<VehicleState>(&node, services::STATE, ipc::STATE_BUFFER)?;
+        let (_, pubs) =
+            ipc::peers::<ActuatorCommand>(&node, services::COMMAND, ipc::COMMAND_BUFFER)?;
+        Ok(subs > 0 && pubs > 0)
+    })?;
+    if !controller_up {
+        if ipc::termination_requested() {
+            return Ok(());
+        }
+        bail!(
+            "no controller after {} s: start controller-proc with --prefix {} first (or use ./launch.sh)",
+            cli.startup_timeout,
+            cli.common.prefix
+        );
+    }
+
+    let live = Arc::new(Live::default());
+    let metrics = Metrics::new(
+        SETTLE_BAND,
+        STEADY_FROM,
+        scenario.plant.dt,
+        scenario.vehicle.mass * scenario.vehicle.gravity,
+    );
+    let csv = cli.common.out.join("trajectory.csv");
+    let mut recorder = Recorder::start(&csv, 1 << 16, ticks, metrics, live.clone())
+        .with_context(|| format!("cannot create {}", csv.display()))?;
+    let warnings = realtime::apply(&cli.common.rt_settings());
+    for w in &warnings {
+        eprintln!("plant-proc: warning: {w}");
+    }
+    ipc::signal_ready(cli.common.ready_file.as_deref(), "plant ready").context("readiness file")?;
+
+    let mut wake_hist = Latency::new("plant_wake_jitter");
+    let mut rtt_hist = Latency::new("round_trip");
+    let mut slack_hist = Latency::new("deadline_slack");
+    let mut book = DeadlineBook::new(cli.stall_threshold_us * 1000);
+    let flags = if lockstep { FLAG_LOCKSTEP } else { 0 };
+    let mut held = ActuatorCommand::default();
+    plant.set_command(&held.u)?;
+    let mut failure: Option<String> = None;
+    let mut interrupted = false;
+    let mut alloc_mark: Option<(u64, u64)> = None;
+
+    let publish = |state: &mut VehicleState| -> Result<u64> {
+        let t = monotonic_ns();
+        state.header.publish_time_ns = t;
+        ipc::publish(&states, *state)?;
+        let _ = state_event.notify();
+        Ok(t)
+    };
+
+    let t0 = monotonic_ns() + 2 * period;
+    if !lockstep {
+        sleep_until(t0);
+    }
+    let wall_start = monotonic_ns();
+    let mut state = plant.sample();
+    state.header.flags = flags;
+    let p0 = publish(&mut state)?;
+    book.state_published(0, t0, p0);
+    let mut k: u64 = 0;
+    while k < ticks {
+        let deadline = t0 + (k + 1) * period;
+        let p_k = state.header.publish_time_ns;
+        let mut answer: Option<ActuatorCommand> = None;
+        let mut round_trip = 0;
+        loop {
+            let t = monotonic_ns();
+            ipc::drain(&command_event);
+            while let Some(c) = commands.receive().context("receiving commands")? {
+                let c = *c;
+                if c.header.version != CONTRACT_VERSION {
+                    bail!(
+                        "a command came from a controller built with contract v{}, this plant has v{}; rebuild all three binaries",
+                        c.header.version,
+                        CONTRACT_VERSION
+                    );
+                }
+                if !c.is_finite() || c.state_seq > k {
+                    book.rejected_command();
+                } else if c.state_seq == k {
+                    if answer.is_none() {
+                        answer = Some(c);
+                        round_trip = t.saturating_sub(p_k);
+                        rtt_hist.record(round_trip);
+                        book.command_arrived(k, c.state_received_ns, k);
+                    }
+                } else {
+                    book.late_command();
+                    book.command_arrived(c.state_seq, c.state_received_ns, k);
+                }
+            }
+            if answer.is_some() || ipc::termination_requested() {
+                break;
+            }
+            let now = monotonic_ns();
+            if lockstep {
+                if now - p_k > (cli.command_timeout * 1e9) as u64 {
+                    failure = Some(format!(
+                        "the controller stopped answering: no command for state {k} within {} s",
+                        cli.command_timeout
+                    ));
+                    break;
+                }
+                ipc::wait_readable(fd, Some(100_000_000));
+            } else {
+                if now >= deadline {
+                    break;
+                }
+                ipc::wait_readable(fd, Some(deadline - now));
+            }
+        }
+        if ipc::termination_requested() {
+            interrupted = true;
+            break;
+        }
+        if failure.is_some() {
+            break;
+        }
+        if !lockstep {
+            sleep_until(deadline);
+        }
+        let woke = monotonic_ns();
+        let timely = match &answer {
+            Some(c) => lockstep || c.header.publish_time_ns <= deadline,
+            None => false,
+        };
+        if lockstep {
+            book.settle(k, timely, woke, woke);
+        } else {
+            wake_hist.record(woke.saturating_sub(deadline));
+            book.settle(k, timely, deadline, woke);
+        }
+        match answer {
+            Some(c) if timely => {
+                if !lockstep {
+                    slack_hist.record(deadline.saturating_sub(c.header.publish_time_ns));
+                }
+                plant.set_command(&c.u)?;
+                held = c;
+            }
+            Some(_) => book.late_command(),
+            None => {}
+        }
+        recorder.push(CycleRecord {
+            row: Row::new(&state, &held),
+            round_trip_ns: round_trip,
+        });
+        let counts = book.counts();
+        live.host_stalls
+            .store(counts.host_stalls, Ordering::Relaxed);
+        live.loop_misses
+            .store(counts.loop_misses, Ordering::Relaxed);
+        if let Err(e) = plant.step() {
+            failure = Some(format!("{e}"));
+            break;
+        }
+        k += 1;
+        state = plant.sample();
+        state.header.flags = flags;
+        let p = publish(&mut state)?;
+        book.state_published(k, deadline, p);
+        book.expire(k, false);
+        if k == WARMUP {
+            alloc_mark = Some((thread_allocations(), k));
+        }
+    }
+    let wall = (monotonic_ns() - wall_start) as f64 * 1e-9;
+    let steady = alloc_mark.map(|(a, k0)| (thread_allocations() - a, k - k0));
+    // Tell the controller (and through it the planner) that the run is over.
+    state.header.flags |= FLAG_END_OF_RUN;
+    let _ = publish(&mut state);
+    book.expire(k, true);
+
+    let dropped = recorder.dropped();
+    let (rows, metrics) = recorder.finish().context("writing trajectory.csv")?;
+    let counts = *book.counts();
+    let outcome = match (&failure, interrupted) {
+        (Some(_), _) => "failed",
+        (None, true) => "interrupted",
+        (None, false) => "completed",
+    };
+    let summary = serde_json::json!({
+        "process": "plant",
+        "outcome": outcome,
+        "failure": failure,
+        "mode": if lockstep { "lockstep" } else { "real-time" },
+        "ticks_planned": ticks,
+        "ticks": k,
+        "rows_written": rows,
+        "records_dropped": dropped,
+        "wall_time_s": wall,
+        "steps_per_second": k as f64 / wall,
+        "stall_threshold_us": cli.stall_threshold_us,
+        "deadlines": counts,
+        "misses": counts.misses(),
+        "steady_allocations": steady.map(|s| s.0),
+        "steady_cycles": steady.map(|s| s.1),
+        "max_touchdown_speed": plant.max_touchdown_speed(),
+        "rss_bytes": realtime::rss_bytes(),
+        "rt_warnings": warnings,
+        "metrics": metrics,
+        "histograms": {
+            "plant_wake_jitter": wake_hist.summary(),
+            "round_trip": rtt_hist.summary(),
+            "deadline_slack": slack_hist.summary(),
+        },
+    });
+    write_outputs(
+        &cli.common.out,
+        "plant",
+        &summary,
+        &[&wake_hist, &rtt_hist, &slack_hist],
+    )
+    .context("writing plant outputs")?;
+    eprintln!(
+        "plant-proc: {outcome}: {k} ticks in {wall:.2} s, misses {} (host stall {}, loop {}), {} late commands",
+        counts.misses(),
+        counts.host_stalls,
+        counts.loop_misses,
+        counts.late_commands
+    );
+    if let Some(f) = failure {
+        bail!("{f}");
+    }
+    Ok(())
+}

@@ -89,11 +89,11 @@ impl PlannerConfig {
             ));
         }
         non_negative("planner.clearance_margin", self.clearance_margin)?;
-        if !(16..=100_000).contains(&self.lead_ticks) {
+        if !(16..=1000).contains(&self.lead_ticks) {
             return Err(invalid(
                 "planner.lead_ticks",
                 self.lead_ticks,
-                "must be in 16..=100000",
+                "must be in 16..=1000",
             ));
         }
         Ok(())

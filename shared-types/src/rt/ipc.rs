@@ -19,11 +19,11 @@ use std::time::Duration;
 pub type Svc = ipc::Service;
 
 /// Subscriber buffer of the state service (large enough for a recorder to ride out a host stall).
-pub const STATE_BUFFER: usize = 4096;
+pub const STATE_BUFFER: usize = 1024;
 /// Subscriber buffer of the command service.
 pub const COMMAND_BUFFER: usize = 256;
 /// Subscriber buffer of the reference service; `planner.lead_ticks` must fit twice.
-pub const REFERENCE_BUFFER: usize = 8192;
+pub const REFERENCE_BUFFER: usize = 2048;
 /// Subscriber buffer of the request service.
 pub const REQUEST_BUFFER: usize = 64;
 

@@ -1,0 +1,61 @@
+//! Options every process takes, and the files every process writes at exit.
+
+use super::histogram::Latency;
+use super::realtime::RtSettings;
+use crate::config::{ConfigError, Scenario};
+use std::path::{Path, PathBuf};
+
+/// Options shared by plant-proc, controller-proc and planner-proc.
+#[derive(Debug, Clone, clap::Args)]
+pub struct CommonArgs {
+    /// Scenario file (TOML) shared by all three processes; the paper's scenario when omitted.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// iceoryx2 prefix of this run: processes talk only to peers with the same prefix.
+    #[arg(long, value_name = "PREFIX", default_value = crate::services::DEFAULT_PREFIX)]
+    pub prefix: String,
+    /// Output folder for histograms and this process's summary (created if missing).
+    #[arg(long, value_name = "DIR", default_value = "runs/latest")]
+    pub out: PathBuf,
+    /// Readiness file (a FIFO from the launch script): one line is written once the ports are up.
+    #[arg(long, value_name = "PATH")]
+    pub ready_file: Option<PathBuf>,
+    /// Pin the loop thread to this CPU.
+    #[arg(long, value_name = "CPU")]
+    pub core: Option<usize>,
+    /// Run the loop thread as SCHED_FIFO with this priority (1-99); a refusal is a warning.
+    #[arg(long, value_name = "PRIO", value_parser = clap::value_parser!(i32).range(1..=99))]
+    pub fifo: Option<i32>,
+    /// Lock all memory (mlockall); a refusal is a warning.
+    #[arg(long)]
+    pub mlock: bool,
+}
+
+impl CommonArgs {
+    pub fn scenario(&self) -> Result<Scenario, ConfigError> {
+        Scenario::load_or_paper(self.config.as_deref())
+    }
+
+    pub fn rt_settings(&self) -> RtSettings {
+        RtSettings {
+            core: self.core,
+            fifo_priority: self.fifo,
+            lock_memory: self.mlock,
+        }
+    }
+}
+
+/// Writes `<name>.json` and one `<hist.name>.hgrm` per histogram into `out`.
+pub fn write_outputs(
+    out: &Path,
+    name: &str,
+    summary: &serde_json::Value,
+    hists: &[&Latency],
+) -> std::io::Result<()> {
+    std::fs::create_dir_all(out)?;
+    for h in hists {
+        std::fs::write(out.join(format!("{}.hgrm", h.name)), h.to_hgrm())?;
+    }
+    let text = serde_json::to_string_pretty(summary).unwrap_or_else(|_| "{}".to_string());
+    std::fs::write(out.join(format!("{name}.json")), text + "\n")
+}
