@@ -24,6 +24,10 @@ static ALLOC: CountingAlloc = CountingAlloc;
 struct Cli {
     #[command(flatten)]
     common: CommonArgs,
+    /// Refuse to start when any live quadsim process already uses this prefix (the launch script
+    /// passes it: a second launch under a prefix in use is refused).
+    #[arg(long)]
+    exclusive: bool,
     /// Seconds to wait for requests before giving up on a silent controller.
     #[arg(long, value_name = "SECONDS", default_value_t = 30.0)]
     idle_timeout: f64,
@@ -52,6 +56,22 @@ fn run() -> Result<()> {
     let last_tick = scenario.ticks();
 
     let cfg = ipc::config(&cli.common.prefix)?;
+    if cli.exclusive {
+        let (alive, cleaned) = ipc::live_nodes(&cfg)?;
+        if cleaned > 0 {
+            eprintln!(
+                "planner-proc: cleaned up {cleaned} dead node(s) of an earlier run under prefix {}",
+                cli.common.prefix
+            );
+        }
+        if !alive.is_empty() {
+            bail!(
+                "prefix {} is in use by running processes ({}); stop that run or choose another --prefix",
+                cli.common.prefix,
+                alive.join(", ")
+            );
+        }
+    }
     let node = ipc::node(&cfg, "planner")?;
     let publisher =
         ipc::publisher::<ReferenceSample>(&node, services::REFERENCE, ipc::REFERENCE_BUFFER)?;

@@ -46,9 +46,6 @@ struct Cli {
     /// Wait for every command instead of the clock (deterministic, as fast as possible).
     #[arg(long)]
     lockstep: bool,
-    /// Overrides run.duration, seconds.
-    #[arg(long, value_name = "SECONDS")]
-    duration: Option<f64>,
     /// Lateness of a wake-up, in microseconds, that counts as a host stall.
     #[arg(long, value_name = "US", default_value_t = 300)]
     stall_threshold_us: u64,
@@ -71,11 +68,7 @@ fn main() {
 
 fn run() -> Result<()> {
     let cli = Cli::parse();
-    let mut scenario = cli.common.scenario()?;
-    if let Some(d) = cli.duration {
-        scenario.run.duration = d;
-        scenario.run.validate().context("--duration")?;
-    }
+    let scenario = cli.common.scenario()?;
     let mut plant = Plant::new(&scenario.vehicle, &scenario.plant).context("building the plant")?;
     let ticks = scenario.ticks();
     let period = (scenario.plant.dt * 1e9).round() as u64;
@@ -252,7 +245,7 @@ fn run() -> Result<()> {
         }
         k += 1;
         state = plant.sample();
-        state.header.flags = flags;
+        state.header.flags = flags | if k == ticks { FLAG_END_OF_RUN } else { 0 };
         let p = publish(&mut state)?;
         book.state_published(k, deadline, p);
         book.expire(k, false);
@@ -262,9 +255,25 @@ fn run() -> Result<()> {
     }
     let wall = (monotonic_ns() - wall_start) as f64 * 1e-9;
     let steady = alloc_mark.map(|(a, k0)| (thread_allocations() - a, k - k0));
-    // Tell the controller (and through it the planner) that the run is over.
-    state.header.flags |= FLAG_END_OF_RUN;
-    let _ = publish(&mut state);
+    if state.header.flags & FLAG_END_OF_RUN == 0 {
+        // Stopped early: tell the controller (and through it the planner) the run is over.
+        state.header.flags |= FLAG_END_OF_RUN;
+        let _ = publish(&mut state);
+    }
+    // Commands still in flight are counted, not lost: a short grace period, then settle all.
+    let grace_end = monotonic_ns() + 2 * period;
+    while monotonic_ns() < grace_end {
+        ipc::wait_readable(fd, Some(grace_end.saturating_sub(monotonic_ns())));
+        ipc::drain(&command_event);
+        while let Ok(Some(c)) = commands.receive() {
+            if c.state_seq < k {
+                book.late_command();
+                book.command_arrived(c.state_seq, c.state_received_ns, k);
+            } else {
+                book.rejected_command();
+            }
+        }
+    }
     book.expire(k, true);
 
     let dropped = recorder.dropped();

@@ -11,10 +11,10 @@ pub struct Channel {
     pub settle_time: Option<f64>,
     /// RMS error over the whole run.
     pub rms: f64,
-    /// RMS error over t >= `steady_from`.
-    pub rms_steady: f64,
+    /// RMS error over t >= `steady_from` (None when the run ends before).
+    pub rms_steady: Option<f64>,
     /// Largest |error| over t >= `steady_from`.
-    pub max_steady: f64,
+    pub max_steady: Option<f64>,
     #[serde(skip)]
     last_outside: Option<f64>,
     #[serde(skip)]
@@ -85,7 +85,7 @@ impl Metrics {
             }
             if steady {
                 ch.sum_sq_steady += e * e;
-                ch.max_steady = ch.max_steady.max(e.abs());
+                ch.max_steady = Some(ch.max_steady.unwrap_or(0.0).max(e.abs()));
             }
         }
         if row.u[0] > self.peak_u1 {
@@ -105,12 +105,12 @@ impl Metrics {
     /// Completes the derived numbers.
     pub fn finish(mut self) -> Self {
         let n = self.rows.max(1) as f64;
-        let ns = self.steady_rows.max(1) as f64;
+        let ns = self.steady_rows as f64;
         let end = self.rows as f64 * self.dt;
         let dt = self.dt;
         for ch in [&mut self.x, &mut self.y, &mut self.z, &mut self.psi] {
             ch.rms = (ch.sum_sq / n).sqrt();
-            ch.rms_steady = (ch.sum_sq_steady / ns).sqrt();
+            ch.rms_steady = (ns > 0.0).then(|| (ch.sum_sq_steady / ns).sqrt());
             ch.settle_time = match ch.last_outside {
                 None => Some(0.0),
                 Some(t) if t + dt < end - 1e-9 => Some(t + dt),
@@ -123,6 +123,7 @@ impl Metrics {
 
 /// A short human-readable table of the metrics.
 pub fn report(m: &Metrics) -> String {
+    let opt = |v: Option<f64>| v.map_or_else(|| "    -    ".to_string(), |x| format!("{x:.3e}"));
     let fmt_settle = |c: &Channel| match c.settle_time {
         Some(t) => format!("{t:8.3} s"),
         None => "   never  ".to_string(),
@@ -134,11 +135,11 @@ pub fn report(m: &Metrics) -> String {
     s.push_str("signal  settle       RMS(all)     RMS(steady)  max(steady)\n");
     for (name, c) in [("x", &m.x), ("y", &m.y), ("z", &m.z), ("psi", &m.psi)] {
         s.push_str(&format!(
-            "{name:<6}  {}   {:.3e}    {:.3e}    {:.3e}\n",
+            "{name:<6}  {}   {:.3e}    {}    {}\n",
             fmt_settle(c),
             c.rms,
-            c.rms_steady,
-            c.max_steady
+            opt(c.rms_steady),
+            opt(c.max_steady)
         ));
     }
     s.push_str(&format!(

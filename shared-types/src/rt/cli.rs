@@ -29,11 +29,27 @@ pub struct CommonArgs {
     /// Lock all memory (mlockall); a refusal is a warning.
     #[arg(long)]
     pub mlock: bool,
+    /// Overrides run.duration of the scenario, seconds (give all three processes the same).
+    #[arg(long, value_name = "SECONDS")]
+    pub duration: Option<f64>,
 }
 
 impl CommonArgs {
+    /// The scenario file (or the paper's scenario) with `--duration` applied and validated.
     pub fn scenario(&self) -> Result<Scenario, ConfigError> {
-        Scenario::load_or_paper(self.config.as_deref())
+        let mut s = Scenario::load_or_paper(self.config.as_deref())?;
+        if let Some(d) = self.duration {
+            s.run.duration = d;
+            let origin = self
+                .config
+                .clone()
+                .unwrap_or_else(|| PathBuf::from("--duration"));
+            s.run.validate().map_err(|source| ConfigError::Invalid {
+                path: origin,
+                source,
+            })?;
+        }
+        Ok(s)
     }
 
     pub fn rt_settings(&self) -> RtSettings {

@@ -7,6 +7,7 @@
 //! timeout is exact to the microsecond with a timer slack of 1 ns.
 
 use crate::services;
+use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -290,4 +291,31 @@ pub fn wait_until(
         }
         std::thread::sleep(Duration::from_millis(1));
     }
+}
+
+/// Names of the live nodes under `cfg`'s prefix; dead nodes (of a process killed with SIGKILL)
+/// are cleaned up on the way through iceoryx2's own stale-resource removal, never by hand.
+pub fn live_nodes(cfg: &Config) -> Result<(Vec<String>, u64), IpcError> {
+    let mut alive = Vec::new();
+    let mut cleaned = 0u64;
+    Node::<Svc>::list(cfg, |state| {
+        match state {
+            NodeState::Alive(view) => {
+                let name = view
+                    .details()
+                    .as_ref()
+                    .map_or_else(|| "?".to_string(), |d| d.name().to_string());
+                alive.push(name);
+            }
+            NodeState::Dead(view) => {
+                if view.try_remove_stale_resources().is_ok() {
+                    cleaned += 1;
+                }
+            }
+            NodeState::Inaccessible(_) | NodeState::Undefined(_) => {}
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| setup("listing nodes", e))?;
+    Ok((alive, cleaned))
 }

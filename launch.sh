@@ -1,0 +1,184 @@
+#!/usr/bin/env bash
+# quadsim launch script: builds in release, starts planner, controller and plant (in that order,
+# each after the previous one reported ready), supervises them, stops all three cleanly on Ctrl-C
+# or SIGTERM, and prints the run's one-screen summary.
+set -uo pipefail
+
+usage() {
+  cat <<'EOF'
+Usage: ./launch.sh [OPTIONS]
+
+Runs the paper's scenario (or --config FILE) through three processes, plant-proc,
+controller-proc and planner-proc, exchanging samples through iceoryx2 shared memory at 1 kHz.
+Writes trajectory.csv, the latency histograms (*.hgrm), each process's report and summary.json
+into the output folder.
+
+Options:
+  --lockstep           the plant waits for each command instead of the clock (deterministic,
+                       as fast as the loop allows; bit-identical to quadsim-sim)
+  --duration SECONDS   simulated duration (default: the scenario's run.duration, 40 s)
+  --config FILE        scenario file (TOML); default: the paper's scenario
+  --out DIR            output folder (default: runs/<date>-<time>-<mode>)
+  --prefix PREFIX      iceoryx2 prefix of the run (default: quadsim_); a prefix in use by a
+                       running launch is refused
+  --rt | --no-rt       SCHED_FIFO 80 + mlockall for plant and controller (default: --rt as root)
+  --plant-core N       CPU of the plant loop      (default: 1 on a machine with 2+ CPUs)
+  --controller-core N  CPU of the controller loop (default: same CPU as the plant, measured best)
+  --planner-core N     CPU of the planner         (default: 0)
+  --no-build           use the binaries in target/release as they are
+  -h, --help           this text
+EOF
+}
+
+lockstep=0 duration="" config="" out="" prefix="" rt=auto build=1
+plant_core="" controller_core="" planner_core=""
+need_value() { [ $# -ge 2 ] && [ -n "$2" ] || { echo "launch.sh: $1 needs a value (try --help)" >&2; exit 2; }; }
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --lockstep) lockstep=1 ;;
+    --duration) need_value "$@"; duration=$2; shift ;;
+    --config) need_value "$@"; config=$2; shift ;;
+    --out) need_value "$@"; out=$2; shift ;;
+    --prefix) need_value "$@"; prefix=$2; shift ;;
+    --rt) rt=on ;;
+    --no-rt) rt=off ;;
+    --plant-core) need_value "$@"; plant_core=$2; shift ;;
+    --controller-core) need_value "$@"; controller_core=$2; shift ;;
+    --planner-core) need_value "$@"; planner_core=$2; shift ;;
+    --no-build) build=0 ;;
+    -h | --help) usage; exit 0 ;;
+    *) echo "launch.sh: unknown option '$1' (try --help)" >&2; exit 2 ;;
+  esac
+  shift
+done
+
+if [ -n "$duration" ] && ! [[ $duration =~ ^[0-9]+([.][0-9]+)?$ ]]; then
+  echo "launch.sh: --duration '$duration' is not a number of seconds (e.g. 40 or 12.5)" >&2
+  exit 2
+fi
+if [ -n "$config" ] && [ ! -f "$config" ]; then
+  echo "launch.sh: --config '$config': no such file" >&2
+  exit 2
+fi
+for v in "$plant_core" "$controller_core" "$planner_core"; do
+  if [ -n "$v" ] && ! [[ $v =~ ^[0-9]+$ ]]; then
+    echo "launch.sh: CPU '$v' is not a CPU number (0..$(($(nproc) - 1)))" >&2
+    exit 2
+  fi
+done
+
+root=$(cd "$(dirname "$0")" && pwd)
+cd "$root" || exit 1
+mode=$([ "$lockstep" = 1 ] && echo lockstep || echo realtime)
+[ -n "$out" ] || out="runs/$(date +%Y%m%d-%H%M%S)-$mode"
+[ -n "$prefix" ] || prefix="quadsim_"
+
+if [ "$build" = 1 ]; then
+  echo "launch.sh: building (cargo build --release --locked --bins) ..." >&2
+  if ! cargo build --release --locked --bins -q; then
+    echo "launch.sh: the build failed" >&2
+    exit 1
+  fi
+fi
+bin="$root/target/release"
+for b in plant-proc controller-proc planner-proc quadsim-summary; do
+  [ -x "$bin/$b" ] || { echo "launch.sh: $bin/$b is missing; run without --no-build" >&2; exit 1; }
+done
+
+mkdir -p "$out" || exit 1
+# Placement and real-time settings (measured on a 2-vCPU VM, see docs/REALTIME.md).
+cpus=$(nproc)
+if [ "$cpus" -ge 2 ]; then
+  : "${plant_core:=1}" "${controller_core:=$plant_core}" "${planner_core:=0}"
+fi
+[ "$rt" = auto ] && rt=$([ "$(id -u)" = 0 ] && echo on || echo off)
+common=(--prefix "$prefix" --out "$out")
+[ -n "$config" ] && common+=(--config "$config")
+[ -n "$duration" ] && common+=(--duration "$duration")
+rt_args=()
+[ "$rt" = on ] && rt_args=(--fifo 80 --mlock)
+core() { [ -n "$1" ] && echo "--core $1"; }
+
+fifo="$out/.ready"
+rm -f "$fifo"
+mkfifo "$fifo" || exit 1
+exec 3<>"$fifo"
+
+declare -A pid=()
+names=()
+stopping=0
+on_signal() {
+  stopping=1
+  for n in "${names[@]}"; do kill -TERM "${pid[$n]}" 2>/dev/null; done
+}
+trap on_signal INT TERM
+
+log_tail() {
+  [ -s "$out/$1.log" ] && { echo "---- last lines of $out/$1.log ----" >&2; tail -n 15 "$out/$1.log" >&2; }
+}
+
+fail() {
+  echo "launch.sh: $1" >&2
+  for n in "${names[@]}"; do kill -TERM "${pid[$n]}" 2>/dev/null; done
+  for n in "${names[@]}"; do wait "${pid[$n]}" 2>/dev/null; done
+  [ -n "${2:-}" ] && log_tail "$2"
+  rm -f "$fifo"
+  exit 1
+}
+
+# start NAME ARGS...: starts a process and waits for its readiness line.
+start() {
+  local name=$1
+  shift
+  if [ "$name" = plant ]; then
+    "$@" --ready-file "$fifo" 2> >(tee "$out/$name.log" >&2) &
+  else
+    "$@" --ready-file "$fifo" 2>"$out/$name.log" &
+  fi
+  pid[$name]=$!
+  names+=("$name")
+  local line
+  while ! read -r -t 1 -u 3 line; do
+    [ "$stopping" = 1 ] && fail "stopped while starting $name"
+    kill -0 "${pid[$name]}" 2>/dev/null || { wait "${pid[$name]}"; fail "$name-proc exited before it was ready (status $?)" "$name"; }
+  done
+  [ "$line" = "$name ready" ] || fail "unexpected readiness line '$line' while starting $name"
+}
+
+echo "launch.sh: $mode run, output $out, prefix $prefix, rt $rt, CPUs plant ${plant_core:--} controller ${controller_core:--} planner ${planner_core:--}" >&2
+# shellcheck disable=SC2046
+start planner "$bin/planner-proc" "${common[@]}" --exclusive $(core "$planner_core")
+# shellcheck disable=SC2046
+start controller "$bin/controller-proc" "${common[@]}" "${rt_args[@]}" $(core "$controller_core")
+plant_args=("${common[@]}" "${rt_args[@]}")
+[ "$lockstep" = 1 ] && plant_args+=(--lockstep)
+# shellcheck disable=SC2046
+start plant "$bin/plant-proc" "${plant_args[@]}" $(core "$plant_core")
+
+# Supervise: the run ends when the plant ends; any failure stops the others.
+status=0
+declare -A live=()
+for n in "${names[@]}"; do live[$n]=${pid[$n]}; done
+while [ "${#live[@]}" -gt 0 ]; do
+  done_pid=""
+  wait -n -p done_pid "${live[@]}"
+  rc=$?
+  [ -z "${done_pid:-}" ] && continue # a trapped signal interrupted wait
+  for n in "${!live[@]}"; do
+    [ "${live[$n]}" = "$done_pid" ] || continue
+    unset "live[$n]"
+    if [ "$rc" -ne 0 ] && [ "$stopping" = 0 ]; then
+      status=1
+      fail "$n-proc failed (exit status $rc); stopped the others" "$n"
+    fi
+  done
+done
+rm -f "$fifo"
+exec 3>&-
+
+"$bin/quadsim-summary" --out "$out" || status=1
+if [ "$stopping" = 1 ]; then
+  echo "launch.sh: stopped by signal; the partial run is in $out" >&2
+  exit 130
+fi
+exit "$status"
