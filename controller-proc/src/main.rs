@@ -126,11 +126,13 @@ fn run() -> Result<()> {
     let state_fd = ipc::listener_fd(&state_event);
     let ref_fd = ipc::listener_fd(&ref_event);
 
+    let loans = std::cell::Cell::new(0u64);
     let request = |horizon: u64, flags: u32| -> Result<()> {
         let mut header = Header::new(0, 0);
         header.flags = flags;
         header.publish_time_ns = monotonic_ns();
         ipc::publish(&requests, ReferenceRequest { header, horizon })?;
+        loans.set(loans.get() + 1);
         let _ = request_event.notify();
         Ok(())
     };
@@ -195,7 +197,8 @@ fn run() -> Result<()> {
     let mut saturated: u64 = 0;
     let mut last_ref = *refs.get(0).context("first reference")?;
     let mut requested = lead;
-    let mut alloc_mark: Option<(u64, u64)> = None;
+    // (allocations, loans, commands) when the steady state began.
+    let mut alloc_mark: Option<(u64, u64, u64)> = None;
     let mut last_state_ns = monotonic_ns();
     let plant_timeout_ns = (cli.plant_timeout * 1e9) as u64;
 
@@ -290,6 +293,7 @@ fn run() -> Result<()> {
         let t_pub = monotonic_ns();
         command.header.publish_time_ns = t_pub;
         ipc::publish(&commands, command)?;
+        loans.set(loans.get() + 1);
         let _ = command_event.notify();
         compute_hist.record(t_pub - t_wake);
         answered += 1;
@@ -299,14 +303,12 @@ fn run() -> Result<()> {
             request(requested, 0)?;
         }
         if answered == WARMUP {
-            alloc_mark = Some((thread_allocations(), answered));
+            alloc_mark = Some((thread_allocations(), loans.get(), answered));
         }
     };
     let _ = request(0, FLAG_END_OF_RUN);
-    let steady = alloc_mark.map(|(a, n)| {
-        let cycles = answered - n;
-        (thread_allocations() - a, cycles)
-    });
+    let steady =
+        alloc_mark.map(|(a, l, n)| (thread_allocations() - a, loans.get() - l, answered - n));
     let summary = serde_json::json!({
         "process": "controller",
         "outcome": outcome,
@@ -319,7 +321,8 @@ fn run() -> Result<()> {
         "rejected_references": refs.rejected,
         "saturated_commands": saturated,
         "steady_allocations": steady.map(|s| s.0),
-        "steady_cycles": steady.map(|s| s.1),
+        "steady_loans": steady.map(|s| s.1),
+        "steady_cycles": steady.map(|s| s.2),
         "rss_bytes": realtime::rss_bytes(),
         "histograms": {
             "controller_wake": wake_hist.summary(),

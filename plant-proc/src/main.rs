@@ -299,6 +299,8 @@ fn run() -> Result<()> {
         "deadlines": counts,
         "misses": counts.misses(),
         "steady_allocations": steady.map(|s| s.0),
+        // One zero-copy loan per published state (iceoryx2 0.10 allocates one small object per loan).
+        "steady_loans": steady.map(|s| s.1),
         "steady_cycles": steady.map(|s| s.1),
         "max_touchdown_speed": plant.max_touchdown_speed(),
         "rss_bytes": realtime::rss_bytes(),

@@ -1,0 +1,208 @@
+//! Three real OS processes over real iceoryx2 shared memory, through the launch script.
+
+use std::thread;
+use tests::*;
+
+#[test]
+fn lockstep_through_three_processes_equals_the_in_process_run_bit_for_bit() {
+    let out = fresh_dir("lockstep40");
+    let prefix = unique_prefix("ls");
+    let o = launch(&[
+        "--lockstep",
+        "--out",
+        out.to_str().unwrap(),
+        "--prefix",
+        &prefix,
+    ]);
+    assert!(o.status.success(), "{}", describe(&o));
+    let multi = std::fs::read(out.join("trajectory.csv")).unwrap();
+    let reference = in_process_csv(40.0);
+    assert_eq!(
+        reference.iter().filter(|&&b| b == b'\n').count(),
+        40_001,
+        "header + 40 000 rows"
+    );
+    assert!(
+        multi == reference,
+        "the lockstep trajectory differs from the in-process one"
+    );
+    // The release in-process command agrees too.
+    let sim_out = out.join("sim");
+    let s = std::process::Command::new(bin("quadsim-sim"))
+        .args(["--out", sim_out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(s.status.success(), "{}", describe(&s));
+    assert!(std::fs::read(sim_out.join("trajectory.csv")).unwrap() == multi);
+    let plant = report(&out, "plant");
+    assert_eq!(num(&plant, "/ticks"), 40_000);
+    assert_eq!(num(&plant, "/misses"), 0);
+}
+
+#[test]
+fn real_time_run_loses_nothing_silently() {
+    let out = fresh_dir("realtime10");
+    let prefix = unique_prefix("rt");
+    let o = launch(&[
+        "--duration",
+        "10",
+        "--out",
+        out.to_str().unwrap(),
+        "--prefix",
+        &prefix,
+    ]);
+    assert!(
+        o.status.success(),
+        "all three processes must exit 0\n{}",
+        describe(&o)
+    );
+    let plant = report(&out, "plant");
+    let ctrl = report(&out, "controller");
+    let planner = report(&out, "planner");
+    let ticks = num(&plant, "/ticks");
+    assert_eq!(ticks, 10_000);
+    assert_eq!(plant["outcome"], "completed");
+    assert_eq!(ctrl["outcome"], "end of run");
+    assert_eq!(planner["outcome"], "end of run");
+
+    // Every state sequence number reaches the controller (states 0..=ticks, the last one ends the run).
+    assert_eq!(num(&ctrl, "/state_gaps"), 0, "{ctrl}");
+    assert_eq!(num(&ctrl, "/states_received"), ticks + 1, "{ctrl}");
+    // Every deadline is settled: on time, or a miss of a named kind.
+    let d = &plant["deadlines"];
+    assert_eq!(num(d, "/deadlines"), ticks);
+    assert_eq!(
+        num(d, "/on_time") + num(d, "/host_stalls") + num(d, "/loop_misses"),
+        ticks,
+        "{d}"
+    );
+    // Every command sent reaches the plant: applied, or counted late.
+    assert_eq!(
+        num(&ctrl, "/commands_sent"),
+        num(d, "/on_time") + num(d, "/late_commands") + num(d, "/rejected_commands"),
+        "controller {ctrl}\nplant {d}"
+    );
+    assert_eq!(num(d, "/rejected_commands"), 0);
+    // Histogram counts equal cycle counts.
+    assert_eq!(num(&plant, "/histograms/plant_wake_jitter/count"), ticks);
+    assert_eq!(
+        num(&plant, "/histograms/deadline_slack/count"),
+        num(d, "/on_time")
+    );
+    assert_eq!(
+        num(&ctrl, "/histograms/controller_compute/count"),
+        num(&ctrl, "/commands_sent")
+    );
+    assert_eq!(
+        num(&ctrl, "/histograms/controller_wake/count"),
+        num(&ctrl, "/commands_sent")
+    );
+    let rtt = num(&plant, "/histograms/round_trip/count");
+    assert!(rtt >= num(d, "/on_time") && rtt <= num(&ctrl, "/commands_sent"));
+    // Every cycle is in the trajectory.
+    assert_eq!(num(&plant, "/rows_written"), ticks);
+    assert_eq!(num(&plant, "/records_dropped"), 0);
+    let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    assert_eq!(csv.lines().count() as u64, ticks + 1);
+    // The loop allocates nothing of its own: one allocation per iceoryx2 loan, nothing else.
+    for r in [&plant, &ctrl] {
+        assert!(num(r, "/steady_cycles") > 8000, "{r}");
+        assert_eq!(
+            num(r, "/steady_allocations"),
+            num(r, "/steady_loans"),
+            "{r}"
+        );
+    }
+    // The .hgrm files exist and hold the counts.
+    for h in [
+        "plant_wake_jitter",
+        "round_trip",
+        "deadline_slack",
+        "controller_wake",
+        "controller_compute",
+    ] {
+        let text = std::fs::read_to_string(out.join(format!("{h}.hgrm"))).unwrap();
+        assert!(text.contains("Total count"), "{h}.hgrm");
+    }
+    let summary = report(&out, "summary");
+    assert_eq!(num(&summary, "/cycles"), ticks);
+}
+
+#[test]
+fn two_runs_at_once_under_different_prefixes_do_not_disturb_each_other() {
+    let runs: Vec<_> = (0..2)
+        .map(|i| {
+            let out = fresh_dir(&format!("parallel{i}"));
+            let prefix = unique_prefix(&format!("p{i}"));
+            thread::spawn(move || {
+                let o = launch(&[
+                    "--lockstep",
+                    "--duration",
+                    "10",
+                    "--out",
+                    out.to_str().unwrap(),
+                    "--prefix",
+                    &prefix,
+                ]);
+                (o, out)
+            })
+        })
+        .collect();
+    let reference = in_process_csv(10.0);
+    for r in runs {
+        let (o, out) = r.join().unwrap();
+        assert!(o.status.success(), "{}", describe(&o));
+        let csv = std::fs::read(out.join("trajectory.csv")).unwrap();
+        assert!(
+            csv == reference,
+            "{}: trajectory differs from the in-process run",
+            out.display()
+        );
+        let ctrl = report(&out, "controller");
+        assert_eq!(num(&ctrl, "/state_gaps"), 0);
+        assert_eq!(num(&ctrl, "/states_received"), 10_001);
+    }
+}
+
+#[test]
+fn a_second_launch_under_a_prefix_in_use_is_refused() {
+    let prefix = unique_prefix("busy");
+    let out1 = fresh_dir("busy1");
+    let first = {
+        let out1 = out1.clone();
+        let prefix = prefix.clone();
+        thread::spawn(move || {
+            launch(&[
+                "--duration",
+                "4",
+                "--out",
+                out1.to_str().unwrap(),
+                "--prefix",
+                &prefix,
+            ])
+        })
+    };
+    // Wait until the first run is up (its plant reports ready in plant.log's absence of errors).
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+    while !out1.join("plant.log").exists() && std::time::Instant::now() < deadline {
+        thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let out2 = fresh_dir("busy2");
+    let second = launch(&[
+        "--duration",
+        "1",
+        "--out",
+        out2.to_str().unwrap(),
+        "--prefix",
+        &prefix,
+    ]);
+    assert!(!second.status.success());
+    let log = std::fs::read_to_string(out2.join("planner.log")).unwrap_or_default();
+    assert!(log.contains("is in use"), "{log}\n{}", describe(&second));
+    let first = first.join().unwrap();
+    assert!(
+        first.status.success(),
+        "the first run must not be disturbed\n{}",
+        describe(&first)
+    );
+}
