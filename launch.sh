@@ -21,16 +21,18 @@ Options:
   --out DIR            output folder (default: runs/<date>-<time>-<mode>)
   --prefix PREFIX      iceoryx2 prefix of the run (default: quadsim_); a prefix in use by a
                        running launch is refused
-  --rt | --no-rt       SCHED_FIFO 80 + mlockall for plant and controller (default: --rt as root)
+  --rt | --no-rt       SCHED_FIFO (controller 82, plant 81) + mlockall (default: --rt as root)
   --plant-core N       CPU of the plant loop      (default: 1 on a machine with 2+ CPUs)
   --controller-core N  CPU of the controller loop (default: same CPU as the plant, measured best)
   --planner-core N     CPU of the planner         (default: 0)
+  --poll-us N          busy-poll N us before blocking on an event (default: 0 in real time;
+                       200 in lockstep, where plant and controller get a CPU each)
   --no-build           use the binaries in target/release as they are
   -h, --help           this text
 EOF
 }
 
-lockstep=0 duration="" config="" out="" prefix="" rt=auto build=1
+lockstep=0 duration="" config="" out="" prefix="" rt=auto build=1 poll_us=
 plant_core="" controller_core="" planner_core=""
 need_value() { [ $# -ge 2 ] && [ -n "$2" ] || { echo "launch.sh: $1 needs a value (try --help)" >&2; exit 2; }; }
 while [ $# -gt 0 ]; do
@@ -45,6 +47,7 @@ while [ $# -gt 0 ]; do
     --plant-core) need_value "$@"; plant_core=$2; shift ;;
     --controller-core) need_value "$@"; controller_core=$2; shift ;;
     --planner-core) need_value "$@"; planner_core=$2; shift ;;
+    --poll-us) need_value "$@"; poll_us=$2; shift ;;
     --no-build) build=0 ;;
     -h | --help) usage; exit 0 ;;
     *) echo "launch.sh: unknown option '$1' (try --help)" >&2; exit 2 ;;
@@ -58,6 +61,10 @@ if [ -n "$duration" ] && ! [[ $duration =~ ^[0-9]+([.][0-9]+)?$ ]]; then
 fi
 if [ -n "$config" ] && [ ! -f "$config" ]; then
   echo "launch.sh: --config '$config': no such file" >&2
+  exit 2
+fi
+if [ -n "$poll_us" ] && ! [[ $poll_us =~ ^[0-9]+$ ]]; then
+  echo "launch.sh: --poll-us '$poll_us' is not a whole number of microseconds" >&2
   exit 2
 fi
 for v in "$plant_core" "$controller_core" "$planner_core"; do
@@ -87,16 +94,25 @@ done
 
 mkdir -p "$out" || exit 1
 # Placement and real-time settings (measured on a 2-vCPU VM, see docs/REALTIME.md).
+# Real time: plant and controller share CPU 1 (waking a process on the other vCPU costs
+# 50-100 us here), FIFO, event wake-ups. Lockstep: a CPU each and busy polling, SCHED_OTHER
+# (a FIFO spinner is throttled by the kernel).
 cpus=$(nproc)
-if [ "$cpus" -ge 2 ]; then
-  : "${plant_core:=1}" "${controller_core:=$plant_core}" "${planner_core:=0}"
+if [ "$lockstep" = 1 ]; then
+  [ "$cpus" -ge 2 ] && : "${plant_core:=1}" "${controller_core:=0}" "${planner_core:=0}"
+  if [ -z "$poll_us" ]; then poll_us=$([ "$cpus" -ge 2 ] && echo 200 || echo 0); fi
+  [ "$rt" = auto ] && rt=off
+else
+  [ "$cpus" -ge 2 ] && : "${plant_core:=1}" "${controller_core:=$plant_core}" "${planner_core:=0}"
+  : "${poll_us:=0}"
+  [ "$rt" = auto ] && rt=$([ "$(id -u)" = 0 ] && echo on || echo off)
 fi
-[ "$rt" = auto ] && rt=$([ "$(id -u)" = 0 ] && echo on || echo off)
 common=(--prefix "$prefix" --out "$out")
 [ -n "$config" ] && common+=(--config "$config")
 [ -n "$duration" ] && common+=(--duration "$duration")
-rt_args=()
-[ "$rt" = on ] && rt_args=(--fifo 80 --mlock)
+plant_rt=() controller_rt=()
+# The controller above the plant: on a shared CPU it runs the moment the state is published.
+[ "$rt" = on ] && plant_rt=(--fifo 81 --mlock) controller_rt=(--fifo 82 --mlock)
 core() { [ -n "$1" ] && echo "--core $1"; }
 
 fifo="$out/.ready"
@@ -145,12 +161,12 @@ start() {
   [ "$line" = "$name ready" ] || fail "unexpected readiness line '$line' while starting $name"
 }
 
-echo "launch.sh: $mode run, output $out, prefix $prefix, rt $rt, CPUs plant ${plant_core:--} controller ${controller_core:--} planner ${planner_core:--}" >&2
+echo "launch.sh: $mode run, output $out, prefix $prefix, rt $rt, poll ${poll_us} us, CPUs plant ${plant_core:--} controller ${controller_core:--} planner ${planner_core:--}" >&2
 # shellcheck disable=SC2046
 start planner "$bin/planner-proc" "${common[@]}" --exclusive $(core "$planner_core")
 # shellcheck disable=SC2046
-start controller "$bin/controller-proc" "${common[@]}" "${rt_args[@]}" $(core "$controller_core")
-plant_args=("${common[@]}" "${rt_args[@]}")
+start controller "$bin/controller-proc" "${common[@]}" "${controller_rt[@]}" --poll-us "$poll_us" $(core "$controller_core")
+plant_args=("${common[@]}" "${plant_rt[@]}" --poll-us "$poll_us")
 [ "$lockstep" = 1 ] && plant_args+=(--lockstep)
 # shellcheck disable=SC2046
 start plant "$bin/plant-proc" "${plant_args[@]}" $(core "$plant_core")

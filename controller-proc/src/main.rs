@@ -36,6 +36,9 @@ struct Cli {
     /// Seconds to wait for the planner's first reference at start-up.
     #[arg(long, value_name = "SECONDS", default_value_t = 10.0)]
     startup_timeout: f64,
+    /// Busy-poll for a state this many microseconds before blocking (0: event wake-ups only).
+    #[arg(long, value_name = "US", default_value_t = 0)]
+    poll_us: u64,
     /// Seconds without any state before concluding the plant is gone.
     #[arg(long, value_name = "SECONDS", default_value_t = 30.0)]
     plant_timeout: f64,
@@ -106,7 +109,12 @@ fn run() -> Result<()> {
 
     let cfg = ipc::config(&cli.common.prefix)?;
     let node = ipc::node(&cfg, "controller")?;
-    let states = ipc::subscriber::<VehicleState>(&node, services::STATE, ipc::STATE_BUFFER, 64)?;
+    let states = ipc::subscriber::<VehicleState>(
+        &node,
+        services::STATE,
+        ipc::STATE_BUFFER,
+        ipc::STATE_BUFFER,
+    )?;
     let state_event = ipc::listener(&node, services::STATE_EVENT)?;
     let commands = ipc::publisher(&node, services::COMMAND, ipc::COMMAND_BUFFER)?;
     let command_event = ipc::notifier(&node, services::COMMAND_EVENT)?;
@@ -138,7 +146,6 @@ fn run() -> Result<()> {
     };
     let mut refs = References::new();
     let drain_refs = |refs: &mut References| -> Result<()> {
-        ipc::drain(&ref_event);
         while let Some(r) = refs_in.receive().context("receiving references")? {
             refs.insert(&r)?;
         }
@@ -175,7 +182,9 @@ fn run() -> Result<()> {
                 cli.startup_timeout
             );
         }
-        ipc::wait_readable(ref_fd, Some(10_000_000));
+        if ipc::wait_readable(ref_fd, Some(10_000_000)) == Wake::Ready {
+            ipc::drain(&ref_event);
+        }
         drain_refs(&mut refs)?;
     }
 
@@ -203,7 +212,13 @@ fn run() -> Result<()> {
     let plant_timeout_ns = (cli.plant_timeout * 1e9) as u64;
 
     let outcome = loop {
-        let wake = ipc::wait_readable(state_fd, Some(500_000_000));
+        // Found by polling: no syscall; woken by the event: drain it.
+        let polled = ipc::spin_for_samples(&states, cli.poll_us * 1000);
+        let wake = if polled {
+            Wake::Ready
+        } else {
+            ipc::wait_readable(state_fd, Some(500_000_000))
+        };
         let t_wake = monotonic_ns();
         if ipc::termination_requested() {
             break "interrupted";
@@ -215,7 +230,9 @@ fn run() -> Result<()> {
                 cli.common.prefix
             );
         }
-        ipc::drain(&state_event);
+        if wake == Wake::Ready && !polled {
+            ipc::drain(&state_event);
+        }
         let mut latest: Option<VehicleState> = None;
         while let Some(s) = states.receive().context("receiving states")? {
             let s = *s;
@@ -261,7 +278,9 @@ fn run() -> Result<()> {
                 if monotonic_ns() - since > 5_000_000_000 {
                     bail!("the planner stopped publishing (no reference for tick {k} within 5 s)");
                 }
-                ipc::wait_readable(ref_fd, Some(10_000_000));
+                if ipc::wait_readable(ref_fd, Some(10_000_000)) == Wake::Ready {
+                    ipc::drain(&ref_event);
+                }
                 drain_refs(&mut refs)?;
             }
         }

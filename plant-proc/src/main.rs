@@ -13,7 +13,6 @@ use anyhow::{bail, Context, Result};
 use clap::Parser;
 use plant::deadline::DeadlineBook;
 use plant::metrics::Metrics;
-use plant::scenario::{SETTLE_BAND, STEADY_FROM};
 use plant::trajectory::Row;
 use plant::Plant;
 use recorder::{CycleRecord, Live, Recorder};
@@ -21,7 +20,7 @@ use shared_types::rt::alloc::{thread_allocations, CountingAlloc};
 use shared_types::rt::cli::{write_outputs, CommonArgs};
 use shared_types::rt::clock::{monotonic_ns, sleep_until};
 use shared_types::rt::histogram::Latency;
-use shared_types::rt::ipc;
+use shared_types::rt::ipc::{self, Wake};
 use shared_types::rt::realtime;
 use shared_types::{
     services, ActuatorCommand, Finite, VehicleState, CONTRACT_VERSION, FLAG_END_OF_RUN,
@@ -52,9 +51,24 @@ struct Cli {
     /// Seconds to wait for the controller at start-up.
     #[arg(long, value_name = "SECONDS", default_value_t = 10.0)]
     startup_timeout: f64,
+    /// What a late wake-up of the plant itself (a host stall) does to the schedule: `slip` moves
+    /// the following deadlines by the stall (the simulated world pauses with the simulator, the
+    /// slip is counted); `catch-up` keeps the wall-clock schedule and runs the backlog with held
+    /// commands (every tick of the backlog is a host-stall miss).
+    #[arg(long, value_enum, default_value_t = LatePolicy::Slip)]
+    late_policy: LatePolicy,
+    /// Busy-poll for the command this many microseconds before blocking (0: event wake-ups).
+    #[arg(long, value_name = "US", default_value_t = 0)]
+    poll_us: u64,
     /// Lockstep only: seconds without a command before the controller is declared gone.
     #[arg(long, value_name = "SECONDS", default_value_t = 5.0)]
     command_timeout: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum LatePolicy {
+    Slip,
+    CatchUp,
 }
 
 fn main() {
@@ -103,12 +117,7 @@ fn run() -> Result<()> {
     }
 
     let live = Arc::new(Live::default());
-    let metrics = Metrics::new(
-        SETTLE_BAND,
-        STEADY_FROM,
-        scenario.plant.dt,
-        scenario.vehicle.mass * scenario.vehicle.gravity,
-    );
+    let metrics = Metrics::new(&scenario);
     let csv = cli.common.out.join("trajectory.csv");
     let mut recorder = Recorder::start(&csv, 1 << 16, ticks, metrics, live.clone())
         .with_context(|| format!("cannot create {}", csv.display()))?;
@@ -122,6 +131,8 @@ fn run() -> Result<()> {
     let mut rtt_hist = Latency::new("round_trip");
     let mut slack_hist = Latency::new("deadline_slack");
     let mut book = DeadlineBook::new(cli.stall_threshold_us * 1000);
+    let slip = cli.late_policy == LatePolicy::Slip;
+    let poll_ns = cli.poll_us * 1000;
     let flags = if lockstep { FLAG_LOCKSTEP } else { 0 };
     let mut held = ActuatorCommand::default();
     plant.set_command(&held.u)?;
@@ -137,7 +148,10 @@ fn run() -> Result<()> {
         Ok(t)
     };
 
-    let t0 = monotonic_ns() + 2 * period;
+    let mut t0 = monotonic_ns() + 2 * period;
+    let threshold_ns = cli.stall_threshold_us * 1000;
+    let mut slips: u64 = 0;
+    let mut slipped_ns: u64 = 0;
     if !lockstep {
         sleep_until(t0);
     }
@@ -154,7 +168,6 @@ fn run() -> Result<()> {
         let mut round_trip = 0;
         loop {
             let t = monotonic_ns();
-            ipc::drain(&command_event);
             while let Some(c) = commands.receive().context("receiving commands")? {
                 let c = *c;
                 if c.header.version != CONTRACT_VERSION {
@@ -182,6 +195,14 @@ fn run() -> Result<()> {
                 break;
             }
             let now = monotonic_ns();
+            let spin = if lockstep {
+                poll_ns
+            } else {
+                poll_ns.min(deadline.saturating_sub(now))
+            };
+            if ipc::spin_for_samples(&commands, spin) {
+                continue;
+            }
             if lockstep {
                 if now - p_k > (cli.command_timeout * 1e9) as u64 {
                     failure = Some(format!(
@@ -190,12 +211,18 @@ fn run() -> Result<()> {
                     ));
                     break;
                 }
-                ipc::wait_readable(fd, Some(100_000_000));
+                if ipc::wait_readable(fd, Some(100_000_000)) == Wake::Ready {
+                    ipc::drain(&command_event);
+                }
             } else {
                 if now >= deadline {
                     break;
                 }
-                ipc::wait_readable(fd, Some(deadline - now));
+                // Events are drained only after a wake-up: when commands are found by polling,
+                // notify and receive make no syscall at all.
+                if ipc::wait_readable(fd, Some(deadline - now)) == Wake::Ready {
+                    ipc::drain(&command_event);
+                }
             }
         }
         if ipc::termination_requested() {
@@ -209,6 +236,21 @@ fn run() -> Result<()> {
             sleep_until(deadline);
         }
         let woke = monotonic_ns();
+        let lateness = woke.saturating_sub(deadline);
+        if !lockstep {
+            wake_hist.record(lateness);
+        }
+        // A host stall of the plant itself: with `slip`, the deadline moves to the wake-up (the
+        // simulated world paused with the simulator) and so do all later ones.
+        let scheduled = deadline;
+        let deadline = if !lockstep && slip && lateness > threshold_ns {
+            slips += 1;
+            slipped_ns += lateness;
+            t0 += lateness;
+            woke
+        } else {
+            deadline
+        };
         let timely = match &answer {
             Some(c) => lockstep || c.header.publish_time_ns <= deadline,
             None => false,
@@ -216,13 +258,12 @@ fn run() -> Result<()> {
         if lockstep {
             book.settle(k, timely, woke, woke);
         } else {
-            wake_hist.record(woke.saturating_sub(deadline));
             book.settle(k, timely, deadline, woke);
         }
         match answer {
             Some(c) if timely => {
                 if !lockstep {
-                    slack_hist.record(deadline.saturating_sub(c.header.publish_time_ns));
+                    slack_hist.record(scheduled.saturating_sub(c.header.publish_time_ns));
                 }
                 plant.set_command(&c.u)?;
                 held = c;
@@ -296,6 +337,9 @@ fn run() -> Result<()> {
         "wall_time_s": wall,
         "steps_per_second": k as f64 / wall,
         "stall_threshold_us": cli.stall_threshold_us,
+        "late_policy": format!("{:?}", cli.late_policy).to_lowercase(),
+        "slips": slips,
+        "slipped_ms": slipped_ns as f64 * 1e-6,
         "deadlines": counts,
         "misses": counts.misses(),
         "steady_allocations": steady.map(|s| s.0),

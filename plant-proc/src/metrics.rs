@@ -1,8 +1,15 @@
 //! Tracking metrics computed as the run goes (no allocation): settle times in a band and RMS
 //! errors, for x, y, z and psi.
 
+use crate::dynamics::inputs_to_forces;
 use crate::trajectory::Row;
 use serde::Serialize;
+use shared_types::config::Scenario;
+
+/// Settle band of the paper's comparison, m (and rad for psi).
+pub const SETTLE_BAND: f64 = 0.05;
+/// Start of the steady-state window for the RMS figures, s.
+pub const STEADY_FROM: f64 = 10.0;
 
 /// Metrics of one tracked signal.
 #[derive(Debug, Clone, Copy, Default, Serialize)]
@@ -40,6 +47,13 @@ pub struct Metrics {
     pub peak_tilt: f64,
     /// m g, N (to express u1 in weights).
     pub weight: f64,
+    /// Lowest and highest rotor force F_i asked by the commands (inverse of eq. (3)), N.
+    pub min_rotor_force: f64,
+    pub max_rotor_force: f64,
+    /// Time during which some rotor was asked a negative force, s.
+    pub negative_rotor_time: f64,
+    #[serde(skip)]
+    yaw_moment_ratio: f64,
     #[serde(skip)]
     steady_rows: u64,
     #[serde(skip)]
@@ -47,8 +61,26 @@ pub struct Metrics {
 }
 
 impl Metrics {
+    /// Metrics of a run of `scenario` ([`SETTLE_BAND`], [`STEADY_FROM`]).
+    pub fn new(scenario: &Scenario) -> Self {
+        let v = &scenario.vehicle;
+        Self::with_window(
+            SETTLE_BAND,
+            STEADY_FROM,
+            scenario.plant.dt,
+            v.mass * v.gravity,
+            v.yaw_moment_ratio(),
+        )
+    }
+
     /// `band`: settle band (m, and rad for psi); `steady_from`: start of the steady window, s.
-    pub fn new(band: f64, steady_from: f64, dt: f64, weight: f64) -> Self {
+    pub fn with_window(
+        band: f64,
+        steady_from: f64,
+        dt: f64,
+        weight: f64,
+        yaw_moment_ratio: f64,
+    ) -> Self {
         Self {
             band,
             steady_from,
@@ -61,6 +93,10 @@ impl Metrics {
             peak_u1_time: 0.0,
             peak_tilt: 0.0,
             weight,
+            min_rotor_force: f64::INFINITY,
+            max_rotor_force: f64::NEG_INFINITY,
+            negative_rotor_time: 0.0,
+            yaw_moment_ratio,
             steady_rows: 0,
             dt,
         }
@@ -96,6 +132,14 @@ impl Metrics {
             .peak_tilt
             .max(row.euler[0].abs())
             .max(row.euler[1].abs());
+        let forces = inputs_to_forces(&row.u, self.yaw_moment_ratio);
+        for f in forces {
+            self.min_rotor_force = self.min_rotor_force.min(f);
+            self.max_rotor_force = self.max_rotor_force.max(f);
+        }
+        if forces.iter().any(|f| *f < 0.0) {
+            self.negative_rotor_time += self.dt;
+        }
         self.rows += 1;
         if steady {
             self.steady_rows += 1;
@@ -148,6 +192,13 @@ pub fn report(m: &Metrics) -> String {
         m.peak_u1 / m.weight,
         m.peak_u1_time,
         m.peak_tilt.to_degrees()
+    ));
+    s.push_str(&format!(
+        "rotor forces asked: {:.1} .. {:.1} N (hover {:.2} N); negative for {:.3} s\n",
+        m.min_rotor_force,
+        m.max_rotor_force,
+        m.weight / 4.0,
+        m.negative_rotor_time
     ));
     s
 }

@@ -25,11 +25,6 @@ pub enum SimError {
     Io(#[from] std::io::Error),
 }
 
-/// Settle band of the paper's comparison, m (and rad for psi).
-pub const SETTLE_BAND: f64 = 0.05;
-/// Start of the steady-state window for the RMS figures, s.
-pub const STEADY_FROM: f64 = 10.0;
-
 /// One step of the loop as seen by an observer.
 pub struct StepView<'a> {
     pub state: &'a VehicleState,
@@ -44,7 +39,7 @@ pub struct ClosedLoop {
     pub controller: Backstepping,
     pub planner: Planner,
     ticks: u64,
-    weight: f64,
+    metrics: Metrics,
 }
 
 impl ClosedLoop {
@@ -58,20 +53,19 @@ impl ClosedLoop {
             scenario.vehicle.arm_length,
             scenario.run.duration,
         )?;
-        let weight = scenario.vehicle.mass * scenario.vehicle.gravity;
         Ok(Self {
             plant,
             controller,
             planner,
             ticks: scenario.ticks(),
-            weight,
+            metrics: Metrics::new(scenario),
         })
     }
 
     /// Runs the scenario; `observe` sees every step (tick k: x_k, r_k, u_k).
     pub fn run(&mut self, mut observe: impl FnMut(&StepView<'_>)) -> Result<Metrics, SimError> {
         let dt = self.plant.dt();
-        let mut metrics = Metrics::new(SETTLE_BAND, STEADY_FROM, dt, self.weight);
+        let mut metrics = self.metrics;
         for k in 0..self.ticks {
             let state = self.plant.sample();
             let reference = self.planner.slalom().sample(k, dt);

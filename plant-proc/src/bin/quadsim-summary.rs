@@ -62,6 +62,9 @@ fn run() -> Result<()> {
             "late_commands": d["late_commands"],
             "rejected_commands": d["rejected_commands"],
         },
+        "late_policy": plant["late_policy"],
+        "slips": plant["slips"],
+        "slipped_ms": plant["slipped_ms"],
         "state_gaps": controller["state_gaps"],
         "states_skipped": controller["states_skipped"],
         "commands_sent": controller["commands_sent"],
@@ -108,6 +111,14 @@ fn run() -> Result<()> {
         controller["state_gaps"],
         controller["states_skipped"]
     );
+    if plant["mode"] == "real-time" {
+        println!(
+            "  host stalls of the plant: {} slips, {:.1} ms in all (late policy: {})",
+            plant["slips"],
+            plant["slipped_ms"].as_f64().unwrap_or(0.0),
+            plant["late_policy"].as_str().unwrap_or("?")
+        );
+    }
     println!(
         "  {:<34} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9} {:>8}",
         "hop (us)", "p50", "p90", "p99", "p99.9", "p99.99", "max", "count"

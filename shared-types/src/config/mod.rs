@@ -570,3 +570,16 @@ mod tests {
         }
     }
 }
+
+#[cfg(test)]
+mod paper_file_tests {
+    use super::*;
+
+    #[test]
+    fn scenarios_paper_toml_lists_exactly_the_defaults() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper.toml");
+        let mut s = Scenario::load(&path).unwrap();
+        s.base_dir = None;
+        assert_eq!(s, Scenario::paper());
+    }
+}

@@ -319,3 +319,26 @@ pub fn live_nodes(cfg: &Config) -> Result<(Vec<String>, u64), IpcError> {
     .map_err(|e| setup("listing nodes", e))?;
     Ok((alive, cleaned))
 }
+
+/// Busy-polls `subscriber` for up to `spin_ns` (the polling wake-up setting); true when samples
+/// are there. 0 returns at once. Spinning suits a loop with a CPU of its own under SCHED_OTHER
+/// (under SCHED_FIFO the kernel's RT throttling stops a spinner for 50 ms of every second).
+#[inline]
+pub fn spin_for_samples<T: std::fmt::Debug + ZeroCopySend>(
+    subscriber: &Subscriber<Svc, T, ()>,
+    spin_ns: u64,
+) -> bool {
+    if spin_ns == 0 {
+        return false;
+    }
+    let end = crate::rt::clock::monotonic_ns() + spin_ns;
+    loop {
+        if subscriber.has_samples().unwrap_or(false) {
+            return true;
+        }
+        if crate::rt::clock::monotonic_ns() >= end {
+            return false;
+        }
+        std::hint::spin_loop();
+    }
+}
