@@ -27,12 +27,15 @@ Options:
   --planner-core N     CPU of the planner         (default: 0)
   --poll-us N          busy-poll N us before blocking on an event (default: 0 in real time;
                        200 in lockstep, where plant and controller get a CPU each)
+  --no-record          no flight recorder (no flight.mcap, no figures)
+  --restarts N         restart a controller or planner that dies, up to N times each (default 3;
+                       the plant's failsafe flies the vehicle meanwhile); a dead plant ends the run
   --no-build           use the binaries in target/release as they are
   -h, --help           this text
 EOF
 }
 
-lockstep=0 duration="" config="" out="" prefix="" rt=auto build=1 poll_us=
+lockstep=0 duration="" config="" out="" prefix="" rt=auto build=1 poll_us="" record=1 restarts=3
 plant_core="" controller_core="" planner_core=""
 need_value() { [ $# -ge 2 ] && [ -n "$2" ] || { echo "launch.sh: $1 needs a value (try --help)" >&2; exit 2; }; }
 while [ $# -gt 0 ]; do
@@ -49,6 +52,8 @@ while [ $# -gt 0 ]; do
     --planner-core) need_value "$@"; planner_core=$2; shift ;;
     --poll-us) need_value "$@"; poll_us=$2; shift ;;
     --no-build) build=0 ;;
+    --no-record) record=0 ;;
+    --restarts) need_value "$@"; restarts=$2; shift ;;
     -h | --help) usage; exit 0 ;;
     *) echo "launch.sh: unknown option '$1' (try --help)" >&2; exit 2 ;;
   esac
@@ -61,6 +66,10 @@ if [ -n "$duration" ] && ! [[ $duration =~ ^[0-9]+([.][0-9]+)?$ ]]; then
 fi
 if [ -n "$config" ] && [ ! -f "$config" ]; then
   echo "launch.sh: --config '$config': no such file" >&2
+  exit 2
+fi
+if ! [[ $restarts =~ ^[0-9]+$ ]]; then
+  echo "launch.sh: --restarts '$restarts' is not a whole number" >&2
   exit 2
 fi
 if [ -n "$poll_us" ] && ! [[ $poll_us =~ ^[0-9]+$ ]]; then
@@ -88,7 +97,7 @@ if [ "$build" = 1 ]; then
   fi
 fi
 bin="$root/target/release"
-for b in plant-proc controller-proc planner-proc quadsim-summary; do
+for b in plant-proc controller-proc planner-proc quadsim-recorder quadsim-log quadsim-summary; do
   [ -x "$bin/$b" ] || { echo "launch.sh: $bin/$b is missing; run without --no-build" >&2; exit 1; }
 done
 
@@ -164,8 +173,16 @@ start() {
 echo "launch.sh: $mode run, output $out, prefix $prefix, rt $rt, poll ${poll_us} us, CPUs plant ${plant_core:--} controller ${controller_core:--} planner ${planner_core:--}" >&2
 # shellcheck disable=SC2046
 start planner "$bin/planner-proc" "${common[@]}" --exclusive $(core "$planner_core")
+if [ "$record" = 1 ]; then
+  # shellcheck disable=SC2046
+  start recorder "$bin/quadsim-recorder" "${common[@]}" $(core "$planner_core")
+fi
+declare -A cmd=() restarted=()
+# shellcheck disable=SC2206
+cmd[planner]="$bin/planner-proc ${common[*]} $(core "$planner_core")"
 # shellcheck disable=SC2046
 start controller "$bin/controller-proc" "${common[@]}" "${controller_rt[@]}" --poll-us "$poll_us" $(core "$controller_core")
+cmd[controller]="$bin/controller-proc ${common[*]} ${controller_rt[*]} --poll-us $poll_us $(core "$controller_core")"
 plant_args=("${common[@]}" "${plant_rt[@]}" --poll-us "$poll_us")
 [ "$lockstep" = 1 ] && plant_args+=(--lockstep)
 # shellcheck disable=SC2046
@@ -183,9 +200,26 @@ while [ "${#live[@]}" -gt 0 ]; do
   for n in "${!live[@]}"; do
     [ "${live[$n]}" = "$done_pid" ] || continue
     unset "live[$n]"
+    if [ "$rc" -ne 0 ] && [ "$stopping" = 0 ] && [ -n "${live[plant]:-}" ] &&
+      { [ "$n" = controller ] || [ "$n" = planner ]; } && [ "${restarted[$n]:-0}" -lt "$restarts" ]; then
+      # The plant's failsafe flies the vehicle while a new process starts and takes over.
+      restarted[$n]=$((${restarted[$n]:-0} + 1))
+      echo "launch.sh: $n-proc died (exit status $rc); restarting it (${restarted[$n]}/$restarts)" >&2
+      cp "$out/$n.log" "$out/$n.${restarted[$n]}.log" 2>/dev/null
+      # shellcheck disable=SC2086
+      start "$n" ${cmd[$n]}
+      live[$n]=${pid[$n]}
+      continue
+    fi
     if [ "$rc" -ne 0 ] && [ "$stopping" = 0 ]; then
       status=1
-      fail "$n-proc failed (exit status $rc); stopped the others" "$n"
+      if [ "$n" = recorder ]; then
+        # The flight goes on without its recorder; the flushed part of the log stays readable.
+        echo "launch.sh: quadsim-recorder failed (exit status $rc); the run continues unrecorded" >&2
+        log_tail recorder
+      else
+        fail "$n-proc failed (exit status $rc); stopped the others" "$n"
+      fi
     fi
   done
 done
@@ -193,6 +227,9 @@ rm -f "$fifo"
 exec 3>&-
 
 "$bin/quadsim-summary" --out "$out" || status=1
+if [ "$record" = 1 ] && [ -s "$out/flight.mcap" ]; then
+  "$bin/quadsim-log" plot --mcap "$out/flight.mcap" --out "$out/figures" || status=1
+fi
 if [ "$stopping" = 1 ]; then
   echo "launch.sh: stopped by signal; the partial run is in $out" >&2
   exit 130

@@ -4,5 +4,7 @@
 # Longer soaks are opt-in: see the README ("Tests").
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# The independent MCAP reader of tests/validate_mcap.py (pinned versions).
+python3 -m pip install --quiet --disable-pip-version-check --root-user-action=ignore -r tests/requirements.txt
 cargo build --release --locked --workspace --bins --benches
 cargo test --release --locked --workspace

@@ -5,6 +5,11 @@
 //! ([`plant::scenario::ClosedLoop`]) for a few seconds and hands back its parts together with the
 //! state and reference of the next tick. [`closed_loop_tick`] is one tick of that loop, in the
 //! same order and with the same arithmetic as [`ClosedLoop::run`].
+//!
+//! [`pingpong`] holds the protocol of the cross-process benchmarks (`benches/ipc.rs`) and of their
+//! far end, the `bench-peer` binary.
+
+pub mod pingpong;
 
 use controller::{Backstepping, ControlLaw, ControlOutput};
 use planner::Planner;

@@ -1,12 +1,28 @@
 //! The backstepping laws of Section 4: altitude (13), longitudinal x via theta (24)+(30),
 //! lateral y via phi (34)+(38) and yaw (41), errata C7, C8 and E11 corrected.
+//!
+//! Saturation awareness (all off by default, the paper's law unchanged):
+//!
+//! * `controller.allocation = "thrust-priority"`: u1 is limited to what the rotors can give
+//!   before the attitude references are computed from it (so s_ref uses the thrust the vehicle
+//!   will get), and the command then goes through [`Allocator`] (rotor forces in [F_lo, F_hi]).
+//! * `controller.integral_gains`: integral action on the position errors. The law tracks the
+//!   shifted reference p_ref - k_i xi with xi_dot = p - p_ref; the shift's derivatives are known
+//!   from the state (k_i e, k_i e_dot, k_i e_ddot, k_i e_dddot along model (8)), so the exact
+//!   derivatives stay exact and each error obeys (s^2 + (k_1 + k_2) s + k_1 k_2)(s + k_i) e = 0
+//!   on model (8), and e -> 0 under a constant disturbance. Anti-windup: xi is frozen while the
+//!   command is saturated (rotor limit, tilt limit, thrust limit), and |k_i xi| is clamped to
+//!   `controller.integral_limit`.
 
+use crate::allocation::{Allocator, RotorLimits};
 use crate::jet::{Affine, Jet};
 use crate::lyapunov::{LyapunovError, Quadratic};
 use crate::model::euler_rates;
 use crate::{ControlLaw, ControlOutput};
 use nalgebra::Matrix2;
-use shared_types::config::{ControllerConfig, DerivativeMode, InvalidValue, VehicleParams};
+use shared_types::config::{
+    Allocation, ControllerConfig, DerivativeMode, InvalidValue, VehicleParams,
+};
 use shared_types::{saturation, ReferenceSample, VehicleState};
 
 /// Errors of building a controller.
@@ -44,6 +60,8 @@ pub struct Errors {
     pub omega_theta_ref: [f64; 2],
     /// eq. (36): omega_phi_ref and its time derivative.
     pub omega_phi_ref: [f64; 2],
+    /// The integral states' reference shifts k_i xi = (x, y, z), m.
+    pub integral_shift: [f64; 3],
 }
 
 /// Memory of the finite-difference variant.
@@ -72,7 +90,22 @@ pub struct Backstepping {
     v_psi: Quadratic,
     fd: FiniteDifference,
     last: Errors,
+    /// Highest u1 the law asks for (infinite without allocation), N.
+    max_thrust: f64,
+    allocator: Option<Allocator>,
+    /// Integral action is configured.
+    integral: bool,
+    /// xi = int (p - p_ref) dt per axis, m s.
+    xi: [f64; 3],
+    /// k_i where xi is integrating (its derivative terms), 0 where it is frozen.
+    xi_rate_gain: [f64; 3],
 }
+
+/// Saturation flags that freeze the integrators (anti-windup by conditional integration).
+const WINDUP_FLAGS: u32 = saturation::ROTOR_LIMIT
+    | saturation::TILT_THETA
+    | saturation::TILT_PHI
+    | saturation::THRUST_MIN;
 
 /// A cosine kept at least `min` away from zero, sign preserved; flags when it had to act.
 fn guard_cosine(c: Jet, min: f64, flags: &mut u32) -> Jet {
@@ -101,11 +134,24 @@ pub fn rotor_relative_speed(rotor_speeds: &[f64; 4]) -> f64 {
 }
 
 impl Backstepping {
-    /// `dt` is the control period (used only by the finite-difference variant).
+    /// `dt` is the control period (used by the finite-difference variant and the integrators).
+    /// Refuses `allocation = "thrust-priority"`, which needs the rotor limits: use
+    /// [`Backstepping::with_limits`] or [`crate::from_scenario`].
     pub fn new(
         vehicle: &VehicleParams,
         gains: &ControllerConfig,
         dt: f64,
+    ) -> Result<Self, ControllerError> {
+        Self::with_limits(vehicle, gains, dt, None)
+    }
+
+    /// As [`Backstepping::new`], knowing the rotor force limits the allocation works with
+    /// (required by `allocation = "thrust-priority"`, ignored otherwise).
+    pub fn with_limits(
+        vehicle: &VehicleParams,
+        gains: &ControllerConfig,
+        dt: f64,
+        limits: Option<RotorLimits>,
     ) -> Result<Self, ControllerError> {
         vehicle.validate()?;
         gains.validate()?;
@@ -116,12 +162,42 @@ impl Backstepping {
             Quadratic::new(a, q).map_err(|source| ControllerError::Lyapunov { subsystem, source })
         };
         let cascade = |k1: f64, k2: f64| Matrix2::new(-k1, 1.0, 0.0, -k2);
+        let weight = vehicle.mass * vehicle.gravity;
+        let mut min_thrust = g.min_thrust_ratio * weight;
+        let mut max_thrust = f64::INFINITY;
+        let allocator = match g.allocation {
+            Allocation::None => None,
+            Allocation::ThrustPriority => {
+                let Some(limits) = limits else {
+                    return Err(ControllerError::Invalid(shared_types::config::invalid(
+                        "controller.allocation",
+                        "\"thrust-priority\"",
+                        "needs the rotor force limits: build the controller with \
+                         controller::from_scenario (or Backstepping::with_limits)",
+                    )));
+                };
+                let limits = RotorLimits::new(limits.force_min, limits.force_max)?;
+                let a = Allocator::new(limits, vehicle.yaw_moment_ratio(), g.torque_headroom);
+                let (lo, hi) = a.thrust_range();
+                if hi <= weight {
+                    return Err(ControllerError::Invalid(shared_types::config::invalid(
+                        "controller.torque_headroom",
+                        g.torque_headroom,
+                        "leaves no thrust above the weight: 4 (F_hi - h (F_hi - F_lo)) <= m g",
+                    )));
+                }
+                min_thrust = min_thrust.max(lo);
+                max_thrust = hi;
+                Some(a)
+            }
+        };
+        let xi_rate_gain = g.integral_gains;
         Ok(Self {
             vehicle: vehicle.clone(),
             gains: gains.clone(),
             dt,
             max_sine: g.max_tilt_deg.to_radians().sin(),
-            min_thrust: g.min_thrust_ratio * vehicle.mass * vehicle.gravity,
+            min_thrust,
             // eq. (14) and (17).
             v_z: quad(
                 "altitude",
@@ -136,7 +212,17 @@ impl Backstepping {
             v_psi: quad("yaw", cascade(g.kpsi1, g.kpsi2), identity)?,
             fd: FiniteDifference::default(),
             last: Errors::default(),
+            max_thrust,
+            allocator,
+            integral: g.has_integral(),
+            xi: [0.0; 3],
+            xi_rate_gain,
         })
+    }
+
+    /// The integral states xi = int (p - p_ref) dt, m s.
+    pub fn integral_state(&self) -> [f64; 3] {
+        self.xi
     }
 
     /// Errors and virtual controls of the last step.
@@ -164,12 +250,29 @@ impl Backstepping {
         // Model (8) is written in Euler-angle rates; the plant reports body rates: eq. (5).
         let [w_phi, w_theta, w_psi] = euler_rates(&state.euler, &state.body_rates);
         let wp = rotor_relative_speed(&state.rotor_speeds);
-        let [xr, yr, zr] = r.position;
-        let [xr_d, yr_d, zr_d] = r.velocity;
-        let [xr_dd, yr_dd, zr_dd] = r.acceleration;
-        let [xr_ddd, yr_ddd, zr_ddd] = r.jerk;
-        let [xr_dddd, yr_dddd, zr_dddd] = r.snap;
+        let [mut xr, mut yr, mut zr] = r.position;
+        let [mut xr_d, mut yr_d, mut zr_d] = r.velocity;
+        let [mut xr_dd, mut yr_dd, mut zr_dd] = r.acceleration;
+        let [mut xr_ddd, mut yr_ddd, mut zr_ddd] = r.jerk;
+        let [mut xr_dddd, mut yr_dddd, mut zr_dddd] = r.snap;
         let [psi_r, psi_r_d, psi_r_dd] = r.psi;
+        // Integral action: the law tracks p_ref - k_i xi. Its derivatives, -k_i (p - p_ref)^(n),
+        // are known from the state (n <= 1) or along model (8) (n = 2, 3: set below, once the
+        // thrust accelerations are known).
+        let ki = g.integral_gains;
+        let kd = self.xi_rate_gain;
+        if self.integral {
+            let [p0, v0, a0] = [r.position, r.velocity, r.acceleration];
+            xr = p0[0] - ki[0] * self.xi[0];
+            yr = p0[1] - ki[1] * self.xi[1];
+            zr = p0[2] - ki[2] * self.xi[2];
+            xr_d = v0[0] - kd[0] * (x - p0[0]);
+            yr_d = v0[1] - kd[1] * (y - p0[1]);
+            zr_d = v0[2] - kd[2] * (z - p0[2]);
+            xr_dd = a0[0] - kd[0] * (vx - v0[0]);
+            yr_dd = a0[1] - kd[1] * (vy - v0[1]);
+            zr_dd = a0[2] - kd[2] * (vz - v0[2]);
+        }
 
         // Yaw, eqs. (39)-(41).
         let e_psi1 = wrap_angle(psi - psi_r);
@@ -219,11 +322,22 @@ impl Backstepping {
         let u1_j = if u1_raw < self.min_thrust {
             flags |= saturation::THRUST_MIN;
             Jet::constant(self.min_thrust)
+        } else if u1_raw > self.max_thrust {
+            // Thrust-priority allocation: the law uses the thrust the rotors can give.
+            flags |= saturation::ROTOR_LIMIT;
+            Jet::constant(self.max_thrust)
         } else {
             // Along model (8) with (13): v_z_dot = N - g exactly, so N's derivatives follow (14).
             let e_z1_d = vz - zr_d;
             let e_z2_d = (n - veh.gravity) - zr_dd + kz1 * e_z1_d;
+            if self.integral {
+                // z_dd = N - g along model (8) with (13).
+                zr_ddd = r.jerk[2] - kd[2] * ((n - veh.gravity) - r.acceleration[2]);
+            }
             let n_d = zr_ddd - kz1 * (e_z2_d - kz1 * e_z1_d) - g.k3 * e_z1_d - g.k4 * e_z2_d;
+            if self.integral {
+                zr_dddd = r.snap[2] - kd[2] * (n_d - r.jerk[2]);
+            }
             let e_z1_dd = (n - veh.gravity) - zr_dd;
             let e_z2_dd = n_d - zr_ddd + kz1 * e_z1_dd;
             let n_dd = zr_dddd - kz1 * (e_z2_dd - kz1 * e_z1_dd) - g.k3 * e_z1_dd - g.k4 * e_z2_dd;
@@ -234,6 +348,13 @@ impl Backstepping {
         // Thrust accelerations of model (8) (as jets: their first derivatives are x''', y''').
         let a_x = (c_phi * s_theta * c_psi + s_phi * s_psi) * u1_j.scale(1.0 / m);
         let a_y = (c_phi * s_theta * s_psi - s_phi * c_psi) * u1_j.scale(1.0 / m);
+        if self.integral {
+            // x_dd = a_x, x_ddd = a_x' along model (8).
+            xr_ddd = r.jerk[0] - kd[0] * (a_x.v - r.acceleration[0]);
+            yr_ddd = r.jerk[1] - kd[1] * (a_y.v - r.acceleration[1]);
+            xr_dddd = r.snap[0] - kd[0] * (a_x.d - r.jerk[0]);
+            yr_dddd = r.snap[1] - kd[1] * (a_y.d - r.jerk[1]);
+        }
 
         // Longitudinal x, eqs. (19)-(24).
         let (kx1, kx2) = (g.kx1, g.kx2);
@@ -300,6 +421,13 @@ impl Backstepping {
             .scale(jx / l)
             .plus(-(jy - jz) / l * w_theta * w_psi + jp / l * wp * w_theta - kp2 * jx / l * e_phi2);
         let (u2, u3) = solve_inputs(u2_form, u3_form, &mut flags);
+        let mut u = [u1, u2, u3, u4];
+        if let Some(a) = &self.allocator {
+            u = a.allocate(u, &mut flags);
+        }
+        if self.integral {
+            self.integrate(state, r, flags);
+        }
 
         // Evaluate the affine second derivatives at the chosen inputs for the diagnostics.
         self.last = Errors {
@@ -313,6 +441,7 @@ impl Backstepping {
             s_phi_ref: [s_phi_ref.v, s_phi_ref.d, s_phi_ref.dd.eval(u2, u3)],
             omega_theta_ref: [w_theta_ref, w_theta_ref_d.eval(u2, u3)],
             omega_phi_ref: [w_phi_ref, w_phi_ref_d.eval(u2, u3)],
+            integral_shift: [ki[0] * self.xi[0], ki[1] * self.xi[1], ki[2] * self.xi[2]],
         };
         let lyapunov = [
             self.v_z.value(e_z1, e_z2),
@@ -321,9 +450,33 @@ impl Backstepping {
             self.v_psi.value(e_psi1, e_psi2),
         ];
         ControlOutput {
-            u: [u1, u2, u3, u4],
+            u,
             saturation: flags,
             lyapunov,
+        }
+    }
+
+    /// One tick of xi_dot = p - p_ref with anti-windup: frozen while `flags` has a saturation,
+    /// clamped to |k_i xi| <= integral_limit. Sets which axes integrate for the next step's
+    /// derivative terms.
+    fn integrate(&mut self, state: &VehicleState, r: &ReferenceSample, flags: u32) {
+        let g = &self.gains;
+        let saturated = flags & WINDUP_FLAGS != 0;
+        for i in 0..3 {
+            let k = g.integral_gains[i];
+            if k <= 0.0 {
+                self.xi_rate_gain[i] = 0.0;
+                continue;
+            }
+            let e = state.position[i] - r.position[i];
+            let bound = g.integral_limit / k;
+            let next = self.xi[i] + e * self.dt;
+            let clamped = next.clamp(-bound, bound);
+            let running = !saturated && clamped == next;
+            if !saturated {
+                self.xi[i] = clamped;
+            }
+            self.xi_rate_gain[i] = if running { k } else { 0.0 };
         }
     }
 
@@ -412,6 +565,8 @@ impl ControlLaw for Backstepping {
     fn reset(&mut self) {
         self.fd = FiniteDifference::default();
         self.last = Errors::default();
+        self.xi = [0.0; 3];
+        self.xi_rate_gain = self.gains.integral_gains;
     }
 }
 

@@ -4,15 +4,38 @@
 //!   touching the plant or the transport.
 //! * [`Backstepping`]: eqs. (11)-(42) with Table 2 gains, errata corrected.
 //! * [`model`]: the design model (8).
+//! * [`allocation`]: thrust-priority rotor allocation (`controller.allocation`).
+//! * [`from_scenario`]: the controller of a scenario, with the rotor limits its allocation needs.
 
+pub mod allocation;
 pub mod backstepping;
 pub mod jet;
 pub mod lyapunov;
 pub mod model;
 
+pub use allocation::{Allocator, RotorLimits};
 pub use backstepping::{rotor_relative_speed, Backstepping, ControllerError, Errors};
 
+use shared_types::config::Scenario;
 use shared_types::{ActuatorCommand, Header, ReferenceSample, VehicleState};
+
+/// The controller of `scenario`: [`Backstepping::with_limits`] with the rotor force box of the
+/// vehicle's actuators (`plant.rotor_force_min/max`, `plant.rotor_speed_max`; see
+/// [`shared_types::config::PlantConfig::rotor_force_range`]). With every new setting at its
+/// default this is exactly `Backstepping::new(&vehicle, &controller, dt)`.
+pub fn from_scenario(scenario: &Scenario) -> Result<Backstepping, ControllerError> {
+    let (lo, hi) = scenario.plant.rotor_force_range(&scenario.vehicle);
+    let limits = (lo.is_finite() && hi.is_finite() && lo < hi).then_some(RotorLimits {
+        force_min: lo,
+        force_max: hi,
+    });
+    Backstepping::with_limits(
+        &scenario.vehicle,
+        &scenario.controller,
+        scenario.plant.dt,
+        limits,
+    )
+}
 
 /// What a control law produces each step.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]

@@ -10,6 +10,7 @@ use controller::{Backstepping, ControlLaw};
 use shared_types::rt::alloc::{thread_allocations, CountingAlloc};
 use shared_types::rt::cli::{write_outputs, CommonArgs};
 use shared_types::rt::clock::monotonic_ns;
+use shared_types::rt::faults::{Action, Injector};
 use shared_types::rt::histogram::Latency;
 use shared_types::rt::ipc::{self, Wake};
 use shared_types::rt::realtime;
@@ -39,6 +40,9 @@ struct Cli {
     /// Busy-poll for a state this many microseconds before blocking (0: event wake-ups only).
     #[arg(long, value_name = "US", default_value_t = 0)]
     poll_us: u64,
+    /// When the plant dies, wait for a new one instead of exiting.
+    #[arg(long)]
+    wait_for_plant: bool,
     /// Seconds without any state before concluding the plant is gone.
     #[arg(long, value_name = "SECONDS", default_value_t = 30.0)]
     plant_timeout: f64,
@@ -135,11 +139,20 @@ fn run() -> Result<()> {
     let ref_fd = ipc::listener_fd(&ref_event);
 
     let loans = std::cell::Cell::new(0u64);
-    let request = |horizon: u64, flags: u32| -> Result<()> {
+    let version = cli.common.version();
+    let request = |from: u64, horizon: u64, flags: u32| -> Result<()> {
         let mut header = Header::new(0, 0);
         header.flags = flags;
+        header.version = version;
         header.publish_time_ns = monotonic_ns();
-        ipc::publish(&requests, ReferenceRequest { header, horizon })?;
+        ipc::publish(
+            &requests,
+            ReferenceRequest {
+                header,
+                from,
+                horizon,
+            },
+        )?;
         loans.set(loans.get() + 1);
         let _ = request_event.notify();
         Ok(())
@@ -170,9 +183,9 @@ fn run() -> Result<()> {
             cli.common.prefix
         );
     }
-    request(lead, 0)?;
+    request(0, lead, 0)?;
     let t_start = monotonic_ns();
-    while refs.get(0).is_none() {
+    while refs.highest.is_none() {
         if ipc::termination_requested() {
             return Ok(());
         }
@@ -204,12 +217,23 @@ fn run() -> Result<()> {
     let mut rejected_states: u64 = 0;
     let mut held_references: u64 = 0;
     let mut saturated: u64 = 0;
-    let mut last_ref = *refs.get(0).context("first reference")?;
+    let mut last_ref = ReferenceSample::default();
+    // Whether this controller has tracked a valid reference yet (a controller that joins in
+    // flight hovers where the vehicle is until its first reference arrives).
+    let mut tracking = false;
     let mut requested = lead;
+    let mut asked_from: Option<u64> = None;
+    let mut command_faults = Injector::new(&scenario.faults.command);
+    let mut plant_seen = false;
+    let mut last_planner_check = 0u64;
+    let mut planner_gone_reported = false;
     // (allocations, loans, commands) when the steady state began.
     let mut alloc_mark: Option<(u64, u64, u64)> = None;
     let mut last_state_ns = monotonic_ns();
     let plant_timeout_ns = (cli.plant_timeout * 1e9) as u64;
+    let mut lost_plant = false;
+    let mut liveness_allocations = 0u64;
+    let mut rss_start: Option<u64> = None;
 
     let outcome = loop {
         // Found by polling: no syscall; woken by the event: drain it.
@@ -217,18 +241,34 @@ fn run() -> Result<()> {
         let wake = if polled {
             Wake::Ready
         } else {
-            ipc::wait_readable(state_fd, Some(500_000_000))
+            ipc::wait_readable(state_fd, Some(20_000_000))
         };
         let t_wake = monotonic_ns();
         if ipc::termination_requested() {
             break "interrupted";
         }
-        if wake == Wake::Timeout && t_wake - last_state_ns > plant_timeout_ns {
-            bail!(
-                "no state from the plant for {} s; is plant-proc running with --prefix {}?",
-                cli.plant_timeout,
-                cli.common.prefix
-            );
+        if wake == Wake::Timeout {
+            // 20 ms without a state: is the plant still there? (iceoryx2's node registry; off
+            // the 1 kHz path, so its allocations are counted apart)
+            let a0 = thread_allocations();
+            let plant = ipc::peer(&cfg, "plant");
+            liveness_allocations += thread_allocations() - a0;
+            match plant {
+                ipc::Peer::Alive => plant_seen = true,
+                _ if plant_seen && !cli.wait_for_plant => {
+                    lost_plant = true;
+                    break "the plant is gone";
+                }
+                _ => {}
+            }
+            if t_wake - last_state_ns > plant_timeout_ns && !cli.wait_for_plant {
+                bail!(
+                    "no state from the plant for {} s; is plant-proc running with --prefix {}?",
+                    cli.plant_timeout,
+                    cli.common.prefix
+                );
+            }
+            continue;
         }
         if wake == Wake::Ready && !polled {
             ipc::drain(&state_event);
@@ -236,6 +276,7 @@ fn run() -> Result<()> {
         let mut latest: Option<VehicleState> = None;
         while let Some(s) = states.receive().context("receiving states")? {
             let s = *s;
+            plant_seen = true;
             if s.header.version != CONTRACT_VERSION {
                 bail!(
                     "the plant was built with contract v{}, this controller has v{}; rebuild all three binaries",
@@ -267,9 +308,14 @@ fn run() -> Result<()> {
         }
         let k = state.header.seq;
         drain_refs(&mut refs)?;
+        if refs.get(k).is_none() && asked_from.is_none_or(|a| a > k || k >= a + lead) {
+            // Joined in flight, or fell out of the window: ask from this tick on.
+            asked_from = Some(k);
+            requested = k + lead;
+            request(k, requested, 0)?;
+        }
         if refs.get(k).is_none() && state.header.flags & FLAG_LOCKSTEP != 0 {
             // Lockstep is exact: wait for the planner rather than hold a reference.
-            request(k + lead, 0)?;
             let since = monotonic_ns();
             while refs.get(k).is_none() {
                 if ipc::termination_requested() {
@@ -285,49 +331,90 @@ fn run() -> Result<()> {
             }
         }
         let reference = match refs.get(k) {
-            Some(r) => {
+            // A reference counts only for its own tick: same sequence number, same time.
+            Some(r) if r.header.sim_time_ns == state.header.sim_time_ns => {
                 last_ref = *r;
+                tracking = true;
                 last_ref
             }
-            None => {
-                // Stale or missing reference: hold the last good position (hover), no extrapolation.
+            _ => {
+                // Stale or missing reference: hover, no extrapolation: at the last reference
+                // position, or where the vehicle is when this controller has none yet.
                 held_references += 1;
+                if tracking && !planner_gone_reported && t_wake - last_planner_check > 1_000_000_000
+                {
+                    last_planner_check = t_wake;
+                    let a0 = thread_allocations();
+                    let planner = ipc::peer(&cfg, "planner");
+                    liveness_allocations += thread_allocations() - a0;
+                    if planner != ipc::Peer::Alive {
+                        planner_gone_reported = true;
+                        eprintln!(
+                            "controller-proc: the planner is gone at tick {k}: holding the last reference position ({:.3}, {:.3}, {:.3})",
+                            last_ref.position[0], last_ref.position[1], last_ref.position[2]
+                        );
+                    }
+                }
+                let (position, psi) = if tracking {
+                    (last_ref.position, last_ref.psi[0])
+                } else {
+                    (state.position, state.euler[2])
+                };
                 ReferenceSample {
-                    velocity: [0.0; 3],
-                    acceleration: [0.0; 3],
-                    jerk: [0.0; 3],
-                    snap: [0.0; 3],
-                    psi: [last_ref.psi[0], 0.0, 0.0],
-                    ..last_ref
+                    header: state.header,
+                    position,
+                    psi: [psi, 0.0, 0.0],
+                    ..ReferenceSample::default()
                 }
             }
         };
         let out = law.compute(&state, &reference);
         let mut command = out.to_command(&state, &reference);
         command.state_received_ns = t_wake;
+        // The command's own sequence number (consecutive, so recorders can find gaps).
+        command.header.seq = answered;
         command.header.flags = state.header.flags & FLAG_LOCKSTEP;
         if out.saturation != 0 {
             saturated += 1;
         }
+        command.header.version = version;
+        let action = command_faults.before_publish(k);
         let t_pub = monotonic_ns();
         command.header.publish_time_ns = t_pub;
-        ipc::publish(&commands, command)?;
-        loans.set(loans.get() + 1);
-        let _ = command_event.notify();
+        if action != Action::Drop {
+            if action == Action::Poison {
+                command.u[0] = f64::NAN;
+            }
+            ipc::publish(&commands, command)?;
+            loans.set(loans.get() + 1);
+            let _ = command_event.notify();
+        }
         compute_hist.record(t_pub - t_wake);
         answered += 1;
         // Off the critical path: keep the planner ahead.
         if k + lead / 2 > requested {
+            let from = requested;
             requested = k + lead;
-            request(requested, 0)?;
+            request(from, requested, 0)?;
         }
         if answered == WARMUP {
-            alloc_mark = Some((thread_allocations(), loans.get(), answered));
+            rss_start = realtime::rss_bytes();
+            alloc_mark = Some((
+                thread_allocations() - liveness_allocations,
+                loans.get(),
+                answered,
+            ));
         }
     };
-    let _ = request(0, FLAG_END_OF_RUN);
-    let steady =
-        alloc_mark.map(|(a, l, n)| (thread_allocations() - a, loans.get() - l, answered - n));
+    // The steady state ends with the last state (what follows is shutdown).
+    let steady = alloc_mark.map(|(a, l, n)| {
+        (
+            thread_allocations() - liveness_allocations - a,
+            loans.get() - l,
+            answered - n,
+        )
+    });
+    let _ = request(0, 0, FLAG_END_OF_RUN);
     let summary = serde_json::json!({
         "process": "controller",
         "outcome": outcome,
@@ -335,14 +422,19 @@ fn run() -> Result<()> {
         "state_gaps": gaps,
         "states_skipped": skipped,
         "states_rejected": rejected_states,
-        "commands_sent": answered,
+        "commands_sent": answered - command_faults.dropped,
+        "commands_computed": answered,
+        "fault_dropped_commands": command_faults.dropped,
+        "fault_poisoned_commands": command_faults.poisoned,
         "held_references": held_references,
         "rejected_references": refs.rejected,
         "saturated_commands": saturated,
         "steady_allocations": steady.map(|s| s.0),
         "steady_loans": steady.map(|s| s.1),
         "steady_cycles": steady.map(|s| s.2),
+        "liveness_check_allocations": liveness_allocations,
         "rss_bytes": realtime::rss_bytes(),
+        "rss_steady_start_bytes": rss_start,
         "histograms": {
             "controller_wake": wake_hist.summary(),
             "controller_compute": compute_hist.summary(),
@@ -358,5 +450,11 @@ fn run() -> Result<()> {
     eprintln!(
         "controller-proc: {outcome}: {answered} commands, {gaps} state gaps, {skipped} skipped"
     );
+    if lost_plant {
+        bail!(
+            "the plant (plant-proc, prefix {}) is gone: its node died or left; restart it, or run with --wait-for-plant",
+            cli.common.prefix
+        );
+    }
     Ok(())
 }

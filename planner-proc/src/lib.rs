@@ -5,19 +5,26 @@
 //! * [`reference`](mod@reference): the slalom of eqs. (45)-(46) with analytic derivatives up to
 //!   snap, and psi_ref.
 //! * [`clearance`]: the path against every tree, with the vehicle radius plus a margin.
-//! * [`Planner`]: all three from a [`PlannerConfig`].
+//! * [`takeoff`]: a feasible start (`planner.start = "takeoff"`): from the vehicle's initial
+//!   state, C4-smooth, into the slalom, checked against the thrust and tilt limits and the trees.
+//! * [`Planner`]: all of them from a [`PlannerConfig`] ([`Planner::from_scenario`] for the
+//!   take-off, which needs the vehicle's state and limits).
 //!
 //! Evaluating the reference ([`Slalom::sample`]) is deterministic and allocates nothing.
 
 pub mod clearance;
 pub mod photogrammetry;
 pub mod reference;
+pub mod takeoff;
 
 pub use clearance::{ClearanceError, ClearanceReport, TreeClearance};
 pub use photogrammetry::{Measured, Scene, SceneError, SceneGeometry, Tree};
 pub use reference::Slalom;
+pub use takeoff::{StartLimits, StartState, Takeoff, TakeoffCheck, TakeoffError};
 
-use shared_types::config::{positive, InvalidValue, PlannerConfig};
+use shared_types::config::{
+    invalid, positive, Allocation, InvalidValue, PlannerConfig, Scenario, StartMode,
+};
 use shared_types::ReferenceSample;
 use std::path::Path;
 
@@ -30,7 +37,12 @@ pub enum PlannerError {
     Scene(#[from] SceneError),
     #[error(transparent)]
     Clearance(#[from] ClearanceError),
+    #[error("planner.takeoff: {0}")]
+    Takeoff(#[from] TakeoffError),
 }
+
+/// Sampling step of [`Takeoff::check`], s.
+pub const TAKEOFF_CHECK_STEP: f64 = 1e-3;
 
 /// Loads the scene of `cfg.scene` (a path relative to `base_dir`, or to the working directory
 /// without one), or the built-in paper scene when `cfg.scene` is None.
@@ -53,12 +65,14 @@ pub struct Planner {
     geometry: SceneGeometry,
     slalom: Slalom,
     clearance: ClearanceReport,
+    takeoff: Option<(Takeoff, TakeoffCheck)>,
 }
 
 impl Planner {
     /// Loads the scene (see [`load_scene`]), measures it, builds the slalom of eq. (45) and checks
     /// the path over [0, duration] s against every tree with `vehicle_radius` (the arm length l)
-    /// plus `cfg.clearance_margin`.
+    /// plus `cfg.clearance_margin`. Refuses `start = "takeoff"` (it needs the vehicle's state and
+    /// limits): use [`Planner::from_scenario`].
     pub fn from_config(
         cfg: &PlannerConfig,
         base_dir: Option<&Path>,
@@ -68,6 +82,42 @@ impl Planner {
         cfg.validate()?;
         let scene = load_scene(cfg, base_dir)?;
         Self::from_scene(cfg, &scene, vehicle_radius, duration)
+    }
+
+    /// The planner of a whole scenario: [`Planner::from_config`] for `start = "step"` (the paper),
+    /// and for `start = "takeoff"` the take-off from the vehicle's initial state
+    /// (`plant.initial_position`, `initial_velocity`, `initial_euler[2]`), checked against the
+    /// collective thrust the controller may ask for (4 F_hi, less `controller.torque_headroom`
+    /// with thrust-priority allocation), `controller.max_tilt_deg` and the trees.
+    pub fn from_scenario(scenario: &Scenario) -> Result<Self, PlannerError> {
+        let cfg = &scenario.planner;
+        let mut step = cfg.clone();
+        step.start = StartMode::Step;
+        let mut planner = Self::from_config(
+            &step,
+            scenario.base_dir.as_deref(),
+            scenario.vehicle.arm_length,
+            scenario.run.duration,
+        )?;
+        if cfg.start == StartMode::Takeoff {
+            let p = &scenario.plant;
+            let start = StartState {
+                position: p.initial_position,
+                velocity: p.initial_velocity,
+                psi: p.initial_euler[2],
+            };
+            let limits = StartLimits {
+                mass: scenario.vehicle.mass,
+                gravity: scenario.vehicle.gravity,
+                max_thrust: max_collective_thrust(scenario),
+                max_tilt_deg: scenario.controller.max_tilt_deg,
+                required_clearance: planner.clearance.required,
+            };
+            let takeoff = Takeoff::new(planner.slalom, &cfg.takeoff, &start);
+            let check = takeoff.check(&limits, &planner.geometry.trees, TAKEOFF_CHECK_STEP)?;
+            planner.takeoff = Some((takeoff, check));
+        }
+        Ok(planner)
     }
 
     /// As [`Planner::from_config`], for a scene already loaded.
@@ -88,10 +138,19 @@ impl Planner {
             cfg.clearance_margin,
             duration,
         )?;
+        if cfg.start == StartMode::Takeoff {
+            return Err(PlannerError::Config(invalid(
+                "planner.start",
+                "\"takeoff\"",
+                "needs the vehicle's initial state and limits: build the planner with \
+                 Planner::from_scenario",
+            )));
+        }
         Ok(Self {
             geometry,
             slalom,
             clearance,
+            takeoff: None,
         })
     }
 
@@ -107,9 +166,48 @@ impl Planner {
         &self.clearance
     }
 
-    /// The reference for tick k (see [`Slalom::sample`]).
+    /// The take-off and what it needs (None with `start = "step"`).
+    pub fn takeoff(&self) -> Option<&Takeoff> {
+        self.takeoff.as_ref().map(|(t, _)| t)
+    }
+
+    /// The take-off's requirements as checked (None with `start = "step"`).
+    pub fn takeoff_check(&self) -> Option<&TakeoffCheck> {
+        self.takeoff.as_ref().map(|(_, c)| c)
+    }
+
+    /// The reference for tick k: the slalom ([`Slalom::sample`]), or the take-off blended into it
+    /// ([`Takeoff::sample`]).
+    #[inline]
     pub fn sample(&self, k: u64, dt: f64) -> ReferenceSample {
-        self.slalom.sample(k, dt)
+        match &self.takeoff {
+            None => self.slalom.sample(k, dt),
+            Some((t, _)) => t.sample(k, dt),
+        }
+    }
+
+    /// The reference at time t, s.
+    pub fn at_time(&self, t: f64) -> ReferenceSample {
+        match &self.takeoff {
+            None => self.slalom.at_time(t),
+            Some((to, _)) => to.at_time(t),
+        }
+    }
+}
+
+/// The highest collective thrust the controller of `scenario` asks for, N: 4 F_hi, or with
+/// thrust-priority allocation 4 (F_hi - h (F_hi - F_lo)) (h = `controller.torque_headroom`);
+/// infinite without rotor limits.
+pub fn max_collective_thrust(scenario: &Scenario) -> f64 {
+    let (lo, hi) = scenario.plant.rotor_force_range(&scenario.vehicle);
+    if !hi.is_finite() {
+        return f64::INFINITY;
+    }
+    match scenario.controller.allocation {
+        Allocation::ThrustPriority if lo.is_finite() => {
+            4.0 * (hi - scenario.controller.torque_headroom * (hi - lo))
+        }
+        _ => 4.0 * hi,
     }
 }
 

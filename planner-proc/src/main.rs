@@ -9,6 +9,7 @@ use planner::Planner;
 use shared_types::rt::alloc::CountingAlloc;
 use shared_types::rt::cli::{write_outputs, CommonArgs};
 use shared_types::rt::clock::monotonic_ns;
+use shared_types::rt::faults::{Action, Injector};
 use shared_types::rt::ipc::{self, Wake};
 use shared_types::rt::realtime;
 use shared_types::{
@@ -28,6 +29,9 @@ struct Cli {
     /// passes it: a second launch under a prefix in use is refused).
     #[arg(long)]
     exclusive: bool,
+    /// When the plant dies, wait for a new one instead of exiting.
+    #[arg(long)]
+    wait_for_plant: bool,
     /// Seconds to wait for requests before giving up on a silent controller.
     #[arg(long, value_name = "SECONDS", default_value_t = 30.0)]
     idle_timeout: f64,
@@ -103,6 +107,11 @@ fn run() -> Result<()> {
     let mut horizon: u64 = 0;
     let mut request_count: u64 = 0;
     let mut idle_since = monotonic_ns();
+    let version = cli.common.version();
+    let mut faults = Injector::new(&scenario.faults.reference);
+    let mut last_peer_check = 0u64;
+    let mut plant_seen = false;
+    let mut lost_plant = false;
     let idle_ns = (cli.idle_timeout * 1e9) as u64;
     let outcome = loop {
         match ipc::wait_readable(fd, Some(100_000_000)) {
@@ -126,7 +135,16 @@ fn run() -> Result<()> {
             if req.header.flags & FLAG_END_OF_RUN != 0 {
                 end = true;
             }
-            horizon = horizon.max(req.horizon.min(last_tick + 1));
+            let wanted = req.horizon.min(last_tick + 1);
+            if req.from < next {
+                // A controller that joined in flight: publish its window again.
+                next = req.from;
+                horizon = wanted;
+            } else {
+                // Ticks before `from` are past for the controller (e.g. after a planner restart).
+                next = req.from.min(wanted);
+                horizon = horizon.max(wanted);
+            }
         }
         let mut any = false;
         while next < horizon {
@@ -134,8 +152,15 @@ fn run() -> Result<()> {
             if !sample.is_finite() {
                 bail!("reference sample {next} is not finite; refusing to publish it");
             }
+            sample.header.version = version;
+            let action = faults.before_publish(next);
+            if action == Action::Poison {
+                sample.snap = [f64::NAN; 3];
+            }
             sample.header.publish_time_ns = monotonic_ns();
-            ipc::publish(&publisher, sample)?;
+            if action != Action::Drop {
+                ipc::publish(&publisher, sample)?;
+            }
             next += 1;
             any = true;
         }
@@ -144,6 +169,19 @@ fn run() -> Result<()> {
         }
         if end {
             break "end of run";
+        }
+        // The plant left or died (iceoryx2's node registry): the flight is over. A controller
+        // that dies may be restarted in flight, so the planner waits for one (--idle-timeout).
+        if monotonic_ns().saturating_sub(last_peer_check) > 200_000_000 {
+            last_peer_check = monotonic_ns();
+            match ipc::peer(&cfg, "plant") {
+                ipc::Peer::Alive => plant_seen = true,
+                _ if plant_seen && !cli.wait_for_plant => {
+                    lost_plant = true;
+                    break "the plant is gone";
+                }
+                _ => {}
+            }
         }
         if monotonic_ns().saturating_sub(idle_since) > idle_ns {
             bail!("no request from the controller for {} s; is controller-proc running with --prefix {}?", cli.idle_timeout, cli.common.prefix);
@@ -160,5 +198,11 @@ fn run() -> Result<()> {
     });
     write_outputs(&cli.common.out, "planner", &summary, &[]).context("writing planner outputs")?;
     eprintln!("planner-proc: {outcome}: published {next} samples for {request_count} requests");
+    if lost_plant {
+        bail!(
+            "the plant (plant-proc, prefix {}) is gone: its node died or left; run with --wait-for-plant to wait for a new one",
+            cli.common.prefix
+        );
+    }
     Ok(())
 }

@@ -34,6 +34,8 @@ pub struct Counts {
     pub host_stalls: u64,
     /// Misses attributed to our own loop.
     pub loop_misses: u64,
+    /// Misses while the controller's node was dead or gone (a crash, not a lateness).
+    pub controller_absent: u64,
     /// Commands that arrived after their deadline (already counted as misses).
     pub late_commands: u64,
     /// Commands refused (non-finite, wrong contract version, unknown state).
@@ -42,7 +44,7 @@ pub struct Counts {
 
 impl Counts {
     pub fn misses(&self) -> u64 {
-        self.host_stalls + self.loop_misses
+        self.host_stalls + self.loop_misses + self.controller_absent
     }
 }
 
@@ -101,9 +103,26 @@ impl DeadlineBook {
         deadline_ns: u64,
         woke_at_ns: u64,
     ) -> Option<MissKind> {
+        self.settle_with_peer(k, timely, deadline_ns, woke_at_ns, false)
+    }
+
+    /// [`DeadlineBook::settle`], knowing whether the controller's node is dead or gone: a miss
+    /// then counts as `controller_absent`, neither a host stall nor a loop miss.
+    pub fn settle_with_peer(
+        &mut self,
+        k: u64,
+        timely: bool,
+        deadline_ns: u64,
+        woke_at_ns: u64,
+        controller_absent: bool,
+    ) -> Option<MissKind> {
         self.counts.deadlines += 1;
         if timely {
             self.counts.on_time += 1;
+            return None;
+        }
+        if controller_absent {
+            self.counts.controller_absent += 1;
             return None;
         }
         let i = (k % RING as u64) as usize;
@@ -220,6 +239,17 @@ mod tests {
         // It woke in time but answered late: our loop was slow.
         b.command_arrived(20, 20 * MS + 60_000, 21);
         assert_eq!(b.counts().loop_misses, 1);
+    }
+
+    #[test]
+    fn a_dead_controller_is_neither_host_nor_loop() {
+        let mut b = DeadlineBook::new(THR);
+        b.state_published(1, MS, MS + 1_000);
+        assert_eq!(b.settle_with_peer(1, false, 2 * MS, 2 * MS, true), None);
+        b.expire(1 + RESOLVE_TICKS, true);
+        assert_eq!(b.counts().controller_absent, 1);
+        assert_eq!(b.counts().host_stalls + b.counts().loop_misses, 0);
+        assert_eq!(b.counts().misses(), 1);
     }
 
     #[test]

@@ -81,6 +81,8 @@ pub struct StepInputs {
     pub disturbance_force: [f64; 3],
     /// M_d, body frame, N m.
     pub disturbance_torque: [f64; 3],
+    /// Wind velocity over the step, earth frame, m/s (acts through [`NewtonEuler::drag`]).
+    pub wind_velocity: [f64; 3],
 }
 
 /// The vector field of eqs. (1)-(6).
@@ -92,6 +94,10 @@ pub struct NewtonEuler {
     pub gyroscopic: bool,
     pub rotor_spin: RotorSpin,
     pub ground: bool,
+    /// Linear drag k_d, N s/m: F_d += k_d (v_wind - v) (0: no air, the paper).
+    pub drag: f64,
+    /// Height of the drag's centre of pressure above the centre of mass, m.
+    pub torque_arm: f64,
     inertia: Vector3<f64>,
 }
 
@@ -127,6 +133,8 @@ impl NewtonEuler {
             gyroscopic: cfg.gyroscopic,
             rotor_spin: cfg.rotor_spin,
             ground: cfg.ground,
+            drag: cfg.wind.drag,
+            torque_arm: cfg.wind.torque_arm,
             inertia: Vector3::new(vehicle.jx, vehicle.jy, vehicle.jz),
         }
     }
@@ -158,7 +166,17 @@ impl NewtonEuler {
         // Translation, eq. (1) with F_prop = (0, 0, u1) and F_grav = (0, 0, -m g).
         let r = rotation(&euler);
         let thrust = r.column(2) * u[0];
-        let fd = Vector3::from(inp.disturbance_force);
+        let mut fd = Vector3::from(inp.disturbance_force);
+        let mut md = Vector3::from(inp.disturbance_torque);
+        if self.drag > 0.0 {
+            // The air: F_drag = k_d (v_wind - v), acting at h e3 above the centre of mass.
+            let f_drag = (Vector3::from(inp.wind_velocity) - v) * self.drag;
+            fd += f_drag;
+            if self.torque_arm != 0.0 {
+                let fb = r.transpose() * f_drag;
+                md += Vector3::new(-fb.y, fb.x, 0.0) * self.torque_arm;
+            }
+        }
         let mut acc = (thrust + fd) / veh.mass - Vector3::new(0.0, 0.0, veh.gravity);
 
         // Rotation, eq. (1): omega_dot = J^-1 (-w~ J w + tau_prop - tau_gyro + M_d).
@@ -180,7 +198,6 @@ impl NewtonEuler {
         } else {
             Vector3::zeros()
         };
-        let md = Vector3::from(inp.disturbance_torque);
         let mut w_dot = (-w.cross(&jw) + tau_prop - tau_gyro + md).component_div(&self.inertia);
 
         // The ground z = 0 carries the vehicle while thrust does not lift it.

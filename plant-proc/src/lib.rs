@@ -6,9 +6,13 @@
 
 pub mod deadline;
 pub mod dynamics;
+pub mod failsafe;
+pub mod figures;
+pub mod flightlog;
 pub mod metrics;
 pub mod plant;
 pub mod scenario;
 pub mod trajectory;
+pub mod wind;
 
 pub use plant::{Plant, PlantError};

@@ -11,7 +11,9 @@ mod recorder;
 
 use anyhow::{bail, Context, Result};
 use clap::Parser;
+use controller::model::euler_rates;
 use plant::deadline::DeadlineBook;
+use plant::failsafe::{Policy, SafeDescent, Supervisor, Transition};
 use plant::metrics::Metrics;
 use plant::trajectory::Row;
 use plant::Plant;
@@ -19,12 +21,13 @@ use recorder::{CycleRecord, Live, Recorder};
 use shared_types::rt::alloc::{thread_allocations, CountingAlloc};
 use shared_types::rt::cli::{write_outputs, CommonArgs};
 use shared_types::rt::clock::{monotonic_ns, sleep_until};
+use shared_types::rt::faults::{Action, Injector};
 use shared_types::rt::histogram::Latency;
 use shared_types::rt::ipc::{self, Wake};
 use shared_types::rt::realtime;
 use shared_types::{
-    services, ActuatorCommand, Finite, VehicleState, CONTRACT_VERSION, FLAG_END_OF_RUN,
-    FLAG_LOCKSTEP,
+    services, ActuatorCommand, CycleReport, Finite, Header, VehicleState, CONTRACT_VERSION,
+    FLAG_END_OF_RUN, FLAG_LOCKSTEP, NO_DURATION, OUTCOME_HELD, OUTCOME_ON_TIME,
 };
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
@@ -57,12 +60,64 @@ struct Cli {
     /// commands (every tick of the backlog is a host-stall miss).
     #[arg(long, value_enum, default_value_t = LatePolicy::Slip)]
     late_policy: LatePolicy,
+    /// Failsafe: consecutive cycles without a timely command that hand the vehicle to the
+    /// plant's safe descent (level attitude, bounded descent, motors off on the ground).
+    #[arg(long, value_name = "N", default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..))]
+    failsafe_after: u32,
+    /// Failsafe: consecutive timely commands after which control is handed back.
+    #[arg(long, value_name = "M", default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..))]
+    hand_back_after: u32,
     /// Busy-poll for the command this many microseconds before blocking (0: event wake-ups).
     #[arg(long, value_name = "US", default_value_t = 0)]
     poll_us: u64,
     /// Lockstep only: seconds without a command before the controller is declared gone.
     #[arg(long, value_name = "SECONDS", default_value_t = 5.0)]
     command_timeout: f64,
+}
+
+/// Watches a peer's node in iceoryx2's registry from its own thread (every 20 ms, off the loop):
+/// once the peer was seen alive, its disappearance (dead or gone) sets a flag the loop reads.
+struct Watchdog {
+    dead: Arc<std::sync::atomic::AtomicBool>,
+    stop: Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Watchdog {
+    fn start(cfg: ipc::Config, peer: &'static str) -> Result<Self> {
+        use std::sync::atomic::AtomicBool;
+        let dead = Arc::new(AtomicBool::new(false));
+        let stop = Arc::new(AtomicBool::new(false));
+        let (d, st) = (dead.clone(), stop.clone());
+        let thread = std::thread::Builder::new()
+            .name("watchdog".into())
+            .spawn(move || {
+                let mut seen = false;
+                while !st.load(Ordering::Relaxed) {
+                    let alive = ipc::peer(&cfg, peer) == ipc::Peer::Alive;
+                    seen |= alive;
+                    d.store(seen && !alive, Ordering::Relaxed);
+                    std::thread::sleep(Duration::from_millis(20));
+                }
+            })?;
+        Ok(Self {
+            dead,
+            stop,
+            thread: Some(thread),
+        })
+    }
+
+    #[inline]
+    fn controller_dead(&self) -> bool {
+        self.dead.load(Ordering::Relaxed)
+    }
+
+    fn stop(mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -93,6 +148,7 @@ fn run() -> Result<()> {
     let cfg = ipc::config(&cli.common.prefix)?;
     let node = ipc::node(&cfg, "plant")?;
     let states = ipc::publisher::<VehicleState>(&node, services::STATE, ipc::STATE_BUFFER)?;
+    let cycles = ipc::publisher::<CycleReport>(&node, services::CYCLE, ipc::CYCLE_BUFFER)?;
     let state_event = ipc::notifier(&node, services::STATE_EVENT)?;
     let commands =
         ipc::subscriber::<ActuatorCommand>(&node, services::COMMAND, ipc::COMMAND_BUFFER, 64)?;
@@ -136,14 +192,39 @@ fn run() -> Result<()> {
     let flags = if lockstep { FLAG_LOCKSTEP } else { 0 };
     let mut held = ActuatorCommand::default();
     plant.set_command(&held.u)?;
+    let mut supervisor = Supervisor::new(Policy {
+        trip_after: cli.failsafe_after,
+        hand_back_after: cli.hand_back_after,
+    });
+    let safe_descent = SafeDescent::new(&scenario.vehicle);
+    let watchdog = Watchdog::start(cfg.clone(), "controller")?;
+    // (tick, last tick with a timely command, entered?) of each failsafe transition.
+    let mut failsafe_log: Vec<(u64, u64, bool)> = Vec::with_capacity(256);
+    let mut failsafe_cycles: u64 = 0;
+    let mut last_timely: u64 = 0;
     let mut failure: Option<String> = None;
     let mut interrupted = false;
-    let mut alloc_mark: Option<(u64, u64)> = None;
+    // (allocations, loans, tick) when the steady state began.
+    let mut alloc_mark: Option<(u64, u64, u64)> = None;
 
-    let publish = |state: &mut VehicleState| -> Result<u64> {
+    let loans = std::cell::Cell::new(0u64);
+    let version = cli.common.version();
+    let mut state_faults = Injector::new(&scenario.faults.state);
+    let mut publish = |state: &mut VehicleState| -> Result<u64> {
+        let action = state_faults.before_publish(state.header.seq);
         let t = monotonic_ns();
         state.header.publish_time_ns = t;
-        ipc::publish(&states, *state)?;
+        state.header.version = version;
+        let sample = match action {
+            Action::Drop => return Ok(t),
+            Action::Poison => VehicleState {
+                position: [f64::NAN; 3],
+                ..*state
+            },
+            Action::Publish => *state,
+        };
+        ipc::publish(&states, sample)?;
+        loans.set(loans.get() + 1);
         let _ = state_event.notify();
         Ok(t)
     };
@@ -255,31 +336,93 @@ fn run() -> Result<()> {
             Some(c) => lockstep || c.header.publish_time_ns <= deadline,
             None => false,
         };
+        // A miss while the controller is dead, or while the failsafe flies, is a crash, not a
+        // lateness: counted apart.
+        let absent = watchdog.controller_dead() || supervisor.in_failsafe();
         if lockstep {
-            book.settle(k, timely, woke, woke);
+            book.settle_with_peer(k, timely, woke, woke, absent);
         } else {
-            book.settle(k, timely, deadline, woke);
+            book.settle_with_peer(k, timely, deadline, woke, absent);
+        }
+        // The failsafe policy decides who flies (plant::failsafe).
+        match supervisor.cycle(timely, watchdog.controller_dead()) {
+            Transition::Tripped => {
+                if failsafe_log.len() < failsafe_log.capacity() {
+                    failsafe_log.push((k, last_timely, true));
+                }
+            }
+            Transition::HandedBack => {
+                if failsafe_log.len() < failsafe_log.capacity() {
+                    failsafe_log.push((k, last_timely, false));
+                }
+            }
+            Transition::None => {}
         }
         match answer {
             Some(c) if timely => {
                 if !lockstep {
                     slack_hist.record(scheduled.saturating_sub(c.header.publish_time_ns));
                 }
-                plant.set_command(&c.u)?;
-                held = c;
+                last_timely = k;
+                if !supervisor.in_failsafe() {
+                    plant.set_command(&c.u)?;
+                    held = c;
+                }
             }
             Some(_) => book.late_command(),
             None => {}
+        }
+        if supervisor.in_failsafe() {
+            failsafe_cycles += 1;
+            let s = plant.state();
+            let rates = euler_rates(&s.euler, &s.body_rates);
+            let (u, flags) = safe_descent.command(s.position[2], s.velocity[2], &s.euler, &rates);
+            plant.set_command(&u)?;
+            held = ActuatorCommand {
+                u,
+                saturation: flags,
+                state_seq: k,
+                ..held
+            };
         }
         recorder.push(CycleRecord {
             row: Row::new(&state, &held),
             round_trip_ns: round_trip,
         });
-        let counts = book.counts();
+        let counts = *book.counts();
         live.host_stalls
             .store(counts.host_stalls, Ordering::Relaxed);
         live.loop_misses
             .store(counts.loop_misses, Ordering::Relaxed);
+        // For recorders: what happened to state k (no wake-up event: recorders poll).
+        let slack = match &answer {
+            Some(c) if timely && !lockstep => scheduled.saturating_sub(c.header.publish_time_ns),
+            _ => NO_DURATION,
+        };
+        let mut report = CycleReport {
+            header: Header::new(k, state.header.sim_time_ns),
+            round_trip_ns: if round_trip > 0 {
+                round_trip
+            } else {
+                NO_DURATION
+            },
+            wake_jitter_ns: if lockstep { NO_DURATION } else { lateness },
+            deadline_slack_ns: slack,
+            outcome: if timely {
+                OUTCOME_ON_TIME
+            } else {
+                OUTCOME_HELD
+            },
+            _reserved: 0,
+            host_stalls: counts.host_stalls,
+            loop_misses: counts.loop_misses,
+            slips,
+            applied_u: held.u,
+        };
+        report.header.flags = flags;
+        report.header.publish_time_ns = monotonic_ns();
+        ipc::publish(&cycles, report)?;
+        loans.set(loans.get() + 1);
         if let Err(e) = plant.step() {
             failure = Some(format!("{e}"));
             break;
@@ -291,11 +434,12 @@ fn run() -> Result<()> {
         book.state_published(k, deadline, p);
         book.expire(k, false);
         if k == WARMUP {
-            alloc_mark = Some((thread_allocations(), k));
+            alloc_mark = Some((thread_allocations(), loans.get(), k));
         }
     }
     let wall = (monotonic_ns() - wall_start) as f64 * 1e-9;
-    let steady = alloc_mark.map(|(a, k0)| (thread_allocations() - a, k - k0));
+    watchdog.stop();
+    let steady = alloc_mark.map(|(a, l, k0)| (thread_allocations() - a, loans.get() - l, k - k0));
     if state.header.flags & FLAG_END_OF_RUN == 0 {
         // Stopped early: tell the controller (and through it the planner) the run is over.
         state.header.flags |= FLAG_END_OF_RUN;
@@ -345,8 +489,18 @@ fn run() -> Result<()> {
         "steady_allocations": steady.map(|s| s.0),
         // One zero-copy loan per published state (iceoryx2 0.10 allocates one small object per loan).
         "steady_loans": steady.map(|s| s.1),
-        "steady_cycles": steady.map(|s| s.1),
+        "steady_cycles": steady.map(|s| s.2),
         "max_touchdown_speed": plant.max_touchdown_speed(),
+        "failsafe": {
+            "trips": supervisor.trips(),
+            "hand_backs": supervisor.hand_backs(),
+            "cycles": failsafe_cycles,
+            "in_failsafe_at_end": supervisor.in_failsafe(),
+            "transitions": failsafe_log.iter().map(|(k, last, entered)| serde_json::json!({
+                "tick": k, "last_timely_tick": last, "entered": entered,
+            })).collect::<Vec<_>>(),
+            "policy": { "trip_after": cli.failsafe_after, "hand_back_after": cli.hand_back_after },
+        },
         "rss_bytes": realtime::rss_bytes(),
         "rt_warnings": warnings,
         "metrics": metrics,

@@ -1,5 +1,7 @@
 //! Tracking metrics computed as the run goes (no allocation): settle times in a band and RMS
-//! errors, for x, y, z and psi.
+//! errors, for x, y, z and psi; the 3-D position error after [`TRACK_FROM`]; the time the
+//! commanded rotor forces sit at (or beyond) the actuator limits; the closest approach to the
+//! trees (when given with [`Metrics::with_trees`]).
 
 use crate::dynamics::inputs_to_forces;
 use crate::trajectory::Row;
@@ -10,6 +12,13 @@ use shared_types::config::Scenario;
 pub const SETTLE_BAND: f64 = 0.05;
 /// Start of the steady-state window for the RMS figures, s.
 pub const STEADY_FROM: f64 = 10.0;
+/// Start of the window of the 3-D position error figures, s (the realistic preset's take-off
+/// has blended into the slalom by then).
+pub const TRACK_FROM: f64 = 5.0;
+/// A commanded rotor force within this of a limit counts as saturated, N.
+pub const SATURATION_TOLERANCE: f64 = 1e-6;
+/// Trees the metrics can hold (more are ignored and counted in `trees_ignored`).
+pub const MAX_TREES: usize = 32;
 
 /// Metrics of one tracked signal.
 #[derive(Debug, Clone, Copy, Default, Serialize)]
@@ -52,6 +61,35 @@ pub struct Metrics {
     pub max_rotor_force: f64,
     /// Time during which some rotor was asked a negative force, s.
     pub negative_rotor_time: f64,
+    /// The actuators' force box [F_lo, F_hi], N (None where unlimited).
+    pub rotor_force_limits: [Option<f64>; 2],
+    /// Time during which some commanded rotor force was at or beyond [F_lo, F_hi] (within
+    /// [`SATURATION_TOLERANCE`]), s: the plant clips it, or the allocator put it on the limit.
+    pub rotor_saturation_time: f64,
+    /// Start of the 3-D position error window, s.
+    pub track_from: f64,
+    /// RMS and largest |p - p_ref| over t >= `track_from`, m (None when the run ends before).
+    pub position_rms_tracking: Option<f64>,
+    pub position_max_tracking: Option<f64>,
+    /// Largest |p - p_ref| over the whole run, m.
+    pub position_max: f64,
+    /// Smallest distance from (x, y) to a tree footprint over the run, m (None without trees);
+    /// the vehicle (a disc of radius l) touches a tree when this is below l.
+    pub min_tree_distance: Option<f64>,
+    /// Index of that tree and the time.
+    pub closest_tree: Option<(usize, f64)>,
+    /// Trees beyond [`MAX_TREES`] that were not checked.
+    pub trees_ignored: usize,
+    #[serde(skip)]
+    trees: [[f64; 4]; MAX_TREES],
+    #[serde(skip)]
+    tree_index: [usize; MAX_TREES],
+    #[serde(skip)]
+    tree_count: usize,
+    #[serde(skip)]
+    sum_sq_tracking: f64,
+    #[serde(skip)]
+    tracking_rows: u64,
     #[serde(skip)]
     yaw_moment_ratio: f64,
     #[serde(skip)]
@@ -64,13 +102,28 @@ impl Metrics {
     /// Metrics of a run of `scenario` ([`SETTLE_BAND`], [`STEADY_FROM`]).
     pub fn new(scenario: &Scenario) -> Self {
         let v = &scenario.vehicle;
-        Self::with_window(
+        let mut m = Self::with_window(
             SETTLE_BAND,
             STEADY_FROM,
             scenario.plant.dt,
             v.mass * v.gravity,
             v.yaw_moment_ratio(),
-        )
+        );
+        let (lo, hi) = scenario.plant.rotor_force_range(v);
+        m.rotor_force_limits = [lo.is_finite().then_some(lo), hi.is_finite().then_some(hi)];
+        m
+    }
+
+    /// Also measures the closest approach to these trees' footprints.
+    pub fn with_trees(mut self, trees: &[planner::Tree]) -> Self {
+        self.tree_count = trees.len().min(MAX_TREES);
+        self.trees_ignored = trees.len() - self.tree_count;
+        for (i, t) in trees.iter().take(MAX_TREES).enumerate() {
+            self.trees[i] = [t.centre[0], t.centre[1], 0.5 * t.size[0], 0.5 * t.size[1]];
+            self.tree_index[i] = t.index;
+        }
+        self.min_tree_distance = (self.tree_count > 0).then_some(f64::INFINITY);
+        self
     }
 
     /// `band`: settle band (m, and rad for psi); `steady_from`: start of the steady window, s.
@@ -96,6 +149,20 @@ impl Metrics {
             min_rotor_force: f64::INFINITY,
             max_rotor_force: f64::NEG_INFINITY,
             negative_rotor_time: 0.0,
+            rotor_force_limits: [None, None],
+            rotor_saturation_time: 0.0,
+            track_from: TRACK_FROM,
+            position_rms_tracking: None,
+            position_max_tracking: None,
+            position_max: 0.0,
+            min_tree_distance: None,
+            closest_tree: None,
+            trees_ignored: 0,
+            trees: [[0.0; 4]; MAX_TREES],
+            tree_index: [0; MAX_TREES],
+            tree_count: 0,
+            sum_sq_tracking: 0.0,
+            tracking_rows: 0,
             yaw_moment_ratio,
             steady_rows: 0,
             dt,
@@ -140,6 +207,31 @@ impl Metrics {
         if forces.iter().any(|f| *f < 0.0) {
             self.negative_rotor_time += self.dt;
         }
+        let [lo, hi] = self.rotor_force_limits;
+        let lo = lo.unwrap_or(f64::NEG_INFINITY) + SATURATION_TOLERANCE;
+        let hi = hi.unwrap_or(f64::INFINITY) - SATURATION_TOLERANCE;
+        if forces.iter().any(|f| *f <= lo || *f >= hi) {
+            self.rotor_saturation_time += self.dt;
+        }
+        let e2 = errors[0] * errors[0] + errors[1] * errors[1] + errors[2] * errors[2];
+        let e = e2.sqrt();
+        self.position_max = self.position_max.max(e);
+        if row.t >= self.track_from - 1e-12 {
+            self.sum_sq_tracking += e2;
+            self.tracking_rows += 1;
+            self.position_max_tracking = Some(self.position_max_tracking.unwrap_or(0.0).max(e));
+        }
+        for i in 0..self.tree_count {
+            let [cx, cy, hx, hy] = self.trees[i];
+            // Signed distance to the footprint (as planner::Tree::signed_distance).
+            let dx = (row.position[0] - cx).abs() - hx;
+            let dy = (row.position[1] - cy).abs() - hy;
+            let d = dx.max(0.0).hypot(dy.max(0.0)) + dx.max(dy).min(0.0);
+            if self.min_tree_distance.is_some_and(|m| d < m) {
+                self.min_tree_distance = Some(d);
+                self.closest_tree = Some((self.tree_index[i], row.t));
+            }
+        }
         self.rows += 1;
         if steady {
             self.steady_rows += 1;
@@ -161,6 +253,8 @@ impl Metrics {
                 Some(_) => None,
             };
         }
+        self.position_rms_tracking = (self.tracking_rows > 0)
+            .then(|| (self.sum_sq_tracking / self.tracking_rows as f64).sqrt());
         self
     }
 }
@@ -200,5 +294,39 @@ pub fn report(m: &Metrics) -> String {
         m.weight / 4.0,
         m.negative_rotor_time
     ));
+    s.push_str(&extended_report(m));
+    s
+}
+
+/// The lines of [`report`] beyond the paper's: the actuator box and the time at its limits, the
+/// 3-D position error after [`TRACK_FROM`], the closest tree.
+pub fn extended_report(m: &Metrics) -> String {
+    let limit = |v: Option<f64>| v.map_or_else(|| "unlimited".to_string(), |f| format!("{f:.3} N"));
+    let opt_m =
+        |v: Option<f64>| v.map_or_else(|| "-".to_string(), |x| format!("{:.2} cm", 100.0 * x));
+    let mut s = format!(
+        "rotor limits {} .. {}; commanded at a limit for {:.3} s\n",
+        limit(m.rotor_force_limits[0]),
+        limit(m.rotor_force_limits[1]),
+        m.rotor_saturation_time
+    );
+    s.push_str(&format!(
+        "|p - p_ref| after {} s: RMS {}, max {}; max over the run {:.2} cm\n",
+        m.track_from,
+        opt_m(m.position_rms_tracking),
+        opt_m(m.position_max_tracking),
+        100.0 * m.position_max
+    ));
+    if let (Some(d), Some((tree, t))) = (m.min_tree_distance, m.closest_tree) {
+        s.push_str(&format!(
+            "closest tree footprint: {d:.3} m (tree {tree}, t = {t:.3} s)\n"
+        ));
+    }
+    if m.trees_ignored > 0 {
+        s.push_str(&format!(
+            "({} trees beyond {MAX_TREES} not checked)\n",
+            m.trees_ignored
+        ));
+    }
     s
 }

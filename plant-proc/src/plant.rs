@@ -2,6 +2,7 @@
 //! detection of non-finite numbers.
 
 use crate::dynamics::{inputs_to_forces, rk4, NewtonEuler, RigidState, StepInputs};
+use crate::wind::{StateNoise, Wind};
 use shared_types::config::{InvalidValue, PlantConfig, VehicleParams};
 use shared_types::{saturation, Header, VehicleState};
 
@@ -27,6 +28,8 @@ pub struct Plant {
     actuator_flags: u32,
     tick: u64,
     max_touchdown_speed: f64,
+    wind: Option<Wind>,
+    noise: Option<StateNoise>,
 }
 
 impl Plant {
@@ -38,11 +41,13 @@ impl Plant {
             velocity: cfg.initial_velocity,
             euler: cfg.initial_euler,
             body_rates: cfg.initial_body_rates,
-            rotor_speeds: [0.0; 4],
+            rotor_speeds: cfg.initial_rotor_speeds,
         };
+        let wind = (!cfg.wind.is_off()).then(|| Wind::new(&cfg.wind, cfg.dt));
         let inputs = StepInputs {
             disturbance_force: cfg.disturbance_force,
             disturbance_torque: cfg.disturbance_torque,
+            wind_velocity: wind.as_ref().map_or([0.0; 3], Wind::velocity),
             ..StepInputs::default()
         };
         Ok(Self {
@@ -54,6 +59,8 @@ impl Plant {
             actuator_flags: 0,
             tick: 0,
             max_touchdown_speed: 0.0,
+            wind,
+            noise: StateNoise::new(&cfg.state_noise),
         })
     }
 
@@ -159,7 +166,28 @@ impl Plant {
         next.euler[2] = wrap_pi(next.euler[2]);
         self.state = next;
         self.tick += 1;
+        if let Some(w) = self.wind.as_mut() {
+            w.advance();
+            self.inputs.wind_velocity = w.velocity();
+        }
         Ok(())
+    }
+
+    /// Wind velocity held over the next step, earth frame, m/s (zero without `[plant.wind]`).
+    pub fn wind_velocity(&self) -> [f64; 3] {
+        self.inputs.wind_velocity
+    }
+
+    /// The state the controller is given for tick k = [`Plant::tick`]: [`Plant::sample`] plus the
+    /// `[plant.state_noise]` of tick k (a pure function of the seed and k: every call at the same
+    /// tick gives the same sample). Equal to [`Plant::sample`] when the noise is off. Log
+    /// [`Plant::sample`] (the truth) and control with this.
+    pub fn measured_sample(&self) -> VehicleState {
+        let mut s = self.sample();
+        if let Some(n) = &self.noise {
+            n.apply(self.tick, &mut s);
+        }
+        s
     }
 
     /// The state as a wire sample for tick k = [`Plant::tick`].
@@ -180,7 +208,7 @@ impl Plant {
 }
 
 /// psi in (-pi, pi] (errata E2).
-fn wrap_pi(a: f64) -> f64 {
+pub(crate) fn wrap_pi(a: f64) -> f64 {
     use std::f64::consts::{PI, TAU};
     if a > PI || a <= -PI {
         let w = (a + PI).rem_euclid(TAU) - PI;

@@ -19,6 +19,9 @@ pub const REFERENCE_REQUEST: &str = "quadsim/reference/request";
 /// Wake-up event for [`REFERENCE_REQUEST`].
 pub const REFERENCE_REQUEST_EVENT: &str = "quadsim/reference/request/event";
 
+/// Cycle reports ([`crate::CycleReport`]), plant -> recorders; no wake-up event (recorders poll).
+pub const CYCLE: &str = "quadsim/cycle";
+
 /// Default iceoryx2 prefix when none is given.
 pub const DEFAULT_PREFIX: &str = "quadsim_";
 

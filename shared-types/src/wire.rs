@@ -117,14 +117,49 @@ pub struct ReferenceSample {
     pub psi: [f64; 3],
 }
 
-/// A request to the planner, controller -> planner: publish every tick up to `horizon` (exclusive).
+/// A request to the planner, controller -> planner: publish every tick in [from, horizon).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[type_name("quadsim::ReferenceRequest")]
 pub struct ReferenceRequest {
     pub header: Header,
+    /// First tick wanted (a controller that joins in flight asks from the current tick; ticks
+    /// already published before it subscribed are published again).
+    pub from: u64,
     /// First tick index the planner need not publish yet.
     pub horizon: u64,
+}
+
+/// [`CycleReport::outcome`]: the command answering the state was applied on time.
+pub const OUTCOME_ON_TIME: u32 = 0;
+/// [`CycleReport::outcome`]: no timely command; the plant held the previous one.
+pub const OUTCOME_HELD: u32 = 1;
+/// Marks an absent duration in a [`CycleReport`].
+pub const NO_DURATION: u64 = u64::MAX;
+
+/// What happened in one cycle, plant -> recorders, published when the deadline of state k is
+/// settled (off the critical path).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("quadsim::CycleReport")]
+pub struct CycleReport {
+    /// seq = k, the state whose deadline was settled; sim time of that state.
+    pub header: Header,
+    /// State publish -> command received at the plant, ns ([`NO_DURATION`]: none received).
+    pub round_trip_ns: u64,
+    /// Lateness of the plant's wake-up at the deadline, ns ([`NO_DURATION`] in lockstep).
+    pub wake_jitter_ns: u64,
+    /// Deadline minus the command's publish time, ns ([`NO_DURATION`]: none on time, lockstep).
+    pub deadline_slack_ns: u64,
+    /// [`OUTCOME_ON_TIME`] or [`OUTCOME_HELD`].
+    pub outcome: u32,
+    pub _reserved: u32,
+    /// Cumulative counts so far.
+    pub host_stalls: u64,
+    pub loop_misses: u64,
+    pub slips: u64,
+    /// The command applied over [t_k, t_k+1) (u1..u4).
+    pub applied_u: [f64; 4],
 }
 
 /// True when every number in the slice is finite.
@@ -154,6 +189,12 @@ impl Finite for ActuatorCommand {
     }
 }
 
+impl Finite for CycleReport {
+    fn is_finite(&self) -> bool {
+        all_finite(&self.applied_u)
+    }
+}
+
 impl Finite for ReferenceSample {
     fn is_finite(&self) -> bool {
         all_finite(&self.position)
@@ -172,7 +213,8 @@ const _: () = {
     assert!(align_of::<Header>() == 8);
     assert!(size_of::<VehicleState>() == 32 + 16 * 8);
     assert!(size_of::<ActuatorCommand>() == 32 + 16 + 32 + 8 + 32 + 32);
-    assert!(size_of::<ReferenceRequest>() == 40);
+    assert!(size_of::<ReferenceRequest>() == 48);
+    assert!(size_of::<CycleReport>() == 32 + 24 + 8 + 24 + 32);
     assert!(size_of::<ReferenceSample>() == 32 + 18 * 8);
     assert!(align_of::<VehicleState>() == 8);
     assert!(align_of::<ActuatorCommand>() == 8);

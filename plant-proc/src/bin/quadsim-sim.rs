@@ -2,7 +2,8 @@
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use plant::scenario::run_to_csv;
+use plant::flightlog::FlightLog;
+use plant::scenario::run_recorded;
 use shared_types::config::Scenario;
 use std::fs;
 use std::io::{BufWriter, Write};
@@ -44,10 +45,20 @@ fn run() -> Result<()> {
     let file = fs::File::create(&csv_path)
         .with_context(|| format!("cannot create {}", csv_path.display()))?;
     let mut out = BufWriter::new(file);
+    let mcap_path = cli.out.join("flight.mcap");
+    let run_info = serde_json::json!({
+        "mode": "in-process",
+        "prefix": "",
+        "scenario": serde_json::to_value(&scenario)?,
+        "contract_version": shared_types::CONTRACT_VERSION,
+    });
+    let mut log = FlightLog::create(&mcap_path, &run_info)?;
     let started = std::time::Instant::now();
-    let metrics = run_to_csv(&scenario, &mut out)?;
+    let metrics = run_recorded(&scenario, &mut out, Some(&mut log))?;
     out.flush()
         .with_context(|| format!("cannot write {}", csv_path.display()))?;
+    log.finish()
+        .with_context(|| format!("cannot finish {}", mcap_path.display()))?;
     let elapsed = started.elapsed().as_secs_f64();
     let summary = serde_json::json!({
         "mode": "in-process",
@@ -64,8 +75,9 @@ fn run() -> Result<()> {
     .with_context(|| format!("cannot write {}", summary_path.display()))?;
     print!("{}", plant::metrics::report(&metrics));
     println!(
-        "wrote {} and {}",
+        "wrote {}, {} and {}",
         csv_path.display(),
+        mcap_path.display(),
         summary_path.display()
     );
     Ok(())

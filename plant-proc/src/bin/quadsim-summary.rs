@@ -59,6 +59,7 @@ fn run() -> Result<()> {
             "total": plant["misses"],
             "host_stall": d["host_stalls"],
             "loop": d["loop_misses"],
+            "controller_absent": d["controller_absent"],
             "late_commands": d["late_commands"],
             "rejected_commands": d["rejected_commands"],
         },
@@ -103,10 +104,11 @@ fn run() -> Result<()> {
         planner["outcome"]
     );
     println!(
-        "  misses {} (host stall {}, loop {}); late commands {}; state gaps {}; states skipped {}",
+        "  misses {} (host stall {}, loop {}, controller absent {}); late commands {}; state gaps {}; states skipped {}",
         plant["misses"],
         d["host_stalls"],
         d["loop_misses"],
+        d["controller_absent"],
         d["late_commands"],
         controller["state_gaps"],
         controller["states_skipped"]

@@ -3,9 +3,11 @@
 //! Every section and key has a default (the paper's scenario); unknown keys are rejected with the
 //! key name and its line and column. [`Scenario::validate`] checks ranges and names the bad field.
 
+mod faults;
 mod planner;
 
-pub use planner::{FrequencyMode, PlannerConfig, PsiMode};
+pub use faults::{ChannelFaults, FaultsConfig};
+pub use planner::{FrequencyMode, PlannerConfig, PsiMode, StartMode, TakeoffConfig};
 
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -178,6 +180,135 @@ pub struct PlantConfig {
     pub initial_euler: [f64; 3],
     /// Initial body rates omega(0), rad/s.
     pub initial_body_rates: [f64; 3],
+    /// Initial rotor speeds w_i(0), rad/s: the states of the motor lag (ignored without it).
+    pub initial_rotor_speeds: [f64; 4],
+    /// The air: the vehicle's drag through it, steady wind and Dryden gusts (all off by default).
+    pub wind: WindConfig,
+    /// Noise on the state the controller is given (off by default; the true state is logged).
+    pub state_noise: StateNoiseConfig,
+}
+
+/// `[plant.wind]`: translational drag, steady wind and Dryden turbulence, entering the model as
+/// the disturbances F_d (earth frame) and M_d (body frame) of eq. (1). Everything is zero (off)
+/// by default; see docs/ACTUATORS.md for the model and its derivation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WindConfig {
+    /// Linear (rotor) drag coefficient k_d, N s/m: F_d += k_d (v_wind - v), earth frame.
+    pub drag: f64,
+    /// Height h of the centre of pressure above the centre of mass, m: the drag force acting there
+    /// adds M_d += (0, 0, h) x (R^T F_drag) in the body frame.
+    pub torque_arm: f64,
+    /// Mean wind velocity, earth frame, m/s.
+    pub steady: [f64; 3],
+    /// Dryden gust standard deviations (sigma_u, sigma_v, sigma_w), m/s, in wind axes: u along the
+    /// horizontal mean wind (earth x when there is none), v horizontal across it, w vertical.
+    pub gust_intensity: [f64; 3],
+    /// Dryden length scales (L_u, L_v, L_w), m.
+    pub gust_length_scale: [f64; 3],
+    /// Seed of the gusts' white noise (splitmix64 stream; same seed, same gusts).
+    pub seed: u64,
+}
+
+impl Default for WindConfig {
+    fn default() -> Self {
+        Self {
+            drag: 0.0,
+            torque_arm: 0.0,
+            steady: [0.0; 3],
+            gust_intensity: [0.0; 3],
+            gust_length_scale: [10.0; 3],
+            seed: 1,
+        }
+    }
+}
+
+impl WindConfig {
+    /// True when the air exerts no force at all (the model then skips it: bit-identical runs).
+    pub fn is_off(&self) -> bool {
+        self.drag == 0.0
+    }
+
+    /// True when gusts are generated.
+    pub fn has_gusts(&self) -> bool {
+        self.gust_intensity.iter().any(|s| *s > 0.0)
+    }
+
+    pub fn validate(&self) -> Result<(), InvalidValue> {
+        non_negative("plant.wind.drag", self.drag)?;
+        finite("plant.wind.torque_arm", self.torque_arm)?;
+        if self.torque_arm.abs() > 1.0 {
+            return Err(invalid(
+                "plant.wind.torque_arm",
+                self.torque_arm,
+                "must be in [-1, 1] m",
+            ));
+        }
+        finite_array("plant.wind.steady", &self.steady)?;
+        for (i, s) in self.gust_intensity.iter().enumerate() {
+            non_negative(&format!("plant.wind.gust_intensity[{i}]"), *s)?;
+        }
+        for (i, l) in self.gust_length_scale.iter().enumerate() {
+            positive(&format!("plant.wind.gust_length_scale[{i}]"), *l)?;
+        }
+        if self.drag == 0.0 && (self.has_gusts() || self.steady.iter().any(|v| *v != 0.0)) {
+            return Err(invalid(
+                "plant.wind.drag",
+                self.drag,
+                "must be > 0 when plant.wind.steady or plant.wind.gust_intensity is set \
+                 (the wind acts on the vehicle only through its drag)",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// `[plant.state_noise]`: zero-mean Gaussian white noise, independent per tick and component,
+/// added to the state the controller is given (`Plant::measured_sample` in plant-proc). All
+/// standard deviations are 0 (off) by default.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StateNoiseConfig {
+    /// Position, m.
+    pub position_std: f64,
+    /// Velocity, m/s.
+    pub velocity_std: f64,
+    /// Euler angles, rad.
+    pub angle_std: f64,
+    /// Body rates, rad/s.
+    pub rate_std: f64,
+    /// Seed (the noise of tick k is a pure function of the seed and k).
+    pub seed: u64,
+}
+
+impl Default for StateNoiseConfig {
+    fn default() -> Self {
+        Self {
+            position_std: 0.0,
+            velocity_std: 0.0,
+            angle_std: 0.0,
+            rate_std: 0.0,
+            seed: 2,
+        }
+    }
+}
+
+impl StateNoiseConfig {
+    /// True when no noise is added.
+    pub fn is_off(&self) -> bool {
+        self.position_std == 0.0
+            && self.velocity_std == 0.0
+            && self.angle_std == 0.0
+            && self.rate_std == 0.0
+    }
+
+    pub fn validate(&self) -> Result<(), InvalidValue> {
+        non_negative("plant.state_noise.position_std", self.position_std)?;
+        non_negative("plant.state_noise.velocity_std", self.velocity_std)?;
+        non_negative("plant.state_noise.angle_std", self.angle_std)?;
+        non_negative("plant.state_noise.rate_std", self.rate_std)?;
+        Ok(())
+    }
 }
 
 impl Default for PlantConfig {
@@ -198,6 +329,9 @@ impl Default for PlantConfig {
             initial_velocity: [0.0; 3],
             initial_euler: [0.0; 3],
             initial_body_rates: [0.0; 3],
+            initial_rotor_speeds: [0.0; 4],
+            wind: WindConfig::default(),
+            state_noise: StateNoiseConfig::default(),
         }
     }
 }
@@ -247,6 +381,9 @@ impl PlantConfig {
         finite_array("plant.initial_velocity", &self.initial_velocity)?;
         finite_array("plant.initial_euler", &self.initial_euler)?;
         finite_array("plant.initial_body_rates", &self.initial_body_rates)?;
+        finite_array("plant.initial_rotor_speeds", &self.initial_rotor_speeds)?;
+        self.wind.validate()?;
+        self.state_noise.validate()?;
         if self.initial_euler[1].abs() >= 1.5 {
             return Err(invalid(
                 "plant.initial_euler[1]",
@@ -268,6 +405,20 @@ impl PlantConfig {
     pub fn rate_hz(&self) -> f64 {
         1.0 / self.dt
     }
+
+    /// The rotor force box [F_lo, F_hi] the actuators can give, N: `rotor_force_min/max`, and
+    /// F = b w_max^2 from `rotor_speed_max` (the lower of the two highs). Infinite where unset.
+    pub fn rotor_force_range(&self, vehicle: &VehicleParams) -> (f64, f64) {
+        let mut lo = self.rotor_force_min.unwrap_or(f64::NEG_INFINITY);
+        let mut hi = self.rotor_force_max.unwrap_or(f64::INFINITY);
+        if let Some(w) = self.rotor_speed_max {
+            // |w_i| <= w_max bounds F_i = b w_i |w_i| on both sides (reversible ideal rotors).
+            let f = vehicle.thrust_coefficient * w * w;
+            hi = hi.min(f);
+            lo = lo.max(-f);
+        }
+        (lo, hi)
+    }
 }
 
 /// How the controller obtains the time derivatives of its virtual controls.
@@ -279,6 +430,20 @@ pub enum DerivativeMode {
     Analytic,
     /// Backward finite difference over one tick (known to diverge for |psi_ref| >= 0.9 rad).
     FiniteDifference,
+}
+
+/// How the controller turns (u1, u2, u3, u4) into rotor forces it can get.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Allocation {
+    /// The command is the law's (u1..u4) as is; the plant clips what its rotors cannot give (the
+    /// paper's ideal actuators).
+    #[default]
+    None,
+    /// Saturation-aware: the law limits u1 to what the rotors can give (less `torque_headroom`),
+    /// then roll/pitch torque is scaled (direction kept) and yaw torque clipped so that every rotor
+    /// force stays in [F_lo, F_hi] (thrust first, then roll/pitch, then yaw).
+    ThrustPriority,
 }
 
 /// Controller settings: Table 2 gains and the guards of the law's domain.
@@ -321,6 +486,16 @@ pub struct ControllerConfig {
     pub min_thrust_ratio: f64,
     /// Cosines in denominators are kept at least this far from zero.
     pub min_cosine: f64,
+    /// Rotor allocation (saturation awareness).
+    pub allocation: Allocation,
+    /// With `thrust-priority`: fraction of each rotor's force range kept free for torques when u1
+    /// is limited: 4 (F_lo + h dF) <= u1 <= 4 (F_hi - h dF), dF = F_hi - F_lo.
+    pub torque_headroom: f64,
+    /// Integral gains (k_{x,i}, k_{y,i}, k_{z,i}), 1/s: the law tracks p_ref - k_i xi with
+    /// xi_dot = p - p_ref; 0 = no integral action (the paper).
+    pub integral_gains: [f64; 3],
+    /// Anti-windup clamp: |k_i xi| <= integral_limit per axis, m.
+    pub integral_limit: f64,
 }
 
 impl Default for ControllerConfig {
@@ -344,6 +519,10 @@ impl Default for ControllerConfig {
             max_tilt_deg: 80.0,
             min_thrust_ratio: 0.05,
             min_cosine: 0.05,
+            allocation: Allocation::None,
+            torque_headroom: 0.1,
+            integral_gains: [0.0; 3],
+            integral_limit: 0.5,
         }
     }
 }
@@ -392,7 +571,26 @@ impl ControllerConfig {
                 "must be in (0, 0.5)",
             ));
         }
+        if !(self.torque_headroom.is_finite()
+            && self.torque_headroom >= 0.0
+            && self.torque_headroom < 0.5)
+        {
+            return Err(invalid(
+                "controller.torque_headroom",
+                self.torque_headroom,
+                "must be in [0, 0.5)",
+            ));
+        }
+        for (i, k) in self.integral_gains.iter().enumerate() {
+            non_negative(&format!("controller.integral_gains[{i}]"), *k)?;
+        }
+        non_negative("controller.integral_limit", self.integral_limit)?;
         Ok(())
+    }
+
+    /// True when some integral gain is set.
+    pub fn has_integral(&self) -> bool {
+        self.integral_gains.iter().any(|k| *k > 0.0)
     }
 }
 
@@ -433,6 +631,7 @@ pub struct Scenario {
     pub controller: ControllerConfig,
     pub planner: PlannerConfig,
     pub run: RunConfig,
+    pub faults: FaultsConfig,
     /// Directory of the scenario file; relative paths inside it (the scene) resolve against it.
     #[serde(skip)]
     pub base_dir: Option<PathBuf>,
@@ -481,6 +680,7 @@ impl Scenario {
         self.controller.validate()?;
         self.planner.validate()?;
         self.run.validate()?;
+        self.faults.validate()?;
         Ok(())
     }
 

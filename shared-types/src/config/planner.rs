@@ -25,6 +25,69 @@ pub enum PsiMode {
     PathTangent,
 }
 
+/// How the reference begins.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum StartMode {
+    /// The paper: the slalom of eq. (45) from t = 0, whatever the vehicle's state (a step).
+    #[default]
+    Step,
+    /// A feasible start: from the vehicle's initial state (brake, climb to `altitude`), blended
+    /// smoothly (C4: up to snap) into the slalom, which it equals from blend_start + blend_time on.
+    Takeoff,
+}
+
+/// `[planner.takeoff]`: timing of the take-off and of the blend into the slalom (start = "takeoff").
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TakeoffConfig {
+    /// The reference stays at the initial position this long (rotor spin-up), s.
+    pub hold_time: f64,
+    /// Duration of the climb from the initial altitude to `planner.altitude`, s.
+    pub climb_time: f64,
+    /// An initial velocity is brought to zero over this time, s.
+    pub brake_time: f64,
+    /// Start of the blend into the slalom, s from t = 0.
+    pub blend_start: f64,
+    /// Duration of the blend, s: the reference is the slalom from blend_start + blend_time on.
+    pub blend_time: f64,
+}
+
+impl Default for TakeoffConfig {
+    fn default() -> Self {
+        Self {
+            hold_time: 0.0,
+            climb_time: 2.0,
+            brake_time: 1.0,
+            blend_start: 1.0,
+            blend_time: 3.5,
+        }
+    }
+}
+
+impl TakeoffConfig {
+    /// Time from which the reference is the slalom itself, s.
+    pub fn end(&self) -> f64 {
+        self.blend_start + self.blend_time
+    }
+
+    pub fn validate(&self) -> Result<(), InvalidValue> {
+        non_negative("planner.takeoff.hold_time", self.hold_time)?;
+        positive("planner.takeoff.climb_time", self.climb_time)?;
+        positive("planner.takeoff.brake_time", self.brake_time)?;
+        non_negative("planner.takeoff.blend_start", self.blend_start)?;
+        positive("planner.takeoff.blend_time", self.blend_time)?;
+        if self.end() > 600.0 {
+            return Err(invalid(
+                "planner.takeoff.blend_time",
+                self.blend_time,
+                "blend_start + blend_time must be at most 600 s",
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// The planner's settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -48,6 +111,10 @@ pub struct PlannerConfig {
     pub clearance_margin: f64,
     /// How many ticks ahead of the controller the planner keeps published.
     pub lead_ticks: u32,
+    /// How the reference begins: the paper's step, or a take-off blended into the slalom.
+    pub start: StartMode,
+    /// Take-off and blend timing (used with start = "takeoff").
+    pub takeoff: TakeoffConfig,
 }
 
 impl Default for PlannerConfig {
@@ -62,6 +129,8 @@ impl Default for PlannerConfig {
             psi_constant: 0.0,
             clearance_margin: 0.1,
             lead_ticks: 500,
+            start: StartMode::Step,
+            takeoff: TakeoffConfig::default(),
         }
     }
 }
@@ -96,6 +165,7 @@ impl PlannerConfig {
                 "must be in 16..=1000",
             ));
         }
+        self.takeoff.validate()?;
         Ok(())
     }
 }

@@ -32,6 +32,9 @@ pub struct CommonArgs {
     /// Overrides run.duration of the scenario, seconds (give all three processes the same).
     #[arg(long, value_name = "SECONDS")]
     pub duration: Option<f64>,
+    /// Testing only: stamp published samples with this contract version (peers must refuse it).
+    #[arg(long, value_name = "N", hide = true)]
+    pub contract_version: Option<u32>,
 }
 
 impl CommonArgs {
@@ -50,6 +53,11 @@ impl CommonArgs {
             })?;
         }
         Ok(s)
+    }
+
+    /// The contract version this process stamps on its samples.
+    pub fn version(&self) -> u32 {
+        self.contract_version.unwrap_or(crate::CONTRACT_VERSION)
     }
 
     pub fn rt_settings(&self) -> RtSettings {

@@ -16,6 +16,8 @@ use iceoryx2::prelude::*;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
+pub use iceoryx2::prelude::Config;
+
 /// The iceoryx2 service variant of every quadsim port.
 pub type Svc = ipc::Service;
 
@@ -25,6 +27,8 @@ pub const STATE_BUFFER: usize = 1024;
 pub const COMMAND_BUFFER: usize = 256;
 /// Subscriber buffer of the reference service; `planner.lead_ticks` must fit twice.
 pub const REFERENCE_BUFFER: usize = 2048;
+/// Subscriber buffer of the cycle-report service.
+pub const CYCLE_BUFFER: usize = 1024;
 /// Subscriber buffer of the request service.
 pub const REQUEST_BUFFER: usize = 64;
 
@@ -340,5 +344,52 @@ pub fn spin_for_samples<T: std::fmt::Debug + ZeroCopySend>(
             return false;
         }
         std::hint::spin_loop();
+    }
+}
+
+/// Liveness of a peer node, by name, under `cfg`'s prefix.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Peer {
+    Alive,
+    /// Only dead nodes of that name (their stale resources were removed on the way).
+    Dead,
+    Absent,
+}
+
+/// Looks a peer up in iceoryx2's node registry (not for a 1 kHz path: it scans a directory).
+pub fn peer(cfg: &Config, name: &str) -> Peer {
+    let mut alive = false;
+    let mut dead = false;
+    let _ = Node::<Svc>::list(cfg, |state| {
+        match state {
+            NodeState::Alive(view) => {
+                if view
+                    .details()
+                    .as_ref()
+                    .is_some_and(|d| d.name().as_str() == name)
+                {
+                    alive = true;
+                }
+            }
+            NodeState::Dead(view) => {
+                if view
+                    .details()
+                    .as_ref()
+                    .is_some_and(|d| d.name().as_str() == name)
+                {
+                    dead = true;
+                }
+                let _ = view.try_remove_stale_resources();
+            }
+            NodeState::Inaccessible(_) | NodeState::Undefined(_) => {}
+        }
+        CallbackProgression::Continue
+    });
+    if alive {
+        Peer::Alive
+    } else if dead {
+        Peer::Dead
+    } else {
+        Peer::Absent
     }
 }

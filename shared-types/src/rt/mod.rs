@@ -4,6 +4,7 @@
 pub mod alloc;
 pub mod cli;
 pub mod clock;
+pub mod faults;
 pub mod histogram;
 pub mod ipc;
 pub mod realtime;

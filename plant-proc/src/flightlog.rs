@@ -1,0 +1,682 @@
+//! The flight log: one MCAP file per run that Foxglove opens with no plugin.
+//!
+//! Every message is JSON with an embedded `jsonschema` schema (the quadsim schemas in
+//! `plant-proc/schemas/quadsim/`, Foxglove's well-known `FrameTransform` and `SceneUpdate` in
+//! `plant-proc/schemas/foxglove/`, vendored, MIT). Log time is the simulation time. The same
+//! writer serves the in-process run and the recorder process, so every run leaves the same kind
+//! of file. Chunks are lz4-compressed; [`FlightLog::flush`] closes the open chunk so that a
+//! writer killed afterwards leaves a file whose flushed part a streaming reader still reads.
+//!
+//! Nothing here is on a 1 kHz path: the recorder process drains iceoryx2 buffers into it.
+
+use mcap::records::MessageHeader;
+use mcap::{Compression, WriteOptions, Writer};
+use planner::Planner;
+use serde::Serialize;
+use serde_json::json;
+use shared_types::{
+    saturation, ActuatorCommand, CycleReport, Finite, ReferenceSample, VehicleState, NO_DURATION,
+    OUTCOME_ON_TIME,
+};
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufWriter, Seek, Write};
+use std::path::Path;
+
+/// Errors of the flight log.
+#[derive(Debug, thiserror::Error)]
+pub enum LogError {
+    #[error("flight log {path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("flight log: {0}")]
+    Mcap(#[from] mcap::McapError),
+    #[error("flight log: encoding a message: {0}")]
+    Json(#[from] serde_json::Error),
+}
+
+/// Topic names.
+pub mod topics {
+    pub const STATE: &str = "/quadsim/state";
+    pub const REFERENCE: &str = "/quadsim/reference";
+    pub const COMMAND: &str = "/quadsim/command";
+    pub const TRACKING_ERROR: &str = "/quadsim/tracking_error";
+    pub const CYCLE: &str = "/quadsim/cycle";
+    pub const GAP: &str = "/quadsim/gap";
+    pub const SCENE: &str = "/quadsim/scene";
+    pub const RUN: &str = "/quadsim/run";
+    pub const TF: &str = "/tf";
+    pub const TREES: &str = "/scene/trees";
+    pub const PATH: &str = "/scene/path";
+}
+
+/// The schemas, embedded at build time.
+mod schemas {
+    pub const VEHICLE_STATE: &str = include_str!("../schemas/quadsim/VehicleState.json");
+    pub const REFERENCE: &str = include_str!("../schemas/quadsim/ReferenceSample.json");
+    pub const COMMAND: &str = include_str!("../schemas/quadsim/ActuatorCommand.json");
+    pub const TRACKING_ERROR: &str = include_str!("../schemas/quadsim/TrackingError.json");
+    pub const CYCLE: &str = include_str!("../schemas/quadsim/Cycle.json");
+    pub const GAP: &str = include_str!("../schemas/quadsim/Gap.json");
+    pub const SCENE: &str = include_str!("../schemas/quadsim/Scene.json");
+    pub const RUN: &str = include_str!("../schemas/quadsim/RunInfo.json");
+    pub const FRAME_TRANSFORM: &str = include_str!("../schemas/foxglove/FrameTransform.json");
+    pub const SCENE_UPDATE: &str = include_str!("../schemas/foxglove/SceneUpdate.json");
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Channels {
+    state: u16,
+    reference: u16,
+    command: u16,
+    error: u16,
+    cycle: u16,
+    gap: u16,
+    scene: u16,
+    run: u16,
+    tf: u16,
+    trees: u16,
+    path: u16,
+}
+
+/// Ring of recent states, to pair each command with its state for the tracking error.
+const STATE_RING: usize = 4096;
+
+/// Message counts per topic.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct Counts {
+    pub states: u64,
+    pub references: u64,
+    pub commands: u64,
+    pub tracking_errors: u64,
+    pub cycles: u64,
+    pub gaps: u64,
+    /// Samples lost, summed over the gaps.
+    pub missing: u64,
+    /// Samples not logged because they held a non-finite number (their receivers reject them too).
+    pub rejected: u64,
+}
+
+/// The MCAP writer of a run.
+pub struct FlightLog<W: Write + Seek> {
+    writer: Writer<W>,
+    ch: Channels,
+    buf: Vec<u8>,
+    states: Vec<Option<(u64, [f64; 3], f64)>>,
+    counts: Counts,
+}
+
+fn xyz(v: &[f64; 3]) -> serde_json::Value {
+    json!({"x": v[0], "y": v[1], "z": v[2]})
+}
+
+fn stamp(ns: u64) -> serde_json::Value {
+    json!({"sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000})
+}
+
+fn secs(ns: u64) -> f64 {
+    ns as f64 * 1e-9
+}
+
+/// Adds `key` = ns in microseconds unless it is [`NO_DURATION`] (absent values are omitted:
+/// Foxglove's schema parser takes no nullable types).
+fn put_us(msg: &mut serde_json::Value, key: &str, ns: u64) {
+    if ns != NO_DURATION {
+        msg[key] = json!(ns as f64 * 1e-3);
+    }
+}
+
+/// Quaternion (x, y, z, w) of the ZYX Euler angles (phi, theta, psi): q = q_z(psi) q_y(theta) q_x(phi).
+pub fn quaternion(euler: &[f64; 3]) -> [f64; 4] {
+    let (sp, cp) = (euler[0] / 2.0).sin_cos();
+    let (st, ct) = (euler[1] / 2.0).sin_cos();
+    let (ss, cs) = (euler[2] / 2.0).sin_cos();
+    [
+        sp * ct * cs - cp * st * ss,
+        cp * st * cs + sp * ct * ss,
+        cp * ct * ss - sp * st * cs,
+        cp * ct * cs + sp * st * ss,
+    ]
+}
+
+/// Names of the saturation bits, in bit order.
+pub fn saturation_names(bits: u32) -> Vec<&'static str> {
+    [
+        (saturation::THRUST_MIN, "thrust_min"),
+        (saturation::TILT_THETA, "tilt_theta"),
+        (saturation::TILT_PHI, "tilt_phi"),
+        (saturation::COSINE_GUARD, "cosine_guard"),
+        (saturation::ROTOR_LIMIT, "rotor_limit"),
+        (saturation::FAILSAFE, "failsafe"),
+    ]
+    .into_iter()
+    .filter(|(b, _)| bits & b != 0)
+    .map(|(_, n)| n)
+    .collect()
+}
+
+impl FlightLog<BufWriter<File>> {
+    /// Creates `path` (truncating it).
+    pub fn create(path: &Path, run: &serde_json::Value) -> Result<Self, LogError> {
+        let file = File::create(path).map_err(|source| LogError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::new(BufWriter::with_capacity(1 << 16, file), run)
+    }
+}
+
+impl<W: Write + Seek> FlightLog<W> {
+    /// Starts a log; `run` is the free-form run description of the `/quadsim/run` message.
+    pub fn new(w: W, run: &serde_json::Value) -> Result<Self, LogError> {
+        let options = WriteOptions::new()
+            .compression(Some(Compression::Zstd))
+            .compression_threads(0)
+            .chunk_size(Some(256 * 1024))
+            .profile("")
+            .library(concat!("quadsim ", env!("CARGO_PKG_VERSION")));
+        let mut writer = options.create(w)?;
+        let meta = BTreeMap::new();
+        let mut channel = |topic: &str, name: &str, schema: &str| -> Result<u16, LogError> {
+            let id = writer.add_schema(name, "jsonschema", schema.as_bytes())?;
+            Ok(writer.add_channel(id, topic, "json", &meta)?)
+        };
+        let ch = Channels {
+            state: channel(
+                topics::STATE,
+                "quadsim.VehicleState",
+                schemas::VEHICLE_STATE,
+            )?,
+            reference: channel(
+                topics::REFERENCE,
+                "quadsim.ReferenceSample",
+                schemas::REFERENCE,
+            )?,
+            command: channel(topics::COMMAND, "quadsim.ActuatorCommand", schemas::COMMAND)?,
+            error: channel(
+                topics::TRACKING_ERROR,
+                "quadsim.TrackingError",
+                schemas::TRACKING_ERROR,
+            )?,
+            cycle: channel(topics::CYCLE, "quadsim.Cycle", schemas::CYCLE)?,
+            gap: channel(topics::GAP, "quadsim.Gap", schemas::GAP)?,
+            scene: channel(topics::SCENE, "quadsim.Scene", schemas::SCENE)?,
+            run: channel(topics::RUN, "quadsim.RunInfo", schemas::RUN)?,
+            tf: channel(
+                topics::TF,
+                "foxglove.FrameTransform",
+                schemas::FRAME_TRANSFORM,
+            )?,
+            trees: channel(topics::TREES, "foxglove.SceneUpdate", schemas::SCENE_UPDATE)?,
+            path: channel(topics::PATH, "foxglove.SceneUpdate", schemas::SCENE_UPDATE)?,
+        };
+        let mut log = Self {
+            writer,
+            ch,
+            buf: Vec::with_capacity(4096),
+            states: vec![None; STATE_RING],
+            counts: Counts::default(),
+        };
+        log.put(ch.run, 0, 0, run)?;
+        Ok(log)
+    }
+
+    pub fn counts(&self) -> &Counts {
+        &self.counts
+    }
+
+    fn put<T: Serialize>(
+        &mut self,
+        channel: u16,
+        seq: u64,
+        log_time: u64,
+        msg: &T,
+    ) -> Result<(), LogError> {
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, msg)?;
+        let header = MessageHeader {
+            channel_id: channel,
+            sequence: seq as u32,
+            log_time,
+            publish_time: log_time,
+        };
+        self.writer.write_to_known_channel(&header, &self.buf)?;
+        Ok(())
+    }
+
+    /// The photogrammetric scene: `/quadsim/scene`, the trees as cylinders and the reference path
+    /// as a line (Foxglove SceneUpdate), at log time 0.
+    pub fn write_scene(&mut self, planner: &Planner, duration: f64) -> Result<(), LogError> {
+        let g = planner.geometry();
+        let s = planner.slalom();
+        let m = |v: &planner::Measured| json!({"value": v.value, "sigma": v.sigma});
+        let trees: Vec<_> = g
+            .trees
+            .iter()
+            .map(|t| {
+                json!({"index": t.index, "centre": {"x": t.centre[0], "y": t.centre[1]},
+                       "size": {"x": t.size[0], "y": t.size[1]}})
+            })
+            .collect();
+        let scene = json!({
+            "w_f": m(&g.w_f), "w_s1": m(&g.w_s1), "w_s2": m(&g.w_s2), "t_t": m(&g.t_t),
+            "f_ref": m(&g.frequency()),
+            "amplitude": s.amplitude(), "speed": s.speed(), "altitude": s.altitude(),
+            "trees": trees,
+        });
+        self.put(self.ch.scene, 0, 0, &scene)?;
+
+        let identity = json!({"position": {"x": 0.0, "y": 0.0, "z": 0.0},
+                              "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}});
+        let entity = |id: &str,
+                      cylinders: Vec<serde_json::Value>,
+                      lines: Vec<serde_json::Value>| {
+            json!({
+                "timestamp": stamp(0), "frame_id": "world", "id": id,
+                "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": false, "metadata": [],
+                "arrows": [], "cubes": [], "spheres": [], "cylinders": cylinders, "lines": lines,
+                "triangles": [], "texts": [], "models": [],
+            })
+        };
+        // Trees are taller than the flight altitude: 3 m cylinders standing on the ground.
+        let height = 3.0;
+        let cylinders: Vec<_> = g
+            .trees
+            .iter()
+            .map(|t| {
+                json!({
+                    "pose": {"position": {"x": t.centre[0], "y": t.centre[1], "z": height / 2.0},
+                             "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+                    "size": {"x": t.size[0], "y": t.size[1], "z": height},
+                    "bottom_scale": 1.0, "top_scale": 1.0,
+                    "color": {"r": 0.13, "g": 0.55, "b": 0.13, "a": 0.9},
+                })
+            })
+            .collect();
+        let trees = json!({"deletions": [], "entities": [entity("trees", cylinders, vec![])]});
+        self.put(self.ch.trees, 0, 0, &trees)?;
+
+        let n = (duration * 20.0).ceil().max(2.0) as usize;
+        let points: Vec<_> = (0..=n)
+            .map(|i| {
+                let r = s.at_time(duration * i as f64 / n as f64);
+                xyz(&r.position)
+            })
+            .collect();
+        let line = json!({
+            "type": 0, "pose": identity, "thickness": 0.03, "scale_invariant": false,
+            "points": points, "color": {"r": 0.9, "g": 0.6, "b": 0.1, "a": 1.0},
+            "colors": [], "indices": [],
+        });
+        let path =
+            json!({"deletions": [], "entities": [entity("reference_path", vec![], vec![line])]});
+        self.put(self.ch.path, 0, 0, &path)
+    }
+
+    /// A state sample, and the world -> body transform.
+    pub fn write_state(&mut self, s: &VehicleState) -> Result<(), LogError> {
+        if !s.is_finite() {
+            self.counts.rejected += 1;
+            return Ok(());
+        }
+        let t = s.header.sim_time_ns;
+        let msg = json!({
+            "seq": s.header.seq, "t": secs(t),
+            "position": xyz(&s.position), "velocity": xyz(&s.velocity),
+            "euler": {"phi": s.euler[0], "theta": s.euler[1], "psi": s.euler[2]},
+            "body_rates": {"p": s.body_rates[0], "q": s.body_rates[1], "r": s.body_rates[2]},
+            "rotor_speeds": s.rotor_speeds,
+        });
+        self.put(self.ch.state, s.header.seq, t, &msg)?;
+        let q = quaternion(&s.euler);
+        let tf = json!({
+            "timestamp": stamp(t), "parent_frame_id": "world", "child_frame_id": "body",
+            "translation": xyz(&s.position),
+            "rotation": {"x": q[0], "y": q[1], "z": q[2], "w": q[3]},
+        });
+        self.put(self.ch.tf, s.header.seq, t, &tf)?;
+        self.states[(s.header.seq as usize) % STATE_RING] =
+            Some((s.header.seq, s.position, s.euler[2]));
+        self.counts.states += 1;
+        Ok(())
+    }
+
+    /// A reference sample (logged at its own simulation time).
+    pub fn write_reference(&mut self, r: &ReferenceSample) -> Result<(), LogError> {
+        if !r.is_finite() {
+            self.counts.rejected += 1;
+            return Ok(());
+        }
+        let msg = json!({
+            "seq": r.header.seq, "t": secs(r.header.sim_time_ns),
+            "position": xyz(&r.position), "velocity": xyz(&r.velocity),
+            "acceleration": xyz(&r.acceleration), "jerk": xyz(&r.jerk), "snap": xyz(&r.snap),
+            "psi": r.psi[0], "psi_dot": r.psi[1], "psi_ddot": r.psi[2],
+        });
+        self.put(self.ch.reference, r.header.seq, r.header.sim_time_ns, &msg)?;
+        self.counts.references += 1;
+        Ok(())
+    }
+
+    /// A command; `applied`: whether the plant applied it on time (None: not known). Also the
+    /// tracking error of its state, when that state was logged.
+    pub fn write_command(
+        &mut self,
+        c: &ActuatorCommand,
+        applied: Option<bool>,
+    ) -> Result<(), LogError> {
+        if !c.is_finite() {
+            self.counts.rejected += 1;
+            return Ok(());
+        }
+        let t = c.header.sim_time_ns;
+        let mut msg = json!({
+            "seq": c.state_seq, "t": secs(t),
+            "u1": c.u[0], "u2": c.u[1], "u3": c.u[2], "u4": c.u[3],
+            "saturation": c.saturation, "saturation_flags": saturation_names(c.saturation),
+            "lyapunov": {"z": c.lyapunov[0], "x": c.lyapunov[1], "y": c.lyapunov[2], "psi": c.lyapunov[3]},
+            "reference": {"x": c.reference[0], "y": c.reference[1], "z": c.reference[2], "psi": c.reference[3]},
+        });
+        if let Some(a) = applied {
+            msg["applied"] = json!(a);
+        }
+        self.put(self.ch.command, c.state_seq, t, &msg)?;
+        self.counts.commands += 1;
+        if let Some((seq, p, psi)) = self.states[(c.state_seq as usize) % STATE_RING] {
+            if seq == c.state_seq {
+                let e = json!({
+                    "seq": seq, "t": secs(t),
+                    "x": p[0] - c.reference[0], "y": p[1] - c.reference[1],
+                    "z": p[2] - c.reference[2], "psi": psi - c.reference[3],
+                });
+                self.put(self.ch.error, seq, t, &e)?;
+                self.counts.tracking_errors += 1;
+            }
+        }
+        Ok(())
+    }
+
+    /// A cycle report of the plant.
+    pub fn write_cycle(&mut self, c: &CycleReport) -> Result<(), LogError> {
+        if !c.is_finite() {
+            self.counts.rejected += 1;
+            return Ok(());
+        }
+        let mut msg = json!({
+            "seq": c.header.seq, "t": secs(c.header.sim_time_ns),
+            "outcome": if c.outcome == OUTCOME_ON_TIME { "on_time" } else { "held" },
+            "host_stalls": c.host_stalls, "loop_misses": c.loop_misses, "slips": c.slips,
+        });
+        put_us(&mut msg, "round_trip_us", c.round_trip_ns);
+        put_us(&mut msg, "wake_jitter_us", c.wake_jitter_ns);
+        put_us(&mut msg, "deadline_slack_us", c.deadline_slack_ns);
+        self.put(self.ch.cycle, c.header.seq, c.header.sim_time_ns, &msg)?;
+        self.counts.cycles += 1;
+        Ok(())
+    }
+
+    /// A gap in a topic's sequence numbers: samples `expected..received` never arrived.
+    pub fn write_gap(
+        &mut self,
+        topic: &str,
+        t_ns: u64,
+        expected: u64,
+        received: u64,
+    ) -> Result<(), LogError> {
+        let missing = received.saturating_sub(expected);
+        let msg = json!({"topic": topic, "t": secs(t_ns), "expected_seq": expected,
+                         "received_seq": received, "missing": missing});
+        self.put(self.ch.gap, self.counts.gaps, t_ns, &msg)?;
+        self.counts.gaps += 1;
+        self.counts.missing += missing;
+        Ok(())
+    }
+
+    /// Closes the open chunk and flushes it to the file: what is written so far survives a kill.
+    pub fn flush(&mut self) -> Result<(), LogError> {
+        self.writer.flush()?;
+        Ok(())
+    }
+
+    /// Writes the summary and footer.
+    pub fn finish(mut self) -> Result<Counts, LogError> {
+        self.writer.finish()?;
+        Ok(self.counts)
+    }
+}
+
+/// Gap detection of one topic: expects consecutive sequence numbers.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct SeqCheck {
+    next: Option<u64>,
+}
+
+impl SeqCheck {
+    /// The newest sequence number seen.
+    pub fn last(&self) -> Option<u64> {
+        self.next.map(|n| n - 1)
+    }
+
+    /// Returns `Some(expected)` when `seq` skips samples (a gap `expected..seq`).
+    pub fn check(&mut self, seq: u64) -> Option<u64> {
+        let gap = match self.next {
+            Some(e) if seq > e => Some(e),
+            _ => None,
+        };
+        if self.next.is_none_or(|e| seq >= e) {
+            self.next = Some(seq + 1);
+        }
+        gap
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quaternion_matches_the_rotation_matrix() {
+        let e = [0.3, -0.5, 2.0];
+        let [x, y, z, w] = quaternion(&e);
+        let r = crate::dynamics::rotation(&e);
+        // R(0,0) = 1 - 2(y^2 + z^2), R(1,0) = 2(xy + wz), R(2,1) = 2(yz + wx).
+        assert!((r[(0, 0)] - (1.0 - 2.0 * (y * y + z * z))).abs() < 1e-12);
+        assert!((r[(1, 0)] - 2.0 * (x * y + w * z)).abs() < 1e-12);
+        assert!((r[(2, 1)] - 2.0 * (y * z + w * x)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn sequence_gaps_are_found() {
+        let mut c = SeqCheck::default();
+        assert_eq!(c.check(0), None);
+        assert_eq!(c.check(1), None);
+        assert_eq!(c.check(5), Some(2));
+        assert_eq!(c.check(6), None);
+        assert_eq!(c.check(6), None, "a repeat is not a gap");
+    }
+}
+
+/// Reading a flight log back (any run's `flight.mcap`, finished or cut short by a kill).
+pub mod read {
+    use super::{topics, LogError};
+    use crate::trajectory::Row;
+    use mcap::read::Options;
+    use serde_json::Value;
+    use std::collections::BTreeMap;
+    use std::path::Path;
+
+    pub use crate::figures::Tree;
+
+    /// A gap recorded in `/quadsim/gap`.
+    #[derive(Debug, Clone, PartialEq)]
+    pub struct Gap {
+        pub topic: String,
+        pub expected_seq: u64,
+        pub received_seq: u64,
+        pub missing: u64,
+    }
+
+    /// What a flight log holds, decoded.
+    #[derive(Debug, Clone, Default)]
+    pub struct Flight {
+        /// Messages per topic.
+        pub counts: BTreeMap<String, u64>,
+        /// The trajectory.csv rows: state k with the command applied after it.
+        pub rows: Vec<Row>,
+        pub trees: Vec<Tree>,
+        /// Reference path in the x-y plane (from `/scene/path`).
+        pub path: Vec<[f64; 2]>,
+        /// Per-cycle latencies in us: round trip, plant wake jitter, deadline slack.
+        pub round_trip_us: Vec<f64>,
+        pub wake_jitter_us: Vec<f64>,
+        pub deadline_slack_us: Vec<f64>,
+        pub gaps: Vec<Gap>,
+        /// The run description of `/quadsim/run`.
+        pub run: Value,
+        /// The file had no summary (its writer was killed); `read_error` says where it stopped.
+        pub truncated: bool,
+        pub read_error: Option<String>,
+    }
+
+    fn f(v: &Value, key: &str) -> f64 {
+        v.pointer(key).and_then(Value::as_f64).unwrap_or(f64::NAN)
+    }
+
+    fn xyz(v: &Value, key: &str) -> [f64; 3] {
+        [
+            f(v, &format!("{key}/x")),
+            f(v, &format!("{key}/y")),
+            f(v, &format!("{key}/z")),
+        ]
+    }
+
+    #[derive(Clone, Copy)]
+    struct StateRec {
+        t: f64,
+        position: [f64; 3],
+        euler: [f64; 3],
+    }
+
+    #[derive(Clone, Copy)]
+    struct CommandRec {
+        reference: [f64; 4],
+        u: [f64; 4],
+    }
+
+    /// Reads `path`; a file cut short is read up to its last complete chunk.
+    pub fn read_flight(path: &Path) -> Result<Flight, LogError> {
+        let bytes = std::fs::read(path).map_err(|source| LogError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        let mut flight = Flight {
+            truncated: mcap::read::footer(&bytes).is_err(),
+            ..Flight::default()
+        };
+        let mut states: BTreeMap<u64, StateRec> = BTreeMap::new();
+        let mut commands: BTreeMap<u64, CommandRec> = BTreeMap::new();
+        let mut outcomes: BTreeMap<u64, bool> = BTreeMap::new();
+        let stream = mcap::MessageStream::new_with_options(&bytes, Options::IgnoreEndMagic.into())?;
+        for m in stream {
+            let m = match m {
+                Ok(m) => m,
+                Err(e) => {
+                    flight.truncated = true;
+                    flight.read_error = Some(e.to_string());
+                    break;
+                }
+            };
+            let topic = m.channel.topic.clone();
+            *flight.counts.entry(topic.clone()).or_insert(0) += 1;
+            let v: Value = serde_json::from_slice(&m.data)?;
+            match topic.as_str() {
+                topics::STATE => {
+                    let seq = v["seq"].as_u64().unwrap_or(0);
+                    let e = &v["euler"];
+                    states.insert(
+                        seq,
+                        StateRec {
+                            t: f(&v, "/t"),
+                            position: xyz(&v, "/position"),
+                            euler: [f(e, "/phi"), f(e, "/theta"), f(e, "/psi")],
+                        },
+                    );
+                }
+                topics::COMMAND => {
+                    let seq = v["seq"].as_u64().unwrap_or(0);
+                    let r = &v["reference"];
+                    commands.insert(
+                        seq,
+                        CommandRec {
+                            reference: [f(r, "/x"), f(r, "/y"), f(r, "/z"), f(r, "/psi")],
+                            u: [f(&v, "/u1"), f(&v, "/u2"), f(&v, "/u3"), f(&v, "/u4")],
+                        },
+                    );
+                }
+                topics::CYCLE => {
+                    let seq = v["seq"].as_u64().unwrap_or(0);
+                    outcomes.insert(seq, v["outcome"] == "on_time");
+                    for (key, list) in [
+                        ("round_trip_us", &mut flight.round_trip_us),
+                        ("wake_jitter_us", &mut flight.wake_jitter_us),
+                        ("deadline_slack_us", &mut flight.deadline_slack_us),
+                    ] {
+                        if let Some(x) = v[key].as_f64() {
+                            list.push(x);
+                        }
+                    }
+                }
+                topics::GAP => flight.gaps.push(Gap {
+                    topic: v["topic"].as_str().unwrap_or("?").to_string(),
+                    expected_seq: v["expected_seq"].as_u64().unwrap_or(0),
+                    received_seq: v["received_seq"].as_u64().unwrap_or(0),
+                    missing: v["missing"].as_u64().unwrap_or(0),
+                }),
+                topics::SCENE => {
+                    if let Some(trees) = v["trees"].as_array() {
+                        flight.trees = trees
+                            .iter()
+                            .map(|t| Tree {
+                                centre: [f(t, "/centre/x"), f(t, "/centre/y")],
+                                size: [f(t, "/size/x"), f(t, "/size/y")],
+                            })
+                            .collect();
+                    }
+                }
+                topics::PATH => {
+                    if let Some(points) = v
+                        .pointer("/entities/0/lines/0/points")
+                        .and_then(Value::as_array)
+                    {
+                        flight.path = points.iter().map(|p| [f(p, "/x"), f(p, "/y")]).collect();
+                    }
+                }
+                topics::RUN => flight.run = v,
+                _ => {}
+            }
+        }
+        // Rows: every state whose cycle was settled, with the command held after it.
+        let mut held = CommandRec {
+            reference: [0.0; 4],
+            u: [0.0; 4],
+        };
+        for (seq, applied) in &outcomes {
+            let Some(s) = states.get(seq) else { continue };
+            if *applied {
+                if let Some(c) = commands.get(seq) {
+                    held = *c;
+                }
+            }
+            flight.rows.push(Row {
+                t: s.t,
+                position: s.position,
+                euler: s.euler,
+                reference: held.reference,
+                u: held.u,
+            });
+        }
+        Ok(flight)
+    }
+}
