@@ -121,7 +121,8 @@ common=(--prefix "$prefix" --out "$out")
 [ -n "$duration" ] && common+=(--duration "$duration")
 plant_rt=() controller_rt=()
 # The controller above the plant: on a shared CPU it runs the moment the state is published.
-[ "$rt" = on ] && plant_rt=(--fifo 81 --mlock) controller_rt=(--fifo 82 --mlock)
+recorder_rt=()
+[ "$rt" = on ] && plant_rt=(--fifo 81 --mlock) controller_rt=(--fifo 82 --mlock) recorder_rt=(--fifo 10)
 core() { [ -n "$1" ] && echo "--core $1"; }
 
 fifo="$out/.ready"
@@ -175,7 +176,7 @@ echo "launch.sh: $mode run, output $out, prefix $prefix, rt $rt, poll ${poll_us}
 start planner "$bin/planner-proc" "${common[@]}" --exclusive $(core "$planner_core")
 if [ "$record" = 1 ]; then
   # shellcheck disable=SC2046
-  start recorder "$bin/quadsim-recorder" "${common[@]}" $(core "$planner_core")
+  start recorder "$bin/quadsim-recorder" "${common[@]}" "${recorder_rt[@]}" $(core "$planner_core")
 fi
 declare -A cmd=() restarted=()
 # shellcheck disable=SC2206
@@ -188,20 +189,53 @@ plant_args=("${common[@]}" "${plant_rt[@]}" --poll-us "$poll_us")
 # shellcheck disable=SC2046
 start plant "$bin/plant-proc" "${plant_args[@]}" $(core "$plant_core")
 
-# Supervise: the run ends when the plant ends; any failure stops the others.
+# Supervise: the run ends when the plant ends. A dead plant stops everything; a dead controller
+# or planner is restarted (the plant's failsafe flies meanwhile), or, with no restarts left, the
+# flight goes on without it (failsafe landing, or hovering at the last reference); a dead
+# recorder leaves its flushed log.
 status=0
 declare -A live=()
 for n in "${names[@]}"; do live[$n]=${pid[$n]}; done
+plant_done_at=""
 while [ "${#live[@]}" -gt 0 ]; do
   done_pid=""
+  if [ -n "$plant_done_at" ]; then
+    # The plant finished: the others end on its last state; give them 5 s, then stop them.
+    if [ $((SECONDS - plant_done_at)) -ge 5 ]; then
+      for n in "${!live[@]}"; do
+        echo "launch.sh: $n-proc did not end with the run; stopping it" >&2
+        kill -TERM "${live[$n]}" 2>/dev/null
+      done
+      plant_done_at=$((SECONDS + 1000))
+    fi
+    read -r -t 0.05 -u 3 _ignored # a short wait (the readiness pipe stays silent now)
+    for n in "${!live[@]}"; do
+      if ! kill -0 "${live[$n]}" 2>/dev/null; then
+        wait "${live[$n]}"
+        rc=$?
+        unset "live[$n]"
+        if [ "$rc" -ne 0 ] && [ "$rc" -ne 143 ] && [ "$stopping" = 0 ]; then
+          status=1
+          echo "launch.sh: $n-proc ended with status $rc" >&2
+          log_tail "$n"
+        fi
+      fi
+    done
+    continue
+  fi
   wait -n -p done_pid "${live[@]}"
   rc=$?
   [ -z "${done_pid:-}" ] && continue # a trapped signal interrupted wait
   for n in "${!live[@]}"; do
     [ "${live[$n]}" = "$done_pid" ] || continue
     unset "live[$n]"
-    if [ "$rc" -ne 0 ] && [ "$stopping" = 0 ] && [ -n "${live[plant]:-}" ] &&
-      { [ "$n" = controller ] || [ "$n" = planner ]; } && [ "${restarted[$n]:-0}" -lt "$restarts" ]; then
+    if [ "$n" = plant ]; then
+      [ "$rc" -eq 0 ] || [ "$stopping" = 1 ] || fail "plant-proc failed (exit status $rc); stopped the others" plant
+      plant_done_at=$SECONDS
+      continue
+    fi
+    [ "$rc" -eq 0 ] || [ "$stopping" = 1 ] || [ -z "${live[plant]:-}" ] && continue
+    if { [ "$n" = controller ] || [ "$n" = planner ]; } && [ "${restarted[$n]:-0}" -lt "$restarts" ]; then
       # The plant's failsafe flies the vehicle while a new process starts and takes over.
       restarted[$n]=$((${restarted[$n]:-0} + 1))
       echo "launch.sh: $n-proc died (exit status $rc); restarting it (${restarted[$n]}/$restarts)" >&2
@@ -209,17 +243,10 @@ while [ "${#live[@]}" -gt 0 ]; do
       # shellcheck disable=SC2086
       start "$n" ${cmd[$n]}
       live[$n]=${pid[$n]}
-      continue
-    fi
-    if [ "$rc" -ne 0 ] && [ "$stopping" = 0 ]; then
+    else
       status=1
-      if [ "$n" = recorder ]; then
-        # The flight goes on without its recorder; the flushed part of the log stays readable.
-        echo "launch.sh: quadsim-recorder failed (exit status $rc); the run continues unrecorded" >&2
-        log_tail recorder
-      else
-        fail "$n-proc failed (exit status $rc); stopped the others" "$n"
-      fi
+      echo "launch.sh: $n-proc died (exit status $rc); the flight goes on without it" >&2
+      log_tail "$n"
     fi
   done
 done
@@ -227,6 +254,9 @@ rm -f "$fifo"
 exec 3>&-
 
 "$bin/quadsim-summary" --out "$out" || status=1
+for n in controller planner; do
+  [ "${restarted[$n]:-0}" -gt 0 ] && echo "  $n-proc was restarted ${restarted[$n]} time(s) in flight (logs: $out/$n.*.log)"
+done
 if [ "$record" = 1 ] && [ -s "$out/flight.mcap" ]; then
   "$bin/quadsim-log" plot --mcap "$out/flight.mcap" --out "$out/figures" || status=1
 fi

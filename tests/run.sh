@@ -4,6 +4,14 @@
 # Longer soaks are opt-in: see the README ("Tests").
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# The soak's load generator (stress-ng), from Debian's packages, when it is missing.
+if ! command -v stress-ng >/dev/null; then
+  if [ "$(id -u)" = 0 ]; then
+    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq stress-ng >/dev/null
+  else
+    sudo apt-get update -qq && sudo DEBIAN_FRONTEND=noninteractive apt-get install -y -qq stress-ng >/dev/null
+  fi
+fi
 # The independent MCAP reader of tests/validate_mcap.py (pinned versions).
 python3 -m pip install --quiet --disable-pip-version-check --root-user-action=ignore -r tests/requirements.txt
 cargo build --release --locked --workspace --bins --benches

@@ -7,12 +7,19 @@
 //!   before the attitude references are computed from it (so s_ref uses the thrust the vehicle
 //!   will get), and the command then goes through [`Allocator`] (rotor forces in [F_lo, F_hi]).
 //! * `controller.integral_gains`: integral action on the position errors. The law tracks the
-//!   shifted reference p_ref - k_i xi with xi_dot = p - p_ref; the shift's derivatives are known
-//!   from the state (k_i e, k_i e_dot, k_i e_ddot, k_i e_dddot along model (8)), so the exact
-//!   derivatives stay exact and each error obeys (s^2 + (k_1 + k_2) s + k_1 k_2)(s + k_i) e = 0
-//!   on model (8), and e -> 0 under a constant disturbance. Anti-windup: xi is frozen while the
-//!   command is saturated (rotor limit, tilt limit, thrust limit), and |k_i xi| is clamped to
-//!   `controller.integral_limit`.
+//!   shifted reference p_ref - k_i xi with xi_dot = zeta(e), e = p - p_ref, where
+//!   zeta(e) = e / sqrt(1 + (e/e_z)^2) is a smooth integration zone (zeta ~ e for |e| << e_z,
+//!   |zeta| < e_z = `controller.integral_zone`). The shift's derivatives, k_i d^n/dt^n zeta(e)
+//!   for n = 0..3, follow from the state and model (8) (e', e'', e''' are what the exact
+//!   derivatives already use), so the derivatives stay exact: for |e| << e_z each error obeys
+//!   (s^2 + (k_1 + k_2) s + k_1 k_2)(s + k_i) e = 0 on model (8), and e -> 0 under a constant
+//!   disturbance. Anti-windup: the zone bounds the integration rate (a smooth conditional
+//!   integration: xi integrates at full rate only while the error is small), and
+//!   |k_i xi| <= `controller.integral_limit` (clamping). `controller.integral_freeze = true` also
+//!   freezes xi while the command is saturated (rotor, tilt or thrust limit); it is off by default
+//!   because switching the shift's derivative terms on and off every tick of a saturated transient
+//!   injects steps of k_i zeta into the reference velocity (docs/ACTUATORS.md: with the paper's step
+//!   start it turns a recovery into a divergence).
 
 use crate::allocation::{Allocator, RotorLimits};
 use crate::jet::{Affine, Jet};
@@ -261,17 +268,24 @@ impl Backstepping {
         // thrust accelerations are known).
         let ki = g.integral_gains;
         let kd = self.xi_rate_gain;
+        // zeta and its e-derivatives per axis, and e' = v - v_ref.
+        let mut zeta = [[0.0; 4]; 3];
+        let mut e_d = [0.0; 3];
         if self.integral {
             let [p0, v0, a0] = [r.position, r.velocity, r.acceleration];
+            for i in 0..3 {
+                zeta[i] = integration_zone(state.position[i] - p0[i], g.integral_zone);
+                e_d[i] = state.velocity[i] - v0[i];
+            }
             xr = p0[0] - ki[0] * self.xi[0];
             yr = p0[1] - ki[1] * self.xi[1];
             zr = p0[2] - ki[2] * self.xi[2];
-            xr_d = v0[0] - kd[0] * (x - p0[0]);
-            yr_d = v0[1] - kd[1] * (y - p0[1]);
-            zr_d = v0[2] - kd[2] * (z - p0[2]);
-            xr_dd = a0[0] - kd[0] * (vx - v0[0]);
-            yr_dd = a0[1] - kd[1] * (vy - v0[1]);
-            zr_dd = a0[2] - kd[2] * (vz - v0[2]);
+            xr_d = v0[0] - kd[0] * zeta[0][0];
+            yr_d = v0[1] - kd[1] * zeta[1][0];
+            zr_d = v0[2] - kd[2] * zeta[2][0];
+            xr_dd = a0[0] - kd[0] * zeta[0][1] * e_d[0];
+            yr_dd = a0[1] - kd[1] * zeta[1][1] * e_d[1];
+            zr_dd = a0[2] - kd[2] * zeta[2][1] * e_d[2];
         }
 
         // Yaw, eqs. (39)-(41).
@@ -330,13 +344,15 @@ impl Backstepping {
             // Along model (8) with (13): v_z_dot = N - g exactly, so N's derivatives follow (14).
             let e_z1_d = vz - zr_d;
             let e_z2_d = (n - veh.gravity) - zr_dd + kz1 * e_z1_d;
+            // z_dd = N - g along model (8) with (13).
+            let e_dd = (n - veh.gravity) - r.acceleration[2];
             if self.integral {
-                // z_dd = N - g along model (8) with (13).
-                zr_ddd = r.jerk[2] - kd[2] * ((n - veh.gravity) - r.acceleration[2]);
+                zr_ddd = r.jerk[2] - kd[2] * zeta_rate2(&zeta[2], e_d[2], e_dd);
             }
             let n_d = zr_ddd - kz1 * (e_z2_d - kz1 * e_z1_d) - g.k3 * e_z1_d - g.k4 * e_z2_d;
             if self.integral {
-                zr_dddd = r.snap[2] - kd[2] * (n_d - r.jerk[2]);
+                let e_ddd = n_d - r.jerk[2];
+                zr_dddd = r.snap[2] - kd[2] * zeta_rate3(&zeta[2], e_d[2], e_dd, e_ddd);
             }
             let e_z1_dd = (n - veh.gravity) - zr_dd;
             let e_z2_dd = n_d - zr_ddd + kz1 * e_z1_dd;
@@ -350,10 +366,12 @@ impl Backstepping {
         let a_y = (c_phi * s_theta * s_psi - s_phi * c_psi) * u1_j.scale(1.0 / m);
         if self.integral {
             // x_dd = a_x, x_ddd = a_x' along model (8).
-            xr_ddd = r.jerk[0] - kd[0] * (a_x.v - r.acceleration[0]);
-            yr_ddd = r.jerk[1] - kd[1] * (a_y.v - r.acceleration[1]);
-            xr_dddd = r.snap[0] - kd[0] * (a_x.d - r.jerk[0]);
-            yr_dddd = r.snap[1] - kd[1] * (a_y.d - r.jerk[1]);
+            let (ex2, ey2) = (a_x.v - r.acceleration[0], a_y.v - r.acceleration[1]);
+            let (ex3, ey3) = (a_x.d - r.jerk[0], a_y.d - r.jerk[1]);
+            xr_ddd = r.jerk[0] - kd[0] * zeta_rate2(&zeta[0], e_d[0], ex2);
+            yr_ddd = r.jerk[1] - kd[1] * zeta_rate2(&zeta[1], e_d[1], ey2);
+            xr_dddd = r.snap[0] - kd[0] * zeta_rate3(&zeta[0], e_d[0], ex2, ex3);
+            yr_dddd = r.snap[1] - kd[1] * zeta_rate3(&zeta[1], e_d[1], ey2, ey3);
         }
 
         // Longitudinal x, eqs. (19)-(24).
@@ -456,19 +474,19 @@ impl Backstepping {
         }
     }
 
-    /// One tick of xi_dot = p - p_ref with anti-windup: frozen while `flags` has a saturation,
-    /// clamped to |k_i xi| <= integral_limit. Sets which axes integrate for the next step's
-    /// derivative terms.
+    /// One tick of xi_dot = zeta(p - p_ref) with anti-windup: clamped to |k_i xi| <=
+    /// integral_limit, and with `integral_freeze` frozen while `flags` has a saturation. Sets which
+    /// axes integrate for the next step's derivative terms.
     fn integrate(&mut self, state: &VehicleState, r: &ReferenceSample, flags: u32) {
         let g = &self.gains;
-        let saturated = flags & WINDUP_FLAGS != 0;
+        let saturated = g.integral_freeze && flags & WINDUP_FLAGS != 0;
         for i in 0..3 {
             let k = g.integral_gains[i];
             if k <= 0.0 {
                 self.xi_rate_gain[i] = 0.0;
                 continue;
             }
-            let e = state.position[i] - r.position[i];
+            let e = integration_zone(state.position[i] - r.position[i], g.integral_zone)[0];
             let bound = g.integral_limit / k;
             let next = self.xi[i] + e * self.dt;
             let clamped = next.clamp(-bound, bound);
@@ -541,6 +559,36 @@ impl Backstepping {
         self.fd.valid = true;
         out
     }
+}
+
+/// The integration zone zeta(e) = e / sqrt(1 + (e/e_z)^2) and its first three derivatives in e:
+/// with s = 1 + u^2, u = e / e_z: zeta' = s^(-3/2), zeta'' = -3 u s^(-5/2) / e_z,
+/// zeta''' = (12 u^2 - 3) s^(-7/2) / e_z^2.
+#[inline]
+fn integration_zone(e: f64, zone: f64) -> [f64; 4] {
+    let u = e / zone;
+    let s = 1.0 + u * u;
+    let r = 1.0 / s.sqrt();
+    let r3 = r * r * r;
+    let r5 = r3 * r * r;
+    [
+        e * r,
+        r3,
+        -3.0 * u * r5 / zone,
+        (12.0 * u * u - 3.0) * r5 * r * r / (zone * zone),
+    ]
+}
+
+/// d^2/dt^2 zeta(e(t)) = zeta'' e'^2 + zeta' e''.
+#[inline]
+fn zeta_rate2(z: &[f64; 4], e1: f64, e2: f64) -> f64 {
+    z[2] * e1 * e1 + z[1] * e2
+}
+
+/// d^3/dt^3 zeta(e(t)) = zeta''' e'^3 + 3 zeta'' e' e'' + zeta' e'''.
+#[inline]
+fn zeta_rate3(z: &[f64; 4], e1: f64, e2: f64, e3: f64) -> f64 {
+    z[3] * e1 * e1 * e1 + 3.0 * z[2] * e1 * e2 + z[1] * e3
 }
 
 /// Solves u2 = f2(u2, u3), u3 = f3(u2, u3) for affine f2, f3.

@@ -457,7 +457,24 @@ mod tests {
             psi: -0.4,
         };
         let t = takeoff(PsiMode::PathTangent, start);
-        let h = 1e-5;
+        // Continuity at the phase boundaries (hold 0, brake 1, blend 1..4.5, climb 0..2).
+        for b in [1.0, 2.0, 4.5] {
+            let (lo, hi) = (t.at_time(b - 1e-9), t.at_time(b + 1e-9));
+            for (x, y) in [
+                (lo.position, hi.position),
+                (lo.velocity, hi.velocity),
+                (lo.acceleration, hi.acceleration),
+                (lo.jerk, hi.jerk),
+                (lo.snap, hi.snap),
+            ] {
+                for i in 0..3 {
+                    assert!((x[i] - y[i]).abs() < 1e-6, "t = {b}: {x:?} vs {y:?}");
+                }
+            }
+        }
+        // Central differences: at a boundary the fifth derivative jumps (the reference is C4, not
+        // C5), so the difference of the jerk is off by O(h) there: h = 1e-6.
+        let h = 1e-6;
         for &at in &[
             0.01, 0.5, 0.999, 1.0, 1.2, 1.999, 2.0, 2.5, 3.3, 4.49, 4.5, 4.6,
         ] {

@@ -308,6 +308,52 @@ mod tests {
         }
     }
 
+    /// The air: hovering in a wind w, the drag k_d (w - v) pushes the vehicle along w, and acting
+    /// h above the centre of mass it pitches the nose into a wind along +x: M_d = h e3 x F_b.
+    #[test]
+    fn drag_force_and_its_torque() {
+        let vehicle = VehicleParams::default();
+        let mut cfg = PlantConfig {
+            ground: false,
+            ..PlantConfig::default()
+        };
+        cfg.wind.drag = 0.35;
+        cfg.wind.torque_arm = 0.05;
+        let model = NewtonEuler::new(&vehicle, &cfg);
+        let hover = vehicle.mass * vehicle.gravity / 4.0;
+        let inp = StepInputs {
+            rotor_forces: [hover; 4],
+            wind_velocity: [3.0, 0.0, 0.0],
+            ..StepInputs::default()
+        };
+        let mut x = RigidState::default().to_vector();
+        x[2] = 1.0;
+        x[3] = 1.0; // v_x = 1 m/s: relative air speed 2 m/s
+        let dx = model.derivative(&x, &inp);
+        assert!(
+            (dx[3] - 0.35 * 2.0 / vehicle.mass).abs() < 1e-12,
+            "{}",
+            dx[3]
+        );
+        assert!(dx[4].abs() < 1e-15 && dx[5].abs() < 1e-12);
+        // (0, 0, h) x (F, 0, 0) = (0, h F, 0): a pitch torque.
+        assert!(
+            (dx[10] - 0.05 * 0.35 * 2.0 / vehicle.jy).abs() < 1e-12,
+            "{}",
+            dx[10]
+        );
+        assert!(dx[9].abs() < 1e-15 && dx[11].abs() < 1e-15);
+        // No drag: the wind does nothing.
+        let still = NewtonEuler::new(
+            &vehicle,
+            &PlantConfig {
+                ground: false,
+                ..PlantConfig::default()
+            },
+        );
+        assert_eq!(still.derivative(&x, &inp)[3], 0.0);
+    }
+
     #[test]
     fn mixer_of_eq3_inverts() {
         let c = VehicleParams::default().yaw_moment_ratio();

@@ -175,7 +175,7 @@ fn run() -> Result<()> {
     let live = Arc::new(Live::default());
     let metrics = Metrics::new(&scenario);
     let csv = cli.common.out.join("trajectory.csv");
-    let mut recorder = Recorder::start(&csv, 1 << 16, ticks, metrics, live.clone())
+    let mut recorder = Recorder::start(&csv, 1 << 13, ticks, metrics, live.clone())
         .with_context(|| format!("cannot create {}", csv.display()))?;
     let warnings = realtime::apply(&cli.common.rt_settings());
     for w in &warnings {

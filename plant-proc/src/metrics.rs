@@ -302,8 +302,14 @@ pub fn report(m: &Metrics) -> String {
 /// 3-D position error after [`TRACK_FROM`], the closest tree.
 pub fn extended_report(m: &Metrics) -> String {
     let limit = |v: Option<f64>| v.map_or_else(|| "unlimited".to_string(), |f| format!("{f:.3} N"));
-    let opt_m =
-        |v: Option<f64>| v.map_or_else(|| "-".to_string(), |x| format!("{:.2} cm", 100.0 * x));
+    let len = |x: f64| {
+        if x < 1e-3 {
+            format!("{x:.2e} m")
+        } else {
+            format!("{:.2} cm", 100.0 * x)
+        }
+    };
+    let opt_m = |v: Option<f64>| v.map_or_else(|| "-".to_string(), len);
     let mut s = format!(
         "rotor limits {} .. {}; commanded at a limit for {:.3} s\n",
         limit(m.rotor_force_limits[0]),
@@ -311,11 +317,11 @@ pub fn extended_report(m: &Metrics) -> String {
         m.rotor_saturation_time
     );
     s.push_str(&format!(
-        "|p - p_ref| after {} s: RMS {}, max {}; max over the run {:.2} cm\n",
+        "|p - p_ref| after {} s: RMS {}, max {}; max over the run {}\n",
         m.track_from,
         opt_m(m.position_rms_tracking),
         opt_m(m.position_max_tracking),
-        100.0 * m.position_max
+        len(m.position_max)
     ));
     if let (Some(d), Some((tree, t))) = (m.min_tree_distance, m.closest_tree) {
         s.push_str(&format!(
@@ -329,4 +335,55 @@ pub fn extended_report(m: &Metrics) -> String {
         ));
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shared_types::config::Scenario;
+
+    fn row(t: f64, p: [f64; 3], r: [f64; 3], u: [f64; 4]) -> Row {
+        Row {
+            t,
+            position: p,
+            euler: [0.0; 3],
+            reference: [r[0], r[1], r[2], 0.0],
+            u,
+        }
+    }
+
+    #[test]
+    fn saturation_time_tracking_error_and_tree_distance() {
+        let mut s = Scenario::paper();
+        s.plant.rotor_force_min = Some(0.0);
+        s.plant.rotor_force_max = Some(5.0);
+        let tree = planner::Tree {
+            index: 3,
+            centre: [2.0, 0.0],
+            size: [0.5, 1.0],
+        };
+        let mut m = Metrics::new(&s).with_trees(&[tree]);
+        // 1 ms at a limit (F1 = 0), 1 ms inside, 1 ms beyond (F = 6 N).
+        m.add(&row(0.0, [0.0; 3], [0.0; 3], [10.0, 5.0, 0.0, 0.0]));
+        m.add(&row(0.001, [0.0; 3], [0.0; 3], [10.0, 0.0, 0.0, 0.0]));
+        m.add(&row(
+            5.0,
+            [1.5, 0.0, 0.0],
+            [1.5, 0.03, 0.04],
+            [24.0, 0.0, 0.0, 0.0],
+        ));
+        let m = m.finish();
+        assert!((m.rotor_saturation_time - 0.002).abs() < 1e-12);
+        assert!((m.position_rms_tracking.unwrap() - 0.05).abs() < 1e-15);
+        assert!((m.position_max_tracking.unwrap() - 0.05).abs() < 1e-15);
+        // (1.5, 0) is 0.25 m from the footprint's edge x = 1.75.
+        assert!((m.min_tree_distance.unwrap() - 0.25).abs() < 1e-12);
+        assert_eq!(m.closest_tree, Some((3, 5.0)));
+        assert_eq!(m.rotor_force_limits, [Some(0.0), Some(5.0)]);
+        assert!(
+            report(&m).contains("commanded at a limit for 0.002 s"),
+            "{}",
+            report(&m)
+        );
+    }
 }

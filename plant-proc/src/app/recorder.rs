@@ -37,7 +37,7 @@ pub struct Recorder {
 }
 
 impl Recorder {
-    /// Starts the thread; `capacity` records of buffer (65 s at 1 kHz for 65 536).
+    /// Starts the thread; `capacity` records of buffer (8 s at 1 kHz for 8192; the thread drains it every 20 ms).
     pub fn start(
         csv: &Path,
         capacity: usize,

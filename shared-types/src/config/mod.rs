@@ -496,6 +496,12 @@ pub struct ControllerConfig {
     pub integral_gains: [f64; 3],
     /// Anti-windup clamp: |k_i xi| <= integral_limit per axis, m.
     pub integral_limit: f64,
+    /// Integration zone e_z, m: xi_dot = e / sqrt(1 + (e / e_z)^2), so |xi_dot| < e_z (large errors
+    /// are left to the proportional loops).
+    pub integral_zone: f64,
+    /// Also freeze xi while the command is saturated (conditional integration on the saturation
+    /// flags). Off: it destabilises saturated transients (docs/ACTUATORS.md).
+    pub integral_freeze: bool,
 }
 
 impl Default for ControllerConfig {
@@ -523,6 +529,8 @@ impl Default for ControllerConfig {
             torque_headroom: 0.1,
             integral_gains: [0.0; 3],
             integral_limit: 0.5,
+            integral_zone: 0.1,
+            integral_freeze: false,
         }
     }
 }
@@ -585,6 +593,7 @@ impl ControllerConfig {
             non_negative(&format!("controller.integral_gains[{i}]"), *k)?;
         }
         non_negative("controller.integral_limit", self.integral_limit)?;
+        positive("controller.integral_zone", self.integral_zone)?;
         Ok(())
     }
 
@@ -760,6 +769,35 @@ mod tests {
             ("[plant]\ndt = 0.0\n", "plant.dt"),
             ("[plant]\ndt = -0.001\n", "plant.dt"),
             ("[run]\nduration = -1.0\n", "run.duration"),
+            ("[plant.wind]\ndrag = -0.1\n", "plant.wind.drag"),
+            (
+                "[plant.wind]\nsteady = [3.0, 0.0, 0.0]\n",
+                "plant.wind.drag",
+            ),
+            (
+                "[plant.wind]\ndrag = 0.3\ngust_length_scale = [0.0, 1.0, 1.0]\n",
+                "plant.wind.gust_length_scale[0]",
+            ),
+            (
+                "[plant.state_noise]\nangle_std = -1.0\n",
+                "plant.state_noise.angle_std",
+            ),
+            (
+                "[controller]\ntorque_headroom = 0.5\n",
+                "controller.torque_headroom",
+            ),
+            (
+                "[controller]\nintegral_gains = [1.0, -1.0, 0.0]\n",
+                "controller.integral_gains[1]",
+            ),
+            (
+                "[controller]\nintegral_zone = 0.0\n",
+                "controller.integral_zone",
+            ),
+            (
+                "[planner.takeoff]\nclimb_time = 0.0\n",
+                "planner.takeoff.climb_time",
+            ),
         ] {
             let err = parse(text).unwrap_err();
             let ConfigError::Invalid { source, .. } = &err else {
@@ -768,6 +806,23 @@ mod tests {
             assert_eq!(source.field, field, "{text}");
             assert!(err.to_string().contains("must"), "{err}");
         }
+    }
+}
+
+#[cfg(test)]
+mod rotor_range_tests {
+    use super::*;
+
+    #[test]
+    fn rotor_force_range_combines_force_and_speed_limits() {
+        let v = VehicleParams::default();
+        let mut p = PlantConfig::default();
+        assert_eq!(p.rotor_force_range(&v), (f64::NEG_INFINITY, f64::INFINITY));
+        p.rotor_speed_max = Some(700.0);
+        assert_eq!(p.rotor_force_range(&v), (-4.9, 4.9));
+        p.rotor_force_min = Some(0.0);
+        p.rotor_force_max = Some(4.0);
+        assert_eq!(p.rotor_force_range(&v), (0.0, 4.0));
     }
 }
 

@@ -53,7 +53,7 @@ impl Injector {
             self.dropped += 1;
             return Action::Drop;
         }
-        if self.faults.nan_at == Some(k) {
+        if self.faults.nan_at == Some(k) && self.poisoned == 0 {
             self.poisoned += 1;
             return Action::Poison;
         }

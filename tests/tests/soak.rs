@@ -1,0 +1,137 @@
+//! Soak: N minutes at 1 kHz through the launch script, once plainly and once under
+//! `stress-ng --cpu 2`: zero lost samples, zero process failures, RSS growth <= 1 %.
+//!
+//! QUADSIM_SOAK_MINUTES sets N (default 3; 0 skips both); a 1 h soak is
+//! `QUADSIM_SOAK_MINUTES=60 cargo test --release -p tests --test soak -- --nocapture`.
+
+use std::process::Command;
+use std::sync::Mutex;
+use std::thread;
+use std::time::{Duration, Instant};
+use tests::*;
+
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+fn minutes() -> f64 {
+    std::env::var("QUADSIM_SOAK_MINUTES")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(3.0)
+}
+
+fn soak(name: &str, stress: bool) {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let m = minutes();
+    if m <= 0.0 {
+        eprintln!("soak skipped (QUADSIM_SOAK_MINUTES = 0)");
+        return;
+    }
+    let seconds = (m * 60.0).round() as u64;
+    let out = fresh_dir(name);
+    let prefix = unique_prefix(&name[..2]);
+    let mut stressor = stress.then(|| {
+        Command::new("stress-ng")
+            .args([
+                "--cpu",
+                "2",
+                "--timeout",
+                &format!("{}s", seconds + 30),
+                "--quiet",
+            ])
+            .spawn()
+            .expect("stress-ng runs (tests/run.sh installs it)")
+    });
+    let run = {
+        let (out, prefix) = (out.clone(), prefix.clone());
+        thread::spawn(move || {
+            launch(&[
+                "--duration",
+                &seconds.to_string(),
+                "--out",
+                out.to_str().unwrap(),
+                "--prefix",
+                &prefix,
+            ])
+        })
+    };
+    // RSS of each process, sampled from outside every 5 s.
+    let names = [
+        "plant-proc",
+        "controller-proc",
+        "planner-proc",
+        "quadsim-recorder",
+    ];
+    let pids: Vec<u32> = names
+        .iter()
+        .map(|n| wait_pid(&format!("{n}.*--prefix {prefix}")))
+        .collect();
+    let mut samples: Vec<Vec<(f64, u64)>> = vec![Vec::new(); names.len()];
+    let start = Instant::now();
+    while !run.is_finished() {
+        for (i, pid) in pids.iter().enumerate() {
+            if let Some(r) = rss_of(*pid) {
+                samples[i].push((start.elapsed().as_secs_f64(), r));
+            }
+        }
+        thread::sleep(Duration::from_secs(5));
+    }
+    let o = run.join().unwrap();
+    if let Some(s) = stressor.as_mut() {
+        let _ = s.kill();
+        let _ = s.wait();
+    }
+    assert!(
+        o.status.success(),
+        "zero process failures\n{}",
+        describe(&o)
+    );
+    let plant = report(&out, "plant");
+    let ctrl = report(&out, "controller");
+    let rec = report(&out, "recorder");
+    let ticks = num(&plant, "/ticks");
+    assert_eq!(ticks, seconds * 1000);
+    // Zero lost samples.
+    assert_eq!(num(&ctrl, "/state_gaps"), 0, "{ctrl}");
+    assert_eq!(num(&ctrl, "/states_received"), ticks + 1);
+    assert_eq!(num(&plant, "/records_dropped"), 0);
+    assert_eq!(num(&plant, "/rows_written"), ticks);
+    assert_eq!(num(&rec, "/messages/gaps"), 0, "{rec}");
+    assert_eq!(num(&rec, "/messages/states"), ticks + 1, "{rec}");
+    let d = &plant["deadlines"];
+    assert_eq!(num(d, "/on_time") + num(&plant, "/misses"), ticks);
+    // RSS growth <= 1 % from the end of the first third (all shared-memory chunks touched) on.
+    for (i, s) in samples.iter().enumerate() {
+        let t0 = seconds as f64 / 3.0;
+        let from = s.iter().find(|(t, _)| *t >= t0).map(|x| x.1);
+        let to = s.last().map(|x| x.1);
+        if let (Some(a), Some(b)) = (from, to) {
+            let growth = b as f64 / a as f64 - 1.0;
+            assert!(
+                growth <= 0.01,
+                "{}: RSS {a} -> {b} bytes (+{:.2} %)",
+                names[i],
+                growth * 100.0
+            );
+            eprintln!(
+                "{}: RSS {:.1} MiB -> {:.1} MiB ({:+.3} %)",
+                names[i],
+                a as f64 / 1048576.0,
+                b as f64 / 1048576.0,
+                growth * 100.0
+            );
+        }
+    }
+    let summary = std::fs::read_to_string(out.join("summary.json")).unwrap();
+    eprintln!("{name}: {}", String::from_utf8_lossy(&o.stdout));
+    let _ = summary;
+}
+
+#[test]
+fn soak_at_1_khz() {
+    soak("soak", false);
+}
+
+#[test]
+fn soak_at_1_khz_under_stress_ng() {
+    soak("soak-stress", true);
+}
