@@ -4,7 +4,7 @@
 
 use std::process::Command;
 use std::thread;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 use tests::*;
 
 fn python_validate(file: &std::path::Path, extra: &[&str]) -> std::process::Output {
@@ -114,33 +114,7 @@ fn recorded_real_time_run_matches_its_trajectory_and_validates() {
 }
 
 fn recorder_pid(prefix: &str) -> u32 {
-    let deadline = Instant::now() + Duration::from_secs(15);
-    loop {
-        let o = Command::new("pgrep")
-            .args(["-f", &format!("quadsim-recorder.*--prefix {prefix}")])
-            .output()
-            .unwrap();
-        if let Some(pid) = String::from_utf8_lossy(&o.stdout)
-            .lines()
-            .next()
-            .and_then(|l| l.trim().parse().ok())
-        {
-            return pid;
-        }
-        assert!(
-            Instant::now() < deadline,
-            "the recorder of {prefix} did not start"
-        );
-        thread::sleep(Duration::from_millis(20));
-    }
-}
-
-fn signal(pid: u32, sig: &str) {
-    let s = Command::new("kill")
-        .args([sig, &pid.to_string()])
-        .status()
-        .unwrap();
-    assert!(s.success(), "kill {sig} {pid}");
+    wait_pid(&format!("quadsim-recorder.*--prefix {prefix}"))
 }
 
 #[test]
