@@ -185,6 +185,8 @@ cmd[planner]="$bin/planner-proc ${common[*]} $(core "$planner_core")"
 start controller "$bin/controller-proc" "${common[@]}" "${controller_rt[@]}" --poll-us "$poll_us" $(core "$controller_core")
 cmd[controller]="$bin/controller-proc ${common[*]} ${controller_rt[*]} --poll-us $poll_us $(core "$controller_core")"
 plant_args=("${common[@]}" "${plant_rt[@]}" --poll-us "$poll_us")
+# The plant's stderr goes through tee (for plant.log): tell it whether a person is watching.
+if [ -t 2 ]; then plant_args+=(--status-line always); else plant_args+=(--status-line never); fi
 [ "$lockstep" = 1 ] && plant_args+=(--lockstep)
 # shellcheck disable=SC2046
 start plant "$bin/plant-proc" "${plant_args[@]}" $(core "$plant_core")

@@ -67,6 +67,10 @@ struct Cli {
     /// Failsafe: consecutive timely commands after which control is handed back.
     #[arg(long, value_name = "M", default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..))]
     hand_back_after: u32,
+    /// Live status line on stderr (cycles, misses by kind, round-trip p99 so far); `auto`: when
+    /// stderr is a terminal.
+    #[arg(long, value_enum, default_value_t = StatusLine::Auto)]
+    status_line: StatusLine,
     /// Busy-poll for the command this many microseconds before blocking (0: event wake-ups).
     #[arg(long, value_name = "US", default_value_t = 0)]
     poll_us: u64,
@@ -118,6 +122,13 @@ impl Watchdog {
             let _ = t.join();
         }
     }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum StatusLine {
+    Auto,
+    Always,
+    Never,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -175,7 +186,12 @@ fn run() -> Result<()> {
     let live = Arc::new(Live::default());
     let metrics = Metrics::new(&scenario);
     let csv = cli.common.out.join("trajectory.csv");
-    let mut recorder = Recorder::start(&csv, 1 << 13, ticks, metrics, live.clone())
+    let status_line = match cli.status_line {
+        StatusLine::Auto => None,
+        StatusLine::Always => Some(true),
+        StatusLine::Never => Some(false),
+    };
+    let mut recorder = Recorder::start(&csv, 1 << 13, ticks, metrics, live.clone(), status_line)
         .with_context(|| format!("cannot create {}", csv.display()))?;
     let warnings = realtime::apply(&cli.common.rt_settings());
     for w in &warnings {

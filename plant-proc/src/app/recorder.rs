@@ -44,6 +44,7 @@ impl Recorder {
         total_ticks: u64,
         mut metrics: Metrics,
         live: Arc<Live>,
+        status_line: Option<bool>,
     ) -> std::io::Result<Self> {
         let (producer, mut consumer) = rtrb::RingBuffer::<CycleRecord>::new(capacity);
         let file = File::create(csv)?;
@@ -52,7 +53,7 @@ impl Recorder {
         let thread = std::thread::Builder::new().name("recorder".into()).spawn(move || {
             let mut out = BufWriter::with_capacity(1 << 20, file);
             writeln!(out, "{CSV_HEADER}")?;
-            let tty = std::io::stderr().is_terminal();
+            let tty = status_line.unwrap_or_else(|| std::io::stderr().is_terminal());
             let mut rtt = Latency::new("status_round_trip");
             let mut written = 0u64;
             let mut last_status = std::time::Instant::now();
