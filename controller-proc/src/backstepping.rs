@@ -644,6 +644,150 @@ mod tests {
         assert!((out.u[0] / (v.mass * v.gravity) - 19.35).abs() < 0.01);
     }
 
+    /// Model (8) as the plant, the command held over 1 ms ticks (RK4), a constant disturbance
+    /// acceleration `d` added to the translation, from the reference at hover, over `seconds`.
+    /// Returns the final position error and the controller.
+    fn fly_model_8(
+        gains: &ControllerConfig,
+        d: [f64; 3],
+        seconds: f64,
+    ) -> ([f64; 3], Backstepping) {
+        use crate::model;
+        let v = VehicleParams::default();
+        let mut c = Backstepping::new(&v, gains, 1e-3).unwrap();
+        let reference = |t: f64| {
+            let (s, co) = (0.5 * t).sin_cos();
+            ReferenceSample {
+                position: [0.5 * t, 0.5 * s, 1.0],
+                velocity: [0.5, 0.25 * co, 0.0],
+                acceleration: [0.0, -0.125 * s, 0.0],
+                jerk: [0.0, -0.0625 * co, 0.0],
+                snap: [0.0, 0.03125 * s, 0.0],
+                ..ReferenceSample::default()
+            }
+        };
+        let mut x: model::DesignState = [0.0; 12];
+        x[2] = 1.0;
+        x[3] = 0.5;
+        x[4] = 0.25;
+        let wp = 0.0;
+        let f = |x: &model::DesignState, u: &[f64; 4]| {
+            let mut dx = model::derivative(&v, x, u, wp);
+            for i in 0..3 {
+                dx[3 + i] += d[i];
+            }
+            dx
+        };
+        let h = 1e-3;
+        let n = (seconds / h).round() as u64;
+        for k in 0..n {
+            let t = k as f64 * h;
+            let euler = [x[6], x[7], x[8]];
+            let state = VehicleState {
+                position: [x[0], x[1], x[2]],
+                velocity: [x[3], x[4], x[5]],
+                euler,
+                body_rates: model::body_rates(&euler, &[x[9], x[10], x[11]]),
+                ..VehicleState::default()
+            };
+            let u = c.compute(&state, &reference(t)).u;
+            let add = |a: &model::DesignState, b: &model::DesignState, s: f64| {
+                let mut o = *a;
+                for i in 0..12 {
+                    o[i] += s * b[i];
+                }
+                o
+            };
+            let k1 = f(&x, &u);
+            let k2 = f(&add(&x, &k1, h / 2.0), &u);
+            let k3 = f(&add(&x, &k2, h / 2.0), &u);
+            let k4 = f(&add(&x, &k3, h), &u);
+            for i in 0..12 {
+                x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+            }
+        }
+        let r = reference(n as f64 * h);
+        (
+            [
+                x[0] - r.position[0],
+                x[1] - r.position[1],
+                x[2] - r.position[2],
+            ],
+            c,
+        )
+    }
+
+    /// Integral action removes the steady error of a constant disturbance; without it the paper's
+    /// law leaves e_x = d / (k_x1 k_x2) (1 + (k_x1 + k_x2) / k_theta1) (the exact derivatives
+    /// of s_ref are taken along the undisturbed model (8), so the attitude loop lags by
+    /// (k_x1 + k_x2) d / k_theta1 in acceleration) and e_z = d / (k_3 + k_4 k_z1).
+    /// Without a disturbance the integral changes nothing.
+    #[test]
+    fn integral_action_removes_a_constant_disturbance() {
+        let d = [0.3, -0.3, 0.2];
+        let (e, _) = fly_model_8(&ControllerConfig::default(), d, 30.0);
+        let static_xy = 0.3 / 10.0 * (1.0 + 7.0 / 25.0);
+        assert!((e[0] - static_xy).abs() < 1e-3, "{e:?}");
+        assert!((e[1] + static_xy).abs() < 1e-3, "{e:?}");
+        assert!((e[2] - 0.2 / 180.0).abs() < 1e-5, "{e:?}");
+        let gains = ControllerConfig {
+            integral_gains: [2.0, 2.0, 2.0],
+            ..ControllerConfig::default()
+        };
+        let (e, c) = fly_model_8(&gains, d, 30.0);
+        for ei in e {
+            assert!(ei.abs() < 2e-4, "{e:?}");
+        }
+        // The shift k_i xi carries the static error: about d / (k_x1 k_x2) (1 + (k_x1 + k_x2 +
+        // k_i) / k_theta1) = 0.041 m (k_i d also enters the shift's third derivative along the
+        // undisturbed model).
+        let shift = c.errors().integral_shift;
+        assert!(
+            (shift[0] - 0.3 / 10.0 * (1.0 + 9.0 / 25.0)).abs() < 2e-3,
+            "{shift:?}"
+        );
+        assert!((shift[2] - 0.2 / 180.0).abs() < 1e-5, "{shift:?}");
+        let (e, c) = fly_model_8(&gains, [0.0; 3], 10.0);
+        for ei in e {
+            assert!(ei.abs() < 1e-6, "{e:?}");
+        }
+        assert!(c.integral_state().iter().all(|x| x.abs() < 1e-6));
+    }
+
+    /// With thrust-priority allocation the law asks at most what the rotors give (less headroom)
+    /// and every rotor force of the command is inside [F_lo, F_hi], even for the paper's first
+    /// command (208.8 N asked at rest on the ground).
+    #[test]
+    fn thrust_priority_keeps_the_first_command_in_the_rotor_box() {
+        let v = VehicleParams::default();
+        let gains = ControllerConfig {
+            allocation: Allocation::ThrustPriority,
+            ..ControllerConfig::default()
+        };
+        assert!(
+            Backstepping::new(&v, &gains, 1e-3).is_err(),
+            "needs the limits"
+        );
+        let limits = RotorLimits::new(0.0, 5.3955).unwrap();
+        let mut c = Backstepping::with_limits(&v, &gains, 1e-3, Some(limits)).unwrap();
+        let mut r = ReferenceSample::default();
+        r.position[2] = 1.0;
+        r.velocity = [0.5, 1.67, 0.0];
+        let out = c.compute(&VehicleState::default(), &r);
+        assert!((out.u[0] - 4.0 * 0.9 * 5.3955).abs() < 1e-9, "{:?}", out.u);
+        assert_ne!(out.saturation & saturation::ROTOR_LIMIT, 0);
+        let q = out.u[0] / 4.0;
+        let yaw = out.u[3] / (4.0 * v.yaw_moment_ratio());
+        for f in [
+            q - out.u[1] / 2.0 + yaw,
+            q + out.u[2] / 2.0 - yaw,
+            q + out.u[1] / 2.0 + yaw,
+            q - out.u[2] / 2.0 - yaw,
+        ] {
+            assert!((0.0..=5.3955).contains(&f), "{f}");
+        }
+    }
+
     #[test]
     fn bad_gains_are_refused_with_the_field_name() {
         let g = ControllerConfig {

@@ -6,7 +6,7 @@
 
 use anyhow::{bail, Context, Result};
 use clap::Parser;
-use controller::{Backstepping, ControlLaw};
+use controller::ControlLaw;
 use shared_types::rt::alloc::{thread_allocations, CountingAlloc};
 use shared_types::rt::cli::{write_outputs, CommonArgs};
 use shared_types::rt::clock::monotonic_ns;
@@ -107,8 +107,7 @@ impl References {
 fn run() -> Result<()> {
     let cli = Cli::parse();
     let scenario = cli.common.scenario()?;
-    let mut law = Backstepping::new(&scenario.vehicle, &scenario.controller, scenario.plant.dt)
-        .context("building the controller")?;
+    let mut law = controller::from_scenario(&scenario).context("building the controller")?;
     let lead = u64::from(scenario.planner.lead_ticks);
 
     let cfg = ipc::config(&cli.common.prefix)?;

@@ -49,13 +49,7 @@ fn main() {
 fn run() -> Result<()> {
     let cli = Cli::parse();
     let scenario = cli.common.scenario()?;
-    let planner = Planner::from_config(
-        &scenario.planner,
-        scenario.base_dir.as_deref(),
-        scenario.vehicle.arm_length,
-        scenario.run.duration,
-    )
-    .context("planning the reference")?;
+    let planner = Planner::from_scenario(&scenario).context("planning the reference")?;
     let dt = scenario.plant.dt;
     let last_tick = scenario.ticks();
 

@@ -413,8 +413,8 @@ mod tests {
         let (a, b) = (poly_jet(&H, 0.0), poly_jet(&H, 1.0));
         assert_eq!((a[0], a[1], a[2], a[3], a[4]), (0.0, 1.0, 0.0, 0.0, 0.0));
         assert!((b[0] - 0.5).abs() < 1e-12);
-        for n in 1..5 {
-            assert!(b[n].abs() < 1e-9, "h^({n})(1) = {}", b[n]);
+        for (n, bn) in b.iter().enumerate().skip(1) {
+            assert!(bn.abs() < 1e-9, "h^({n})(1) = {bn}");
         }
     }
 

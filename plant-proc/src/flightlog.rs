@@ -301,7 +301,7 @@ impl<W: Write + Seek> FlightLog<W> {
         let n = (duration * 20.0).ceil().max(2.0) as usize;
         let points: Vec<_> = (0..=n)
             .map(|i| {
-                let r = s.at_time(duration * i as f64 / n as f64);
+                let r = planner.at_time(duration * i as f64 / n as f64);
                 xyz(&r.position)
             })
             .collect();

@@ -14,7 +14,6 @@ use clap::Parser;
 use controller::model::euler_rates;
 use plant::deadline::DeadlineBook;
 use plant::failsafe::{Policy, SafeDescent, Supervisor, Transition};
-use plant::metrics::Metrics;
 use plant::trajectory::Row;
 use plant::Plant;
 use recorder::{CycleRecord, Live, Recorder};
@@ -184,7 +183,8 @@ fn run() -> Result<()> {
     }
 
     let live = Arc::new(Live::default());
-    let metrics = Metrics::new(&scenario);
+    let metrics =
+        plant::scenario::metrics_for(&scenario).context("planning the scene for the metrics")?;
     let csv = cli.common.out.join("trajectory.csv");
     let status_line = match cli.status_line {
         StatusLine::Auto => None,
@@ -253,7 +253,10 @@ fn run() -> Result<()> {
         sleep_until(t0);
     }
     let wall_start = monotonic_ns();
-    let mut state = plant.sample();
+    // `state` is what the controller sees (with the sensor noise of [plant.state_noise], if any);
+    // `truth` is what the log records.
+    let mut truth = plant.sample();
+    let mut state = plant.measured_sample();
     state.header.flags = flags;
     let p0 = publish(&mut state)?;
     book.state_published(0, t0, p0);
@@ -402,7 +405,7 @@ fn run() -> Result<()> {
             };
         }
         recorder.push(CycleRecord {
-            row: Row::new(&state, &held),
+            row: Row::new(&truth, &held),
             round_trip_ns: round_trip,
         });
         let counts = *book.counts();
@@ -444,7 +447,8 @@ fn run() -> Result<()> {
             break;
         }
         k += 1;
-        state = plant.sample();
+        truth = plant.sample();
+        state = plant.measured_sample();
         state.header.flags = flags | if k == ticks { FLAG_END_OF_RUN } else { 0 };
         let p = publish(&mut state)?;
         book.state_published(k, deadline, p);

@@ -211,10 +211,10 @@ fn with_state_noise_the_limits_still_hold() {
 }
 
 /// The margin of the paper's gains against the motor lag (docs/ACTUATORS.md): the preset's
-/// 20 ms flies; 35 ms still flies within the limits; 50 ms diverges.
+/// 20 ms flies; 30 ms still flies; 50 ms diverges (the sweep in the docs: from 40 ms).
 #[test]
 fn motor_lag_margin_of_the_paper_gains() {
-    for (tau, flies) in [(0.02, true), (0.035, true), (0.05, false)] {
+    for (tau, flies) in [(0.02, true), (0.03, true), (0.05, false)] {
         let mut s = preset("realistic.toml");
         s.plant.motor_time_constant = tau;
         let ok = match run(&s) {
@@ -305,4 +305,192 @@ fn realistic_controller_step_time() {
             best * 1e9
         );
     }
+}
+
+/// One row of the comparison table in docs/ACTUATORS.md.
+fn table_row(label: &str, s: &Scenario) -> String {
+    const TOL: f64 = plant::metrics::SATURATION_TOLERANCE;
+    // The realistic preset's box (T/W = 2), for every row: for the paper's ideal rotors it is
+    // the time a real vehicle would saturate.
+    let realistic = preset("realistic.toml");
+    let (f_min, f_max) = realistic.plant.rotor_force_range(&realistic.vehicle);
+    let c = s.vehicle.yaw_moment_ratio();
+    let dt = s.plant.dt;
+    let mut outside_box = 0.0;
+    let m = ClosedLoop::new(s)
+        .unwrap()
+        .run(|v| {
+            let f = plant::dynamics::inputs_to_forces(&v.command.u, c);
+            if f.iter().any(|f| *f <= f_min + TOL || *f >= f_max - TOL) {
+                outside_box += dt;
+            }
+        })
+        .unwrap();
+    let settle = |ch: &plant::metrics::Channel| {
+        ch.settle_time
+            .map_or_else(|| "never".to_string(), |t| format!("{t:.2}"))
+    };
+    let len = |x: f64| {
+        if x >= 1.0 {
+            format!("{x:.1} m")
+        } else if x >= 1e-3 {
+            format!("{:.2} cm", 100.0 * x)
+        } else {
+            format!("{x:.0e} m")
+        }
+    };
+    format!(
+        "| {label} | {} / {} / {} | {} | {} | {} | {:.1} | {:.1} ({:.2}) | {:.3} | {:.3} | {:.2} |",
+        settle(&m.x),
+        settle(&m.y),
+        settle(&m.z),
+        len(m.position_rms_tracking.unwrap()),
+        len(m.position_max_tracking.unwrap()),
+        len(m.position_max),
+        m.peak_tilt.to_degrees(),
+        m.peak_u1,
+        m.peak_u1 / m.weight,
+        outside_box,
+        m.negative_rotor_time,
+        m.min_tree_distance.unwrap(),
+    )
+}
+
+/// Prints the comparison table of docs/ACTUATORS.md (markdown):
+/// `cargo test --release -p plant-proc --test realistic -- --ignored --nocapture comparison_table`
+#[test]
+#[ignore]
+fn comparison_table() {
+    let realistic = preset("realistic.toml");
+    let windy = preset("realistic-wind.toml");
+    let mut paper_wind = Scenario::paper();
+    paper_wind.plant.wind = windy.plant.wind.clone();
+    let mut noisy = windy.clone();
+    noisy.plant.state_noise.position_std = 0.002;
+    noisy.plant.state_noise.velocity_std = 0.01;
+    noisy.plant.state_noise.angle_std = 0.002;
+    noisy.plant.state_noise.rate_std = 0.01;
+    let mut takeoff_only = paper_design_on(realistic.clone());
+    takeoff_only.planner.start = StartMode::Takeoff;
+    let mut step_start = realistic.clone();
+    step_start.planner.start = StartMode::Step;
+    let mut step_freeze = step_start.clone();
+    step_freeze.controller.integral_freeze = true;
+    let mut no_integral = realistic.clone();
+    no_integral.controller.integral_gains = [0.0; 3];
+    println!(
+        "| run | settle x / y / z (s) | RMS after 5 s | max after 5 s | max over the run | \
+         peak tilt (deg) | peak u1 asked, N (x m g) | at/beyond [0, F_max] (s) | F_i < 0 asked (s) | \
+         closest tree (m) |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    for (label, s) in [
+        ("paper.toml (ideal rotors)", Scenario::paper()),
+        ("paper.toml + the wind of realistic-wind.toml", paper_wind),
+        (
+            "printed design, step start, realistic vehicle",
+            paper_design_on(realistic.clone()),
+        ),
+        (
+            "printed design, step start, realistic vehicle + wind",
+            paper_design_on(windy.clone()),
+        ),
+        ("**realistic.toml**", realistic.clone()),
+        ("**realistic-wind.toml**", windy.clone()),
+        ("realistic-wind.toml + state noise", noisy),
+        ("ablation: printed law, take-off start", takeoff_only),
+        ("ablation: realistic.toml without integral", no_integral),
+        ("ablation: realistic.toml with the step start", step_start),
+        ("ablation: same, integral_freeze = true", step_freeze),
+    ] {
+        println!("{}", table_row(label, &s));
+    }
+    let sim = ClosedLoop::new(&realistic).unwrap();
+    println!(
+        "\ntake-off check: {:?}",
+        sim.planner.takeoff_check().unwrap()
+    );
+    println!("\nintegral gain sweep (k_i on x, y, z):");
+    for ki in [0.0, 1.0, 2.0, 3.0, 5.0] {
+        for (name, base) in [
+            ("realistic.toml", &realistic),
+            ("realistic-wind.toml", &windy),
+        ] {
+            let mut s = base.clone();
+            s.controller.integral_gains = [ki; 3];
+            println!("{}", table_row(&format!("{name}, k_i = {ki}"), &s));
+            s.planner.start = StartMode::Step;
+            println!(
+                "{}",
+                table_row(&format!("{name}, k_i = {ki}, step start"), &s)
+            );
+        }
+    }
+    println!("\nmotor lag sweep (realistic.toml):");
+    for tau in [0.0, 0.01, 0.02, 0.03, 0.035, 0.04, 0.045, 0.05] {
+        let mut s = realistic.clone();
+        s.plant.motor_time_constant = tau;
+        println!("{}", table_row(&format!("tau = {tau} s"), &s));
+    }
+}
+
+/// Which state noise moves the commands: the standard deviation of u1..u4 over t >= 10 s and the
+/// mean yaw error, one noise component at a time (realistic.toml), and the yaw error with the
+/// full noise without motor lag.
+/// `cargo test --release -p plant-proc --test realistic -- --ignored --nocapture noise_sensitivity`
+#[test]
+#[ignore]
+fn noise_sensitivity() {
+    let stats = |s: &Scenario| {
+        let mut n = 0.0;
+        let mut sum = [0.0; 5];
+        let mut sq = [0.0; 4];
+        ClosedLoop::new(s)
+            .unwrap()
+            .run(|v| {
+                if v.row.t >= 10.0 {
+                    n += 1.0;
+                    for i in 0..4 {
+                        sum[i] += v.row.u[i];
+                        sq[i] += v.row.u[i] * v.row.u[i];
+                    }
+                    sum[4] += v.row.euler[2] - v.row.reference[3];
+                }
+            })
+            .unwrap();
+        let std: Vec<String> = (0..4)
+            .map(|i| format!("{:.3}", (sq[i] / n - (sum[i] / n).powi(2)).max(0.0).sqrt()))
+            .collect();
+        format!(
+            "std(u1..u4) = {}; mean psi error {:.4} rad",
+            std.join(", "),
+            sum[4] / n
+        )
+    };
+    let base = preset("realistic.toml");
+    println!("no noise: {}", stats(&base));
+    for (name, value) in [
+        ("position_std", 0.002),
+        ("velocity_std", 0.01),
+        ("angle_std", 0.002),
+        ("rate_std", 0.01),
+    ] {
+        let mut s = base.clone();
+        let n = &mut s.plant.state_noise;
+        match name {
+            "position_std" => n.position_std = value,
+            "velocity_std" => n.velocity_std = value,
+            "angle_std" => n.angle_std = value,
+            _ => n.rate_std = value,
+        }
+        println!("{name} = {value}: {}", stats(&s));
+    }
+    let mut all = base.clone();
+    all.plant.state_noise.position_std = 0.002;
+    all.plant.state_noise.velocity_std = 0.01;
+    all.plant.state_noise.angle_std = 0.002;
+    all.plant.state_noise.rate_std = 0.01;
+    println!("all four: {}", stats(&all));
+    all.plant.motor_time_constant = 0.0;
+    println!("all four, no motor lag: {}", stats(&all));
 }

@@ -206,3 +206,57 @@ fn a_second_launch_under_a_prefix_in_use_is_refused() {
         describe(&first)
     );
 }
+
+#[test]
+fn the_realistic_presets_fly_through_the_three_processes() {
+    for preset in ["realistic", "realistic-wind"] {
+        let cfg = root().join(format!("scenarios/{preset}.toml"));
+        let out = fresh_dir(&format!("preset-{preset}"));
+        let prefix = unique_prefix("pr");
+        let o = launch(&[
+            "--lockstep",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--prefix",
+            &prefix,
+        ]);
+        assert!(o.status.success(), "{preset}: {}", describe(&o));
+        let sim = out.join("sim");
+        let s = std::process::Command::new(bin("quadsim-sim"))
+            .args([
+                "--config",
+                cfg.to_str().unwrap(),
+                "--out",
+                sim.to_str().unwrap(),
+            ])
+            .output()
+            .unwrap();
+        assert!(s.status.success(), "{}", describe(&s));
+        assert!(
+            std::fs::read(out.join("trajectory.csv")).unwrap()
+                == std::fs::read(sim.join("trajectory.csv")).unwrap(),
+            "{preset}: the lockstep run must equal the in-process run"
+        );
+        // Every rotor force asked stays inside what the rotors can give.
+        let m = &report(&out, "plant")["metrics"];
+        assert!(m["min_rotor_force"].as_f64().unwrap() >= 0.0, "{m}");
+    }
+    // And in real time.
+    let cfg = root().join("scenarios/realistic.toml");
+    let out = fresh_dir("preset-rt");
+    let prefix = unique_prefix("prt");
+    let o = launch(&[
+        "--duration",
+        "8",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--prefix",
+        &prefix,
+    ]);
+    assert!(o.status.success(), "{}", describe(&o));
+    assert_eq!(num(&report(&out, "plant"), "/ticks"), 8000);
+}

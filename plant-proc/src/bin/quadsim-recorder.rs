@@ -58,13 +58,7 @@ const PENDING_TICKS: u64 = 100;
 fn run() -> Result<()> {
     let cli = Cli::parse();
     let scenario = cli.common.scenario()?;
-    let planner = Planner::from_config(
-        &scenario.planner,
-        scenario.base_dir.as_deref(),
-        scenario.vehicle.arm_length,
-        scenario.run.duration,
-    )
-    .context("planning the scene for the log")?;
+    let planner = Planner::from_scenario(&scenario).context("planning the scene for the log")?;
     std::fs::create_dir_all(&cli.common.out)
         .with_context(|| format!("cannot create output folder {}", cli.common.out.display()))?;
 
