@@ -413,7 +413,10 @@ fn run() -> Result<()> {
             answered - n,
         )
     });
-    let _ = request(0, 0, FLAG_END_OF_RUN);
+    if !lost_plant {
+        // The run is over: the planner can go (after a lost plant it finds out for itself).
+        let _ = request(0, 0, FLAG_END_OF_RUN);
+    }
     let summary = serde_json::json!({
         "process": "controller",
         "outcome": outcome,

@@ -104,6 +104,7 @@ fn run() -> Result<()> {
     let version = cli.common.version();
     let mut faults = Injector::new(&scenario.faults.reference);
     let mut last_peer_check = 0u64;
+    let mut published: u64 = 0;
     let mut plant_seen = false;
     let mut lost_plant = false;
     let idle_ns = (cli.idle_timeout * 1e9) as u64;
@@ -128,6 +129,7 @@ fn run() -> Result<()> {
             idle_since = monotonic_ns();
             if req.header.flags & FLAG_END_OF_RUN != 0 {
                 end = true;
+                continue;
             }
             let wanted = req.horizon.min(last_tick + 1);
             if req.from < next {
@@ -154,6 +156,7 @@ fn run() -> Result<()> {
             sample.header.publish_time_ns = monotonic_ns();
             if action != Action::Drop {
                 ipc::publish(&publisher, sample)?;
+                published += 1;
             }
             next += 1;
             any = true;
@@ -184,14 +187,17 @@ fn run() -> Result<()> {
     let summary = serde_json::json!({
         "process": "planner",
         "outcome": outcome,
-        "published": next,
+        "published": published,
+        "next_tick": next,
         "requests": request_count,
         "f_ref": planner.slalom().frequency(),
         "min_clearance_m": c.min_clearance(),
         "rss_bytes": realtime::rss_bytes(),
     });
     write_outputs(&cli.common.out, "planner", &summary, &[]).context("writing planner outputs")?;
-    eprintln!("planner-proc: {outcome}: published {next} samples for {request_count} requests");
+    eprintln!(
+        "planner-proc: {outcome}: published {published} samples for {request_count} requests"
+    );
     if lost_plant {
         bail!(
             "the plant (plant-proc, prefix {}) is gone: its node died or left; run with --wait-for-plant to wait for a new one",
