@@ -227,7 +227,22 @@ while [ "${#live[@]}" -gt 0 ]; do
   fi
   wait -n -p done_pid "${live[@]}"
   rc=$?
-  [ -z "${done_pid:-}" ] && continue # a trapped signal interrupted wait
+  if [ -z "${done_pid:-}" ]; then
+    # A trapped signal interrupted wait, or bash had already reaped the process: find who is
+    # gone (never spin on a pid that no longer exists).
+    for n in "${!live[@]}"; do
+      if ! kill -0 "${live[$n]}" 2>/dev/null; then
+        wait "${live[$n]}" 2>/dev/null
+        rc=$?
+        done_pid=${live[$n]}
+        break
+      fi
+    done
+    if [ -z "$done_pid" ]; then
+      read -r -t 0.1 -u 3 _ignored
+      continue
+    fi
+  fi
   for n in "${!live[@]}"; do
     [ "${live[$n]}" = "$done_pid" ] || continue
     unset "live[$n]"
