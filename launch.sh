@@ -252,6 +252,10 @@ while [ "${#live[@]}" -gt 0 ]; do
       continue
     fi
     [ "$rc" -eq 0 ] || [ "$stopping" = 1 ] || [ -z "${live[plant]:-}" ] && continue
+    if ! kill -0 "${live[plant]}" 2>/dev/null; then
+      wait "${live[plant]}" 2>/dev/null
+      fail "plant-proc died (and $n-proc with it); stopped the others" plant
+    fi
     if { [ "$n" = controller ] || [ "$n" = planner ]; } && [ "${restarted[$n]:-0}" -lt "$restarts" ]; then
       # The plant's failsafe flies the vehicle while a new process starts and takes over.
       restarted[$n]=$((${restarted[$n]:-0} + 1))
