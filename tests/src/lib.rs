@@ -174,3 +174,23 @@ pub fn scenario_file(dir: &Path, name: &str, text: &str) -> PathBuf {
     std::fs::write(&p, text).expect("write scenario");
     p
 }
+
+/// Runs `./launch.sh --no-build --out OUT --prefix PREFIX ARGS...` in a thread (for tests that act
+/// on the run while it flies); join the handle for its output.
+pub fn launch_in_background(
+    out: &Path,
+    prefix: &str,
+    args: &[&str],
+) -> std::thread::JoinHandle<Output> {
+    let mut all: Vec<String> = args.iter().map(|a| a.to_string()).collect();
+    all.extend([
+        "--out".to_string(),
+        out.display().to_string(),
+        "--prefix".to_string(),
+        prefix.to_string(),
+    ]);
+    std::thread::spawn(move || {
+        let refs: Vec<&str> = all.iter().map(String::as_str).collect();
+        launch(&refs)
+    })
+}

@@ -40,19 +40,7 @@ fn kill_and_restart(
     let out = fresh_dir(&format!("kill-{victim}-{trial}"));
     let prefix = unique_prefix(&format!("k{}{trial}", &victim[..2]));
     let at = 1.0 + 2.5 * rng.next_f64();
-    let run = {
-        let (out, prefix) = (out.clone(), prefix.clone());
-        thread::spawn(move || {
-            launch(&[
-                "--duration",
-                "7",
-                "--out",
-                out.to_str().unwrap(),
-                "--prefix",
-                &prefix,
-            ])
-        })
-    };
+    let run = launch_in_background(&out, &prefix, &["--duration", "7"]);
     let pattern = format!("{victim}-proc.*--prefix {prefix}");
     let pid = wait_pid(&format!("plant-proc.*--prefix {prefix}"));
     let _ = pid;
@@ -136,21 +124,7 @@ fn killing_the_planner_holds_the_reference_and_a_restart_resumes_tracking() {
 fn without_a_planner_the_controller_hovers_at_the_last_reference() {
     let out = fresh_dir("planner-gone");
     let prefix = unique_prefix("pg");
-    let run = {
-        let (out, prefix) = (out.clone(), prefix.clone());
-        thread::spawn(move || {
-            launch(&[
-                "--duration",
-                "5",
-                "--restarts",
-                "0",
-                "--out",
-                out.to_str().unwrap(),
-                "--prefix",
-                &prefix,
-            ])
-        })
-    };
+    let run = launch_in_background(&out, &prefix, &["--duration", "5", "--restarts", "0"]);
     let pid = wait_pid(&format!("planner-proc.*--prefix {prefix}"));
     wait_pid(&format!("plant-proc.*--prefix {prefix}"));
     thread::sleep(Duration::from_millis(1500));
@@ -242,19 +216,7 @@ fn killing_the_plant_ends_controller_and_planner_cleanly_and_leaves_the_log() {
 fn after_kill_9_of_everything_the_next_launch_just_works() {
     let prefix = unique_prefix("k9");
     let out = fresh_dir("k9-first");
-    let run = {
-        let (out, prefix) = (out.clone(), prefix.clone());
-        thread::spawn(move || {
-            launch(&[
-                "--duration",
-                "10",
-                "--out",
-                out.to_str().unwrap(),
-                "--prefix",
-                &prefix,
-            ])
-        })
-    };
+    let run = launch_in_background(&out, &prefix, &["--duration", "10"]);
     let pids: Vec<u32> = ["plant", "controller", "planner", "quadsim-recorder"]
         .iter()
         .map(|n| {

@@ -121,19 +121,7 @@ fn recorder_pid(prefix: &str) -> u32 {
 fn a_paused_recorder_records_the_gap_and_the_loop_does_not_care() {
     let out = fresh_dir("mcap-gap");
     let prefix = unique_prefix("mg");
-    let run = {
-        let (out, prefix) = (out.clone(), prefix.clone());
-        thread::spawn(move || {
-            launch(&[
-                "--duration",
-                "5",
-                "--out",
-                out.to_str().unwrap(),
-                "--prefix",
-                &prefix,
-            ])
-        })
-    };
+    let run = launch_in_background(&out, &prefix, &["--duration", "5"]);
     let pid = recorder_pid(&prefix);
     thread::sleep(Duration::from_millis(1500));
     signal(pid, "-STOP");
@@ -165,19 +153,7 @@ fn a_paused_recorder_records_the_gap_and_the_loop_does_not_care() {
 fn a_recorder_killed_with_sigkill_leaves_a_readable_file() {
     let out = fresh_dir("mcap-kill");
     let prefix = unique_prefix("mk");
-    let run = {
-        let (out, prefix) = (out.clone(), prefix.clone());
-        thread::spawn(move || {
-            launch(&[
-                "--duration",
-                "4",
-                "--out",
-                out.to_str().unwrap(),
-                "--prefix",
-                &prefix,
-            ])
-        })
-    };
+    let run = launch_in_background(&out, &prefix, &["--duration", "4"]);
     let pid = recorder_pid(&prefix);
     thread::sleep(Duration::from_millis(2500));
     signal(pid, "-KILL");
