@@ -22,6 +22,9 @@ Options:
   --prefix PREFIX      iceoryx2 prefix of the run (default: quadsim_); a prefix in use by a
                        running launch is refused
   --rt | --no-rt       SCHED_FIFO (controller 82, plant 81) + mlockall (default: --rt as root)
+  --mlock MODE         how --rt locks the plant's and controller's memory: on-fault (each page
+                       once touched, default: 8 MiB resident, 0 page faults in steady state) or
+                       all (every mapped page, including code never run: 11-13 MiB)
   --plant-core N       CPU of the plant loop      (default: 1 on a machine with 2+ CPUs)
   --controller-core N  CPU of the controller loop (default: same CPU as the plant, measured best)
   --planner-core N     CPU of the planner         (default: 0)
@@ -35,7 +38,7 @@ Options:
 EOF
 }
 
-lockstep=0 duration="" config="" out="" prefix="" rt=auto build=1 poll_us="" record=1 restarts=3
+lockstep=0 duration="" config="" out="" prefix="" rt=auto build=1 poll_us="" record=1 restarts=3 mlock=on-fault
 plant_core="" controller_core="" planner_core=""
 need_value() { [ $# -ge 2 ] && [ -n "$2" ] || { echo "launch.sh: $1 needs a value (try --help)" >&2; exit 2; }; }
 while [ $# -gt 0 ]; do
@@ -47,6 +50,7 @@ while [ $# -gt 0 ]; do
     --prefix) need_value "$@"; prefix=$2; shift ;;
     --rt) rt=on ;;
     --no-rt) rt=off ;;
+    --mlock) need_value "$@"; mlock=$2; shift ;;
     --plant-core) need_value "$@"; plant_core=$2; shift ;;
     --controller-core) need_value "$@"; controller_core=$2; shift ;;
     --planner-core) need_value "$@"; planner_core=$2; shift ;;
@@ -66,6 +70,10 @@ if [ -n "$duration" ] && ! [[ $duration =~ ^[0-9]+([.][0-9]+)?$ ]]; then
 fi
 if [ -n "$config" ] && [ ! -f "$config" ]; then
   echo "launch.sh: --config '$config': no such file" >&2
+  exit 2
+fi
+if [ "$mlock" != all ] && [ "$mlock" != on-fault ]; then
+  echo "launch.sh: --mlock '$mlock' is not a mode (all or on-fault)" >&2
   exit 2
 fi
 if ! [[ $restarts =~ ^[0-9]+$ ]]; then
@@ -122,7 +130,7 @@ common=(--prefix "$prefix" --out "$out")
 plant_rt=() controller_rt=()
 # The controller above the plant: on a shared CPU it runs the moment the state is published.
 recorder_rt=()
-[ "$rt" = on ] && plant_rt=(--fifo 81 --mlock) controller_rt=(--fifo 82 --mlock) recorder_rt=(--fifo 10)
+[ "$rt" = on ] && plant_rt=(--fifo 81 --mlock "$mlock") controller_rt=(--fifo 82 --mlock "$mlock") recorder_rt=(--fifo 10)
 core() { [ -n "$1" ] && echo "--core $1"; }
 
 fifo="$out/.ready"

@@ -233,6 +233,7 @@ fn run() -> Result<()> {
     let mut lost_plant = false;
     let mut liveness_allocations = 0u64;
     let mut rss_start: Option<u64> = None;
+    let mut fault_mark = (0u64, 0u64);
 
     let outcome = loop {
         // Found by polling: no syscall; woken by the event: drain it.
@@ -398,6 +399,7 @@ fn run() -> Result<()> {
         }
         if answered == WARMUP {
             rss_start = realtime::rss_bytes();
+            fault_mark = realtime::thread_page_faults();
             alloc_mark = Some((
                 thread_allocations() - liveness_allocations,
                 loans.get(),
@@ -405,6 +407,7 @@ fn run() -> Result<()> {
             ));
         }
     };
+    let faults = realtime::thread_page_faults();
     // The steady state ends with the last state (what follows is shutdown).
     let steady = alloc_mark.map(|(a, l, n)| {
         (
@@ -434,6 +437,8 @@ fn run() -> Result<()> {
         "steady_allocations": steady.map(|s| s.0),
         "steady_loans": steady.map(|s| s.1),
         "steady_cycles": steady.map(|s| s.2),
+        "steady_page_faults": steady.map(|_| serde_json::json!({ "minor": faults.0 - fault_mark.0, "major": faults.1 - fault_mark.1 })),
+        "memory_lock": format!("{:?}", cli.common.mlock),
         "liveness_check_allocations": liveness_allocations,
         "rss_bytes": realtime::rss_bytes(),
         "rss_steady_start_bytes": rss_start,

@@ -94,6 +94,7 @@ impl Watchdog {
         let (d, st) = (dead.clone(), stop.clone());
         let thread = std::thread::Builder::new()
             .name("watchdog".into())
+            .stack_size(realtime::AUX_THREAD_STACK)
             .spawn(move || {
                 let mut seen = false;
                 while !st.load(Ordering::Relaxed) {
@@ -191,7 +192,7 @@ fn run() -> Result<()> {
         StatusLine::Always => Some(true),
         StatusLine::Never => Some(false),
     };
-    let mut recorder = Recorder::start(&csv, 1 << 13, ticks, metrics, live.clone(), status_line)
+    let mut recorder = Recorder::start(&csv, 1 << 12, ticks, metrics, live.clone(), status_line)
         .with_context(|| format!("cannot create {}", csv.display()))?;
     let warnings = realtime::apply(&cli.common.rt_settings());
     for w in &warnings {
@@ -213,6 +214,13 @@ fn run() -> Result<()> {
         hand_back_after: cli.hand_back_after,
     });
     let safe_descent = SafeDescent::new(&scenario.vehicle);
+    // Runs the failsafe law once before the loop, so that its code is resident when it is first
+    // needed (under `--mlock on-fault` a page is locked only once touched).
+    {
+        let s = plant.state();
+        let rates = euler_rates(&s.euler, &s.body_rates);
+        std::hint::black_box(safe_descent.command(s.position[2], s.velocity[2], &s.euler, &rates));
+    }
     let watchdog = Watchdog::start(cfg.clone(), "controller")?;
     // (tick, last tick with a timely command, entered?) of each failsafe transition.
     let mut failsafe_log: Vec<(u64, u64, bool)> = Vec::with_capacity(256);
@@ -222,6 +230,8 @@ fn run() -> Result<()> {
     let mut interrupted = false;
     // (allocations, loans, tick) when the steady state began.
     let mut alloc_mark: Option<(u64, u64, u64)> = None;
+    // (minor, major) page faults of the loop thread when the steady state began.
+    let mut fault_mark = (0u64, 0u64);
 
     let loans = std::cell::Cell::new(0u64);
     let version = cli.common.version();
@@ -455,11 +465,14 @@ fn run() -> Result<()> {
         book.expire(k, false);
         if k == WARMUP {
             alloc_mark = Some((thread_allocations(), loans.get(), k));
+            fault_mark = realtime::thread_page_faults();
         }
     }
     let wall = (monotonic_ns() - wall_start) as f64 * 1e-9;
     watchdog.stop();
     let steady = alloc_mark.map(|(a, l, k0)| (thread_allocations() - a, loans.get() - l, k - k0));
+    let faults = realtime::thread_page_faults();
+    let steady_faults = alloc_mark.map(|_| (faults.0 - fault_mark.0, faults.1 - fault_mark.1));
     if state.header.flags & FLAG_END_OF_RUN == 0 {
         // Stopped early: tell the controller (and through it the planner) the run is over.
         state.header.flags |= FLAG_END_OF_RUN;
@@ -510,6 +523,8 @@ fn run() -> Result<()> {
         // One zero-copy loan per published state (iceoryx2 0.10 allocates one small object per loan).
         "steady_loans": steady.map(|s| s.1),
         "steady_cycles": steady.map(|s| s.2),
+        "steady_page_faults": steady_faults.map(|f| serde_json::json!({ "minor": f.0, "major": f.1 })),
+        "memory_lock": format!("{:?}", cli.common.mlock),
         "max_touchdown_speed": plant.max_touchdown_speed(),
         "failsafe": {
             "trips": supervisor.trips(),

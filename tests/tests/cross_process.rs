@@ -104,9 +104,13 @@ fn real_time_run_loses_nothing_silently() {
     assert_eq!(num(&plant, "/records_dropped"), 0);
     let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
     assert_eq!(csv.lines().count() as u64, ticks + 1);
-    // The loop allocates nothing of its own: one allocation per iceoryx2 loan, nothing else.
+    // The loop allocates nothing of its own: one allocation per iceoryx2 loan, nothing else;
+    // and with its memory locked (root runs --rt) it never waits for a page from disk.
     for r in [&plant, &ctrl] {
         assert!(num(r, "/steady_cycles") > 8000, "{r}");
+        if r["memory_lock"] != "Off" {
+            assert_eq!(num(r, "/steady_page_faults/major"), 0, "{r}");
+        }
         assert_eq!(
             num(r, "/steady_allocations"),
             num(r, "/steady_loans"),

@@ -37,7 +37,7 @@ pub struct Recorder {
 }
 
 impl Recorder {
-    /// Starts the thread; `capacity` records of buffer (8 s at 1 kHz for 8192; the thread drains it every 20 ms).
+    /// Starts the thread; `capacity` records of buffer (4 s at 1 kHz for 4096; the thread drains it every 20 ms).
     pub fn start(
         csv: &Path,
         capacity: usize,
@@ -46,12 +46,20 @@ impl Recorder {
         live: Arc<Live>,
         status_line: Option<bool>,
     ) -> std::io::Result<Self> {
-        let (producer, mut consumer) = rtrb::RingBuffer::<CycleRecord>::new(capacity);
+        let (mut producer, mut consumer) = rtrb::RingBuffer::<CycleRecord>::new(capacity);
+        // Writes every slot once before the loop starts, so that no page of the ring faults in
+        // on the loop (under mlockall(MCL_ONFAULT) an allocation is resident only once written).
+        while producer.push(CycleRecord::default()).is_ok() {}
+        while consumer.pop().is_ok() {}
         let file = File::create(csv)?;
         let stop = Arc::new(AtomicBool::new(false));
         let stop_thread = stop.clone();
-        let thread = std::thread::Builder::new().name("recorder".into()).spawn(move || {
-            let mut out = BufWriter::with_capacity(1 << 20, file);
+        let thread = std::thread::Builder::new()
+            .name("recorder".into())
+            .stack_size(shared_types::rt::realtime::AUX_THREAD_STACK)
+            .spawn(move || {
+            // 20 ms of rows between drains is about 6 KB.
+            let mut out = BufWriter::with_capacity(64 * 1024, file);
             writeln!(out, "{CSV_HEADER}")?;
             let tty = status_line.unwrap_or_else(|| std::io::stderr().is_terminal());
             let mut rtt = Latency::new("status_round_trip");

@@ -45,6 +45,10 @@ fn run() -> Result<()> {
     let plant = read(&cli.out, "plant")?;
     let controller = read(&cli.out, "controller")?;
     let planner = read(&cli.out, "planner")?;
+    // The recorder's report exists only for a recorded run that finished its log.
+    let recorder_rss = read(&cli.out, "recorder")
+        .map(|r| r["rss_bytes"].clone())
+        .unwrap_or(Value::Null);
     let d = &plant["deadlines"];
     let summary = json!({
         "run": cli.out.display().to_string(),
@@ -82,7 +86,12 @@ fn run() -> Result<()> {
             "plant_steady": plant["steady_allocations"], "plant_cycles": plant["steady_cycles"],
             "controller_steady": controller["steady_allocations"], "controller_cycles": controller["steady_cycles"],
         },
-        "rss_bytes": { "plant": plant["rss_bytes"], "controller": controller["rss_bytes"], "planner": planner["rss_bytes"] },
+        "page_faults": {
+            "memory_lock": plant["memory_lock"],
+            "plant_steady": plant["steady_page_faults"],
+            "controller_steady": controller["steady_page_faults"],
+        },
+        "rss_bytes": { "plant": plant["rss_bytes"], "controller": controller["rss_bytes"], "planner": planner["rss_bytes"], "recorder": recorder_rss },
         "tracking": plant["metrics"],
     });
     let path = cli.out.join("summary.json");

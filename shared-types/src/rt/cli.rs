@@ -1,7 +1,7 @@
 //! Options every process takes, and the files every process writes at exit.
 
 use super::histogram::Latency;
-use super::realtime::RtSettings;
+use super::realtime::{MemoryLock, RtSettings};
 use crate::config::{ConfigError, Scenario};
 use std::path::{Path, PathBuf};
 
@@ -26,9 +26,10 @@ pub struct CommonArgs {
     /// Run the loop thread as SCHED_FIFO with this priority (1-99); a refusal is a warning.
     #[arg(long, value_name = "PRIO", value_parser = clap::value_parser!(i32).range(1..=99))]
     pub fifo: Option<i32>,
-    /// Lock all memory (mlockall); a refusal is a warning.
-    #[arg(long)]
-    pub mlock: bool,
+    /// Lock memory with mlockall: `all` (every mapped page, the default when the flag has no
+    /// value), `on-fault` (each page once touched) or `off`; a refusal is a warning.
+    #[arg(long, value_name = "MODE", num_args = 0..=1, default_missing_value = "all", default_value = "off")]
+    pub mlock: MemoryLock,
     /// Overrides run.duration of the scenario, seconds (give all three processes the same).
     #[arg(long, value_name = "SECONDS")]
     pub duration: Option<f64>,

@@ -18,8 +18,11 @@ pub struct Latency {
 impl Latency {
     /// 1 ns .. 10 s, 3 significant digits; all memory is allocated here.
     pub fn new(name: &'static str) -> Self {
-        let hist =
+        let mut hist =
             Histogram::new_with_bounds(1, MAX_NS, 3).expect("static histogram bounds are valid");
+        // Writes every count once, so that no page of the counts faults in later on a hot path
+        // (under mlockall(MCL_ONFAULT) a zeroed allocation is only reserved until written).
+        hist.reset();
         Self {
             name,
             hist,

@@ -21,6 +21,10 @@ pub use iceoryx2::prelude::Config;
 /// The iceoryx2 service variant of every quadsim port.
 pub type Svc = ipc::Service;
 
+/// Subscribers per service: the controller and the recorder, a restarted one while the
+/// registry still holds its dead predecessor, and one spare (a monitor). Every slot costs a
+/// full buffer of samples in the publisher's data segment, which mlockall keeps resident.
+pub const MAX_SUBSCRIBERS: usize = 4;
 /// Subscriber buffer of the state service (large enough for a recorder to ride out a host stall).
 pub const STATE_BUFFER: usize = 1024;
 /// Subscriber buffer of the command service.
@@ -93,7 +97,7 @@ pub fn pubsub<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
         .history_size(0)
         .enable_safe_overflow(true)
         .max_publishers(4)
-        .max_subscribers(8)
+        .max_subscribers(MAX_SUBSCRIBERS)
         .max_nodes(16)
         .open_or_create()
         .map_err(|e| {

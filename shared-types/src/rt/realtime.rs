@@ -8,8 +8,23 @@ pub struct RtSettings {
     pub core: Option<usize>,
     /// SCHED_FIFO with this priority (1..=99).
     pub fifo_priority: Option<i32>,
-    /// mlockall(MCL_CURRENT | MCL_FUTURE).
-    pub lock_memory: bool,
+    /// mlockall, and how.
+    pub lock_memory: MemoryLock,
+}
+
+/// How a process locks its memory.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum MemoryLock {
+    /// No locking: pages may be reclaimed and fault back in.
+    #[default]
+    Off,
+    /// mlockall(MCL_CURRENT | MCL_FUTURE): every mapped page is made resident and kept,
+    /// including all of the binary's text, every thread stack and every shared-memory slot.
+    All,
+    /// mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT): a page is kept once touched, so only what
+    /// the process uses is resident; the first touch of a page still faults (the loop's pages are
+    /// touched during the warm-up; `steady_page_faults` in each report counts any later fault).
+    OnFault,
 }
 
 /// Applies the settings to the calling thread; returns one warning per refused setting.
@@ -36,9 +51,14 @@ pub fn apply(settings: &RtSettings) -> Vec<String> {
             ));
         }
     }
-    if settings.lock_memory {
+    let flags = match settings.lock_memory {
+        MemoryLock::Off => None,
+        MemoryLock::All => Some(libc::MCL_CURRENT | libc::MCL_FUTURE),
+        MemoryLock::OnFault => Some(libc::MCL_CURRENT | libc::MCL_FUTURE | libc::MCL_ONFAULT),
+    };
+    if let Some(flags) = flags {
         // SAFETY: plain syscall with flags.
-        let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+        let rc = unsafe { libc::mlockall(flags) };
         if rc != 0 {
             warnings.push(format!(
                 "mlockall refused ({}); pages may fault in the loop. Raise RLIMIT_MEMLOCK or run as root",
@@ -49,6 +69,11 @@ pub fn apply(settings: &RtSettings) -> Vec<String> {
     prefault_stack();
     warnings
 }
+
+/// Stack size of the helper threads next to a loop (recorder, watchdog): with mlockall every
+/// byte of a thread's stack is resident, and the default 2 MiB per thread was most of a
+/// process's locked memory. 256 KiB is 10x what the deepest helper path uses.
+pub const AUX_THREAD_STACK: usize = 256 * 1024;
 
 /// Number of CPUs online.
 pub fn online_cpus() -> usize {
@@ -70,6 +95,18 @@ pub fn prefault_stack() {
         unsafe { std::ptr::write_volatile(&mut buf[i], 1) };
     }
     std::hint::black_box(&buf);
+}
+
+/// Page faults of the calling thread so far: (minor, major), from getrusage(RUSAGE_THREAD).
+pub fn thread_page_faults() -> (u64, u64) {
+    // SAFETY: getrusage writes into the zeroed struct we own.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: valid pointer to an rusage.
+    let rc = unsafe { libc::getrusage(libc::RUSAGE_THREAD, &mut usage) };
+    if rc != 0 {
+        return (0, 0);
+    }
+    (usage.ru_minflt as u64, usage.ru_majflt as u64)
 }
 
 /// Resident set size of this process, bytes (from /proc/self/statm), if readable.
