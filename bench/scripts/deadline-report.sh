@@ -46,7 +46,11 @@ for phase in $phases; do
   ./launch.sh --no-build --duration "$duration" --out "$out/$phase/run" "$@" >"$out/$phase/launch.txt" 2>&1 ||
     { cat "$out/$phase/launch.txt"; exit 1; }
   wait "$ct"
-  [ -n "$load_pid" ] && { kill "$load_pid" 2>/dev/null; wait "$load_pid" 2>/dev/null; load_pid=""; }
+  if [ -n "$load_pid" ]; then
+    kill "$load_pid" 2>/dev/null || true
+    wait "$load_pid" 2>/dev/null || true # killed: exit status 143
+    load_pid=""
+  fi
   cp "$out/$phase/run/figures/latency_percentiles.png" "$out/latency_percentiles_$phase.png" 2>/dev/null || true
 done
 echo "deadline-report: lockstep ..." >&2

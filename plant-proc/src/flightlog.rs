@@ -108,6 +108,19 @@ pub struct FlightLog<W: Write + Seek> {
     counts: Counts,
 }
 
+/// Points per second of simulated time in the logged reference path.
+pub const PATH_POINTS_PER_S: f64 = 20.0;
+/// Most points in one `/scene/path` message (one minute of the path).
+pub const PATH_SEGMENT: usize = 1200;
+
+/// A point of a foxglove line primitive.
+#[derive(Debug, Clone, Copy, Serialize)]
+struct Point {
+    x: f64,
+    y: f64,
+    z: f64,
+}
+
 fn xyz(v: &[f64; 3]) -> serde_json::Value {
     json!({"x": v[0], "y": v[1], "z": v[2]})
 }
@@ -298,21 +311,36 @@ impl<W: Write + Seek> FlightLog<W> {
         let trees = json!({"deletions": [], "entities": [entity("trees", cylinders, vec![])]});
         self.put(self.ch.trees, 0, 0, &trees)?;
 
-        let n = (duration * 20.0).ceil().max(2.0) as usize;
-        let points: Vec<_> = (0..=n)
-            .map(|i| {
-                let r = planner.at_time(duration * i as f64 / n as f64);
-                xyz(&r.position)
-            })
-            .collect();
-        let line = json!({
-            "type": 0, "pose": identity, "thickness": 0.03, "scale_invariant": false,
-            "points": points, "color": {"r": 0.9, "g": 0.6, "b": 0.1, "a": 1.0},
-            "colors": [], "indices": [],
-        });
-        let path =
-            json!({"deletions": [], "entities": [entity("reference_path", vec![], vec![line])]});
-        self.put(self.ch.path, 0, 0, &path)
+        // The reference path at PATH_POINTS_PER_S, in messages of at most PATH_SEGMENT points
+        // (entities reference_path/0, /1, ...; each segment starts where the previous ended), so
+        // that a long run's path never becomes one message as large as the run.
+        let n = (duration * PATH_POINTS_PER_S).ceil().max(2.0) as usize;
+        let mut first = 0usize;
+        let mut segment = 0usize;
+        while first < n {
+            let last = (first + PATH_SEGMENT).min(n);
+            let points: Vec<Point> = (first..=last)
+                .map(|i| {
+                    let p = planner.at_time(duration * i as f64 / n as f64).position;
+                    Point {
+                        x: p[0],
+                        y: p[1],
+                        z: p[2],
+                    }
+                })
+                .collect();
+            let line = json!({
+                "type": 0, "pose": identity, "thickness": 0.03, "scale_invariant": false,
+                "points": points, "color": {"r": 0.9, "g": 0.6, "b": 0.1, "a": 1.0},
+                "colors": [], "indices": [],
+            });
+            let id = format!("reference_path/{segment}");
+            let path = json!({"deletions": [], "entities": [entity(&id, vec![], vec![line])]});
+            self.put(self.ch.path, segment as u64, 0, &path)?;
+            first = last;
+            segment += 1;
+        }
+        Ok(())
     }
 
     /// A state sample, and the world -> body transform.
@@ -488,6 +516,27 @@ mod tests {
     }
 
     #[test]
+    fn a_long_path_is_split_and_reads_back_whole() {
+        let scenario = shared_types::config::Scenario::paper();
+        let planner = Planner::from_scenario(&scenario).unwrap();
+        // 150 s: 3000 intervals in segments of 1200, 1200 and 600.
+        let duration = 150.0;
+        let file = std::env::temp_dir().join(format!("quadsim-path-{}.mcap", std::process::id()));
+        let mut log = FlightLog::create(&file, &json!({})).unwrap();
+        log.write_scene(&planner, duration).unwrap();
+        log.finish().unwrap();
+        let flight = read::read_flight(&file).unwrap();
+        let _ = std::fs::remove_file(&file);
+        assert_eq!(flight.counts[topics::PATH], 3);
+        let n = (duration * PATH_POINTS_PER_S) as usize;
+        assert_eq!(flight.path.len(), n + 1);
+        for (i, p) in flight.path.iter().enumerate() {
+            let r = planner.at_time(duration * i as f64 / n as f64).position;
+            assert_eq!(*p, [r[0], r[1]], "point {i}");
+        }
+    }
+
+    #[test]
     fn sequence_gaps_are_found() {
         let mut c = SeqCheck::default();
         assert_eq!(c.check(0), None);
@@ -650,7 +699,11 @@ pub mod read {
                         .pointer("/entities/0/lines/0/points")
                         .and_then(Value::as_array)
                     {
-                        flight.path = points.iter().map(|p| [f(p, "/x"), f(p, "/y")]).collect();
+                        // Segments in order; each repeats the previous one's last point.
+                        let skip = usize::from(!flight.path.is_empty());
+                        flight
+                            .path
+                            .extend(points.iter().skip(skip).map(|p| [f(p, "/x"), f(p, "/y")]));
                     }
                 }
                 topics::RUN => flight.run = v,
