@@ -139,11 +139,21 @@ fn a_paused_recorder_records_the_gap_and_the_loop_does_not_care() {
     let rec = report(&out, "recorder");
     assert!(num(&rec, "/messages/missing") > 0, "{rec}");
     // What was recorded plus what is missing is every state.
+    // The loop never waits for the recorder: no loop miss (a host stall of the VM may still
+    // happen, as in any run), and with its memory locked the plant publishes into resident
+    // pages even while the paused recorder holds a full buffer of samples.
     let plant = report(&out, "plant");
     assert_eq!(
-        num(&plant, "/misses"),
+        num(&plant, "/deadlines/loop_misses"),
         0,
         "pausing the recorder must not disturb the loop: {plant}"
+    );
+    if plant["memory_lock"] != "Off" {
+        assert_eq!(num(&plant, "/steady_page_faults/major"), 0, "{plant}");
+    }
+    eprintln!(
+        "plant page faults in steady state: {}",
+        plant["steady_page_faults"]
     );
     let v = python_validate(&mcap, &[]);
     assert!(v.status.success(), "{}", describe(&v));

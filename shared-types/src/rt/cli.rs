@@ -66,6 +66,7 @@ impl CommonArgs {
             core: self.core,
             fifo_priority: self.fifo,
             lock_memory: self.mlock,
+            shm_prefix: Some(self.prefix.clone()),
         }
     }
 }

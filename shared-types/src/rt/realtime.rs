@@ -10,6 +10,9 @@ pub struct RtSettings {
     pub fifo_priority: Option<i32>,
     /// mlockall, and how.
     pub lock_memory: MemoryLock,
+    /// The run's iceoryx2 prefix: with [`MemoryLock::OnFault`], the process's own
+    /// shared-memory segments are locked in full ([`lock_shared_memory`]).
+    pub shm_prefix: Option<String>,
 }
 
 /// How a process locks its memory.
@@ -64,6 +67,14 @@ pub fn apply(settings: &RtSettings) -> Vec<String> {
                 "mlockall refused ({}); pages may fault in the loop. Raise RLIMIT_MEMLOCK or run as root",
                 std::io::Error::last_os_error()
             ));
+        } else if settings.lock_memory == MemoryLock::OnFault {
+            if let Some(prefix) = &settings.shm_prefix {
+                if let Err(e) = lock_shared_memory(prefix) {
+                    warnings.push(format!(
+                        "locking the shared-memory segments refused ({e}); a lagging subscriber may make the loop fault"
+                    ));
+                }
+            }
         }
     }
     prefault_stack();
@@ -95,6 +106,50 @@ pub fn prefault_stack() {
         unsafe { std::ptr::write_volatile(&mut buf[i], 1) };
     }
     std::hint::black_box(&buf);
+}
+
+/// Locks and makes resident every writable mapping of this run's shared memory (files
+/// `/dev/shm/<prefix>*` mapped `rw-s`: the iceoryx2 data segments of this process's publishers):
+/// `mlock` populates the whole range. Under [`MemoryLock::OnFault`] this keeps a lagging
+/// subscriber (say a paused recorder, which holds a full buffer of samples) from making a
+/// publisher fault in fresh sample slots on the loop; without it, pausing the recorder for 2 s
+/// cost the plant 106 page faults. Peers' segments, mapped read-only, are left to fault in
+/// (a minor fault of a page already in memory). Returns the bytes locked.
+pub fn lock_shared_memory(prefix: &str) -> std::io::Result<u64> {
+    let maps = std::fs::read_to_string("/proc/self/maps")?;
+    let mut locked = 0u64;
+    for line in maps.lines() {
+        let mut fields = line.split_whitespace();
+        let (Some(range), Some(perms), Some(path)) = (fields.next(), fields.next(), fields.nth(3))
+        else {
+            continue;
+        };
+        if !perms.starts_with("rw") {
+            continue;
+        }
+        let Some(file) = path.strip_prefix("/dev/shm/") else {
+            continue;
+        };
+        if !file.starts_with(prefix) {
+            continue;
+        }
+        let Some((start, end)) = range.split_once('-') else {
+            continue;
+        };
+        let (Ok(start), Ok(end)) = (
+            usize::from_str_radix(start, 16),
+            usize::from_str_radix(end, 16),
+        ) else {
+            continue;
+        };
+        // SAFETY: the range is one of this process's own mappings, as listed by the kernel.
+        let rc = unsafe { libc::mlock(start as *const libc::c_void, end - start) };
+        if rc != 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        locked += (end - start) as u64;
+    }
+    Ok(locked)
 }
 
 /// Page faults of the calling thread so far: (minor, major), from getrusage(RUSAGE_THREAD).
