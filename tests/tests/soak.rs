@@ -100,14 +100,21 @@ fn soak(name: &str, stress: bool) {
     let d = &plant["deadlines"];
     assert_eq!(num(d, "/on_time") + num(&plant, "/misses"), ticks);
     // RSS growth <= 1 % from the end of the first third (all shared-memory chunks touched) on.
+    // The recorder may also grow by what MCAP must keep until the file's summary is written: one
+    // chunk index per chunk (about 8 chunks and 1.5 KiB a second measured; 4 KiB/s allowed).
     for (i, s) in samples.iter().enumerate() {
         let t0 = seconds as f64 / 3.0;
-        let from = s.iter().find(|(t, _)| *t >= t0).map(|x| x.1);
-        let to = s.last().map(|x| x.1);
-        if let (Some(a), Some(b)) = (from, to) {
+        let from = s.iter().find(|(t, _)| *t >= t0).copied();
+        let to = s.last().copied();
+        if let (Some((ta, a)), Some((tb, b))) = (from, to) {
             let growth = b as f64 / a as f64 - 1.0;
+            let index_allowance = if names[i] == "quadsim-recorder" {
+                4096.0 * (tb - ta) / a as f64
+            } else {
+                0.0
+            };
             assert!(
-                growth <= 0.01,
+                growth <= 0.01 + index_allowance,
                 "{}: RSS {a} -> {b} bytes (+{:.2} %)",
                 names[i],
                 growth * 100.0
