@@ -83,7 +83,8 @@ pub fn apply(settings: &RtSettings) -> Vec<String> {
 
 /// Stack size of the helper threads next to a loop (recorder, watchdog): with mlockall every
 /// byte of a thread's stack is resident, and the default 2 MiB per thread was most of a
-/// process's locked memory. 256 KiB is 10x what the deepest helper path uses.
+/// process's locked memory. The helpers only format lines and scan iceoryx2's node registry (no
+/// recursion); every test that runs them (failsafe, recorder, soak) runs them with this stack.
 pub const AUX_THREAD_STACK: usize = 256 * 1024;
 
 /// Number of CPUs online.
