@@ -87,7 +87,7 @@ struct Watchdog {
 }
 
 impl Watchdog {
-    fn start(cfg: ipc::Config, peer: &'static str) -> Result<Self> {
+    fn start(cfg: ipc::Config, peer: &'static str, loop_core: Option<usize>) -> Result<Self> {
         use std::sync::atomic::AtomicBool;
         let dead = Arc::new(AtomicBool::new(false));
         let stop = Arc::new(AtomicBool::new(false));
@@ -96,6 +96,8 @@ impl Watchdog {
             .name("watchdog".into())
             .stack_size(realtime::AUX_THREAD_STACK)
             .spawn(move || {
+                // Off the loop's CPU and priority: a registry scan takes hundreds of us.
+                realtime::demote_current_thread(loop_core);
                 let mut seen = false;
                 while !st.load(Ordering::Relaxed) {
                     let alive = ipc::peer(&cfg, peer) == ipc::Peer::Alive;
@@ -221,7 +223,7 @@ fn run() -> Result<()> {
         let rates = euler_rates(&s.euler, &s.body_rates);
         std::hint::black_box(safe_descent.command(s.position[2], s.velocity[2], &s.euler, &rates));
     }
-    let watchdog = Watchdog::start(cfg.clone(), "controller")?;
+    let watchdog = Watchdog::start(cfg.clone(), "controller", cli.common.core)?;
     // (tick, last tick with a timely command, entered?) of each failsafe transition.
     let mut failsafe_log: Vec<(u64, u64, bool)> = Vec::with_capacity(256);
     let mut failsafe_cycles: u64 = 0;

@@ -87,6 +87,33 @@ pub fn apply(settings: &RtSettings) -> Vec<String> {
 /// recursion); every test that runs them (failsafe, recorder, soak) runs them with this stack.
 pub const AUX_THREAD_STACK: usize = 256 * 1024;
 
+/// Makes the calling helper thread an ordinary one, away from the loop: SCHED_OTHER, and allowed
+/// on every online CPU but `loop_core` (when another one exists). A thread inherits its
+/// creator's FIFO priority and CPU; a helper that scans iceoryx2's node registry at the loop's
+/// priority on the loop's CPU delays the loop's wake-ups (measured: one late plant wake-up in
+/// 20, by 650-900 us, from the plant's 20 ms watchdog). Refusals are ignored: the helper then
+/// runs as it was created.
+pub fn demote_current_thread(loop_core: Option<usize>) {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: valid param pointer; 0 is the calling thread.
+    unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) };
+    let cpus = online_cpus();
+    // SAFETY: cpu_set_t is plain data; CPU_ZERO / CPU_SET write inside it.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    let mut any = false;
+    for cpu in 0..cpus {
+        if Some(cpu) != loop_core || cpus == 1 {
+            // SAFETY: cpu < online CPUs <= CPU_SETSIZE.
+            unsafe { libc::CPU_SET(cpu, &mut set) };
+            any = true;
+        }
+    }
+    if any {
+        // SAFETY: valid set of the right size; 0 is the calling thread.
+        unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) };
+    }
+}
+
 /// Number of CPUs online.
 pub fn online_cpus() -> usize {
     // SAFETY: sysconf has no preconditions.
