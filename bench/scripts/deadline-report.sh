@@ -113,9 +113,10 @@ for phase in phases:
               f"plant slips {s['slips']} ({s['slipped_ms']:.1f} ms, policy {s['late_policy']}); state gaps {s['state_gaps']}.",
               f"cyclictest's share of wake-ups over 1 ms: {100*share:.4f} %; our misses / that share: {ratio:.2f} (goal <= 1.2).",
               "",
-              "| process | RSS at exit (MiB) |", "|---|---|"]
+              "| process | peak RSS, VmHWM (MiB) | RSS at its report (MiB) |", "|---|---|---|"]
+    peak = s.get("peak_rss_bytes", {})
     for name, rss in s["rss_bytes"].items():
-        lines.append(f"| {name} | {mib(rss)} |")
+        lines.append(f"| {name} | {mib(peak.get(name))} | {mib(rss)} |")
     lines += ["",
               f"Memory lock: {pf.get('memory_lock', '-')}; loop-thread page faults in steady state: plant {faults(pf.get('plant_steady'))}, "
               f"controller {faults(pf.get('controller_steady'))}.",
@@ -123,14 +124,14 @@ for phase in phases:
               f"controller {a['controller_steady']} for {a['controller_cycles']} cycles (iceoryx2 0.10 allocates once per "
               f"loan; compare steady_loans in plant.json / controller.json).",
               f"Percentile plot: latency_percentiles_{phase}.png; histograms: {phase}/run/*.hgrm.", ""]
-    goals.append((phase, m["loop"], ratio, s["rss_bytes"]))
+    goals.append((phase, m["loop"], ratio, s.get("peak_rss_bytes", s["rss_bytes"])))
 lock = json.load(open(f"{out}/lockstep/summary.json"))
 lines += ["## Goals", "", "| goal | phase | measured | |", "|---|---|---|---|"]
 for phase, loop, ratio, rss in goals:
     lines.append(f"| 0 loop misses | {phase} | {loop} | {'met' if loop == 0 else 'missed'} |")
     lines.append(f"| misses <= 1.2x cyclictest's share over 1 ms | {phase} | {ratio:.2f}x | {'met' if ratio <= 1.2 else 'missed'} |")
     worst = max((v for v in rss.values() if v), default=0)
-    lines.append(f"| RSS <= 10 MiB per process | {phase} | largest {mib(worst)} MiB | {'met' if worst <= 10 * 1048576 else 'missed'} |")
+    lines.append(f"| peak RSS <= 10 MiB per process | {phase} | largest {mib(worst)} MiB | {'met' if worst <= 10 * 1048576 else 'missed'} |")
 sps = lock["steps_per_second"]
 lines.append(f"| lockstep >= 100 000 steps/s | lockstep | {sps:.0f} | {'met' if sps >= 1e5 else 'missed'} |")
 open(f"{out}/report.md", "w").write("\n".join(lines) + "\n")

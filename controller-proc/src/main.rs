@@ -7,7 +7,7 @@
 use anyhow::{bail, Context, Result};
 use clap::Parser;
 use controller::ControlLaw;
-use shared_types::rt::alloc::{thread_allocations, CountingAlloc};
+use shared_types::rt::alloc::{live_heap_bytes, malloc_arena, thread_allocations, CountingAlloc};
 use shared_types::rt::cli::{write_outputs, CommonArgs};
 use shared_types::rt::clock::monotonic_ns;
 use shared_types::rt::faults::{Action, Injector};
@@ -203,6 +203,11 @@ fn run() -> Result<()> {
     for w in realtime::apply(&cli.common.rt_settings()) {
         eprintln!("controller-proc: warning: {w}");
     }
+    // One scan of iceoryx2's node registry before the loop. A scan makes ~27 700 allocations and
+    // its first one grows the malloc arena from 264 to 448 KiB (measured): made in the loop, after
+    // a 20 ms gap in the states, it grew the RSS by 100 KiB mid-run. Made here, later scans reuse
+    // the space, and the warm-up's `settle_heap` finds the arena at its full size.
+    let _ = ipc::peer(&cfg, "plant");
     ipc::signal_ready(cli.common.ready_file.as_deref(), "controller ready")
         .context("readiness file")?;
 
@@ -233,6 +238,8 @@ fn run() -> Result<()> {
     let mut lost_plant = false;
     let mut liveness_allocations = 0u64;
     let mut rss_start: Option<u64> = None;
+    let mut heap_locked: Option<u64> = None;
+    let mut heap_start = (0i64, (0u64, 0u64));
     let mut fault_mark = (0u64, 0u64);
 
     let outcome = loop {
@@ -398,7 +405,9 @@ fn run() -> Result<()> {
             request(from, requested, 0)?;
         }
         if answered == WARMUP {
+            heap_locked = realtime::settle_heap(cli.common.mlock);
             rss_start = realtime::rss_bytes();
+            heap_start = (live_heap_bytes(), malloc_arena());
             fault_mark = realtime::thread_page_faults();
             alloc_mark = Some((
                 thread_allocations() - liveness_allocations,
@@ -441,7 +450,16 @@ fn run() -> Result<()> {
         "memory_lock": format!("{:?}", cli.common.mlock),
         "liveness_check_allocations": liveness_allocations,
         "rss_bytes": realtime::rss_bytes(),
+        "peak_rss_bytes": realtime::peak_rss_bytes(),
         "rss_steady_start_bytes": rss_start,
+        "heap": {
+            "locked_bytes": heap_locked,
+            "live_steady_start_bytes": heap_start.0,
+            "live_bytes": live_heap_bytes(),
+            "arena_steady_start_bytes": heap_start.1 .0,
+            "arena_bytes": malloc_arena().0,
+            "free_in_arena_bytes": malloc_arena().1,
+        },
         "histograms": {
             "controller_wake": wake_hist.summary(),
             "controller_compute": compute_hist.summary(),

@@ -193,6 +193,7 @@ fn run() -> Result<()> {
         "f_ref": planner.slalom().frequency(),
         "min_clearance_m": c.min_clearance(),
         "rss_bytes": realtime::rss_bytes(),
+        "peak_rss_bytes": realtime::peak_rss_bytes(),
     });
     write_outputs(&cli.common.out, "planner", &summary, &[]).context("writing planner outputs")?;
     eprintln!(

@@ -17,7 +17,7 @@ use plant::failsafe::{Policy, SafeDescent, Supervisor, Transition};
 use plant::trajectory::Row;
 use plant::Plant;
 use recorder::{CycleRecord, Live, Recorder};
-use shared_types::rt::alloc::{thread_allocations, CountingAlloc};
+use shared_types::rt::alloc::{live_heap_bytes, thread_allocations, CountingAlloc};
 use shared_types::rt::cli::{write_outputs, CommonArgs};
 use shared_types::rt::clock::{monotonic_ns, sleep_until};
 use shared_types::rt::faults::{Action, Injector};
@@ -232,6 +232,7 @@ fn run() -> Result<()> {
     let mut interrupted = false;
     // (allocations, loans, tick) when the steady state began.
     let mut alloc_mark: Option<(u64, u64, u64)> = None;
+    let mut heap_live_start: Option<i64> = None;
     // (minor, major) page faults of the loop thread when the steady state began.
     let mut fault_mark = (0u64, 0u64);
 
@@ -466,6 +467,7 @@ fn run() -> Result<()> {
         book.state_published(k, deadline, p);
         book.expire(k, false);
         if k == WARMUP {
+            heap_live_start = Some(live_heap_bytes());
             alloc_mark = Some((thread_allocations(), loans.get(), k));
             fault_mark = realtime::thread_page_faults();
         }
@@ -527,6 +529,10 @@ fn run() -> Result<()> {
         "steady_cycles": steady.map(|s| s.2),
         "steady_page_faults": steady_faults.map(|f| serde_json::json!({ "minor": f.0, "major": f.1 })),
         "memory_lock": format!("{:?}", cli.common.mlock),
+        "heap": {
+            "live_steady_start_bytes": heap_live_start,
+            "live_bytes": live_heap_bytes(),
+        },
         "max_touchdown_speed": plant.max_touchdown_speed(),
         "failsafe": {
             "trips": supervisor.trips(),
@@ -539,6 +545,7 @@ fn run() -> Result<()> {
             "policy": { "trip_after": cli.failsafe_after, "hand_back_after": cli.hand_back_after },
         },
         "rss_bytes": realtime::rss_bytes(),
+        "peak_rss_bytes": realtime::peak_rss_bytes(),
         "rt_warnings": warnings,
         "metrics": metrics,
         "histograms": {

@@ -136,6 +136,22 @@ pub fn rss_of(pid: u32) -> Option<u64> {
     Some(statm.split_whitespace().nth(1)?.parse::<u64>().ok()? * 4096)
 }
 
+/// What a process's RSS is made of, KiB: `RssAnon`, `RssFile`, `RssShmem` from
+/// /proc/PID/status (heap and stacks; binary and libraries; shared-memory segments).
+pub fn rss_parts_of(pid: u32) -> Option<(u64, u64, u64)> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let field = |name: &str| -> Option<u64> {
+        status
+            .lines()
+            .find_map(|l| l.strip_prefix(name))?
+            .split_whitespace()
+            .next()?
+            .parse()
+            .ok()
+    };
+    Some((field("RssAnon:")?, field("RssFile:")?, field("RssShmem:")?))
+}
+
 /// A small deterministic generator for test choices (splitmix64).
 pub struct Rng(pub u64);
 

@@ -282,6 +282,38 @@ fn a_nan_state_is_rejected_counted_and_the_flight_goes_on() {
 }
 
 #[test]
+fn a_50_ms_plant_stall_is_survived_and_the_controllers_registry_scan_grows_no_heap() {
+    // 50 ms without a state: the controller's 20 ms timeout asks iceoryx2's registry whether the
+    // plant is alive (a scan of ~27 700 allocations), finds it alive and flies on. Its malloc
+    // arena, at full size since the scan before the loop, does not grow. (Without that scan this
+    // fails whenever the plant's first state came within 20 ms, about one run in two measured:
+    // then the stall's scan is the first, and it grew the arena by 184 KiB.)
+    let (out, o) = run_with(
+        "stall-state",
+        "[faults.state]\nstall_at = 2500\nstall_ms = 50\n",
+    );
+    assert!(o.status.success(), "{}", describe(&o));
+    let ctrl = report(&out, "controller");
+    assert_eq!(
+        num(&ctrl, "/state_gaps"),
+        0,
+        "a stall loses no state: {ctrl}"
+    );
+    assert!(
+        num(&ctrl, "/liveness_check_allocations") > 0,
+        "the stall made the controller check on the plant: {ctrl}"
+    );
+    assert_eq!(
+        num(&ctrl, "/heap/arena_bytes"),
+        num(&ctrl, "/heap/arena_steady_start_bytes"),
+        "the scan in the loop reused the arena: {ctrl}"
+    );
+    let plant = report(&out, "plant");
+    assert!(plant["failure"].is_null(), "{plant}");
+    assert!(position_error(csv_rows(&out.join("trajectory.csv")).last().unwrap()) < 0.01);
+}
+
+#[test]
 fn a_nan_reference_is_rejected_counted_and_held_over() {
     let (out, o) = run_with("nan-ref", "[faults.reference]\nnan_at = 2500\n");
     assert!(o.status.success(), "{}", describe(&o));

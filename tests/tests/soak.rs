@@ -66,11 +66,13 @@ fn soak(name: &str, stress: bool) {
         .map(|n| wait_pid(&format!("{n}.*--prefix {prefix}")))
         .collect();
     let mut samples: Vec<Vec<(f64, u64)>> = vec![Vec::new(); names.len()];
+    let mut parts: Vec<Vec<(u64, u64, u64)>> = vec![Vec::new(); names.len()];
     let start = Instant::now();
     while !run.is_finished() {
         for (i, pid) in pids.iter().enumerate() {
-            if let Some(r) = rss_of(*pid) {
+            if let (Some(r), Some(p)) = (rss_of(*pid), rss_parts_of(*pid)) {
                 samples[i].push((start.elapsed().as_secs_f64(), r));
+                parts[i].push(p);
             }
         }
         thread::sleep(Duration::from_secs(5));
@@ -99,13 +101,37 @@ fn soak(name: &str, stress: bool) {
     assert_eq!(num(&rec, "/messages/states"), ticks + 1, "{rec}");
     let d = &plant["deadlines"];
     assert_eq!(num(d, "/on_time") + num(&plant, "/misses"), ticks);
+    // No leak: the heap bytes the loops' processes hold at the end are those of the end of the
+    // warm-up, give or take what late subscribers' connections cost once (4.2 KiB measured in
+    // the controller; 1 byte a cycle leaked would be 180 KiB here).
+    for (who, r) in [("plant", &plant), ("controller", &ctrl)] {
+        let start = r
+            .pointer("/heap/live_steady_start_bytes")
+            .and_then(|v| v.as_i64())
+            .unwrap_or_else(|| panic!("{who} reports its live heap at the warm-up\n{r}"));
+        let end = r
+            .pointer("/heap/live_bytes")
+            .and_then(|v| v.as_i64())
+            .unwrap_or_else(|| panic!("{who} reports its live heap\n{r}"));
+        assert!(
+            end - start <= 16 * 1024,
+            "{who}: live heap {start} -> {end} bytes after the warm-up"
+        );
+    }
     // RSS growth <= 1 % from the end of the first third (all shared-memory chunks touched) on.
     // The recorder may also grow by what MCAP must keep until the file's summary is written: one
     // chunk index per chunk (about 8 chunks and 1.5 KiB a second measured; 4 KiB/s allowed).
     for (i, s) in samples.iter().enumerate() {
         let t0 = seconds as f64 / 3.0;
-        let from = s.iter().find(|(t, _)| *t >= t0).copied();
+        let from_at = s.iter().position(|(t, _)| *t >= t0);
+        let from = from_at.map(|j| s[j]);
         let to = s.last().copied();
+        let breakdown = match (from_at.map(|j| parts[i][j]), parts[i].last()) {
+            (Some((a0, f0, s0)), Some((a1, f1, s1))) => {
+                format!("anon {a0} -> {a1} KiB, file {f0} -> {f1} KiB, shmem {s0} -> {s1} KiB")
+            }
+            _ => String::new(),
+        };
         if let (Some((ta, a)), Some((tb, b))) = (from, to) {
             let growth = b as f64 / a as f64 - 1.0;
             let index_allowance = if names[i] == "quadsim-recorder" {
@@ -115,12 +141,12 @@ fn soak(name: &str, stress: bool) {
             };
             assert!(
                 growth <= 0.01 + index_allowance,
-                "{}: RSS {a} -> {b} bytes (+{:.2} %)",
+                "{}: RSS {a} -> {b} bytes (+{:.2} %; {breakdown})",
                 names[i],
                 growth * 100.0
             );
             eprintln!(
-                "{}: RSS {:.1} MiB -> {:.1} MiB ({:+.3} %)",
+                "{}: RSS {:.1} MiB -> {:.1} MiB ({:+.3} %; {breakdown})",
                 names[i],
                 a as f64 / 1048576.0,
                 b as f64 / 1048576.0,

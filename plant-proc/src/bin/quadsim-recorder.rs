@@ -225,6 +225,7 @@ fn run() -> Result<()> {
         "messages": counts,
         "last_sim_time_s": last_t as f64 * 1e-9,
         "rss_bytes": realtime::rss_bytes(),
+        "peak_rss_bytes": realtime::peak_rss_bytes(),
     });
     write_outputs(&cli.common.out, "recorder", &summary, &[])
         .context("writing recorder outputs")?;

@@ -46,9 +46,7 @@ fn run() -> Result<()> {
     let controller = read(&cli.out, "controller")?;
     let planner = read(&cli.out, "planner")?;
     // The recorder's report exists only for a recorded run that finished its log.
-    let recorder_rss = read(&cli.out, "recorder")
-        .map(|r| r["rss_bytes"].clone())
-        .unwrap_or(Value::Null);
+    let recorder = read(&cli.out, "recorder").unwrap_or(Value::Null);
     let d = &plant["deadlines"];
     let summary = json!({
         "run": cli.out.display().to_string(),
@@ -91,7 +89,8 @@ fn run() -> Result<()> {
             "plant_steady": plant["steady_page_faults"],
             "controller_steady": controller["steady_page_faults"],
         },
-        "rss_bytes": { "plant": plant["rss_bytes"], "controller": controller["rss_bytes"], "planner": planner["rss_bytes"], "recorder": recorder_rss },
+        "rss_bytes": { "plant": plant["rss_bytes"], "controller": controller["rss_bytes"], "planner": planner["rss_bytes"], "recorder": recorder["rss_bytes"] },
+        "peak_rss_bytes": { "plant": plant["peak_rss_bytes"], "controller": controller["peak_rss_bytes"], "planner": planner["peak_rss_bytes"], "recorder": recorder["peak_rss_bytes"] },
         "tracking": plant["metrics"],
     });
     let path = cli.out.join("summary.json");

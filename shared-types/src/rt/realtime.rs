@@ -144,6 +144,36 @@ pub fn prefault_stack() {
 /// cost the plant 106 page faults. Peers' segments, mapped read-only, are left to fault in
 /// (a minor fault of a page already in memory). Returns the bytes locked.
 pub fn lock_shared_memory(prefix: &str) -> std::io::Result<u64> {
+    lock_mappings(|perms, path| {
+        perms.starts_with("rw")
+            && path
+                .strip_prefix("/dev/shm/")
+                .is_some_and(|file| file.starts_with(prefix))
+    })
+}
+
+/// Locks and makes resident the main malloc arena (the `[heap]` mapping) as it is now. Under
+/// [`MemoryLock::OnFault`] a free chunk that was never touched still faults, and stays resident,
+/// the first time an allocation lands on it: measured, the controller's heap crept up by
+/// 12-108 KiB over a 3-minute run (its malloc arena unchanged), one minor fault per page on the
+/// loop. Called at the end of the warm-up, it leaves later growth of the RSS to real growth of
+/// the arena. Returns the bytes locked.
+pub fn lock_heap() -> std::io::Result<u64> {
+    lock_mappings(|_, path| path == "[heap]")
+}
+
+/// The end of a loop's warm-up: under [`MemoryLock::OnFault`], [`lock_heap`]. Returns the bytes
+/// locked, `None` when the mode does not ask for it or the OS refused (then pages fault in as
+/// before; the report's `steady_page_faults` shows it).
+pub fn settle_heap(lock: MemoryLock) -> Option<u64> {
+    (lock == MemoryLock::OnFault)
+        .then(lock_heap)
+        .and_then(Result::ok)
+}
+
+/// `mlock`s every mapping of this process that `wanted(perms, path)` selects, from
+/// `/proc/self/maps`; returns the bytes locked.
+fn lock_mappings(wanted: impl Fn(&str, &str) -> bool) -> std::io::Result<u64> {
     let maps = std::fs::read_to_string("/proc/self/maps")?;
     let mut locked = 0u64;
     for line in maps.lines() {
@@ -152,13 +182,7 @@ pub fn lock_shared_memory(prefix: &str) -> std::io::Result<u64> {
         else {
             continue;
         };
-        if !perms.starts_with("rw") {
-            continue;
-        }
-        let Some(file) = path.strip_prefix("/dev/shm/") else {
-            continue;
-        };
-        if !file.starts_with(prefix) {
+        if !wanted(perms, path) {
             continue;
         }
         let Some((start, end)) = range.split_once('-') else {
@@ -199,4 +223,18 @@ pub fn rss_bytes() -> Option<u64> {
     // SAFETY: sysconf has no preconditions.
     let page = unsafe { libc::sysconf(libc::_SC_PAGESIZE) };
     Some(pages * page.max(4096) as u64)
+}
+
+/// Peak resident set size of this process so far, bytes (`VmHWM` in /proc/self/status): what the
+/// process needed at its most, whatever it freed before its report.
+pub fn peak_rss_bytes() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let kib: u64 = status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))?
+        .split_whitespace()
+        .next()?
+        .parse()
+        .ok()?;
+    Some(kib * 1024)
 }
