@@ -187,6 +187,7 @@ impl<W: Write + Seek> FlightLog<W> {
         let options = WriteOptions::new()
             .compression(Some(Compression::Zstd))
             .compression_threads(0)
+            .compression_level(1)
             .chunk_size(Some(256 * 1024))
             .profile("")
             .library(concat!("quadsim ", env!("CARGO_PKG_VERSION")));

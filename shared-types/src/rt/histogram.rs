@@ -11,7 +11,10 @@ pub const MAX_NS: u64 = 10_000_000_000;
 #[derive(Debug, Clone)]
 pub struct Latency {
     pub name: &'static str,
-    hist: Histogram<u64>,
+    /// u32 counts: one bucket overflows after 4.29e9 values (49 days at 1 kHz in a single
+    /// bucket; `record` saturates there), and the counts take half the memory of u64 (98 KiB
+    /// instead of 196 KiB per histogram, resident for the whole run).
+    hist: Histogram<u32>,
     clamped: u64,
 }
 
@@ -39,15 +42,15 @@ impl Latency {
         } else {
             ns.max(1)
         };
-        // Cannot fail: v is inside the fixed bounds.
-        let _ = self.hist.record(v);
+        // v is inside the fixed bounds; a full bucket saturates rather than fails.
+        self.hist.saturating_record(v);
     }
 
     pub fn count(&self) -> u64 {
         self.hist.len()
     }
 
-    pub fn histogram(&self) -> &Histogram<u64> {
+    pub fn histogram(&self) -> &Histogram<u32> {
         &self.hist
     }
 
