@@ -78,8 +78,9 @@ struct Cli {
     command_timeout: f64,
 }
 
-/// Watches a peer's node in iceoryx2's registry from its own thread (every 20 ms, off the loop):
-/// once the peer was seen alive, its disappearance (dead or gone) sets a flag the loop reads.
+/// Watches a peer's node in iceoryx2's registry from its own thread (every `period`, off the
+/// loop): once the peer was seen alive, its disappearance (dead or gone) sets a flag the loop
+/// reads.
 struct Watchdog {
     dead: Arc<std::sync::atomic::AtomicBool>,
     stop: Arc<std::sync::atomic::AtomicBool>,
@@ -87,7 +88,12 @@ struct Watchdog {
 }
 
 impl Watchdog {
-    fn start(cfg: ipc::Config, peer: &'static str, loop_core: Option<usize>) -> Result<Self> {
+    fn start(
+        cfg: ipc::Config,
+        peer: &'static str,
+        loop_core: Option<usize>,
+        period: Duration,
+    ) -> Result<Self> {
         use std::sync::atomic::AtomicBool;
         let dead = Arc::new(AtomicBool::new(false));
         let stop = Arc::new(AtomicBool::new(false));
@@ -103,7 +109,7 @@ impl Watchdog {
                     let alive = ipc::peer(&cfg, peer) == ipc::Peer::Alive;
                     seen |= alive;
                     d.store(seen && !alive, Ordering::Relaxed);
-                    std::thread::sleep(Duration::from_millis(20));
+                    std::thread::sleep(period);
                 }
             })?;
         Ok(Self {
@@ -223,7 +229,12 @@ fn run() -> Result<()> {
         let rates = euler_rates(&s.euler, &s.body_rates);
         std::hint::black_box(safe_descent.command(s.position[2], s.velocity[2], &s.euler, &rates));
     }
-    let watchdog = Watchdog::start(cfg.clone(), "controller", cli.common.core)?;
+    // Every 20 ms in real time (a dead controller's misses are then told apart within 20
+    // cycles). In lockstep the loop waits for each command with its own timeout and the
+    // watchdog only labels misses; there a scan every 20 ms, on the CPU of the busy-polling
+    // controller, cost a fifth of the step rate (245 000 -> 194 000 steps/s).
+    let watchdog_period = Duration::from_millis(if lockstep { 250 } else { 20 });
+    let watchdog = Watchdog::start(cfg.clone(), "controller", cli.common.core, watchdog_period)?;
     // (tick, last tick with a timely command, entered?) of each failsafe transition.
     let mut failsafe_log: Vec<(u64, u64, bool)> = Vec::with_capacity(256);
     let mut failsafe_cycles: u64 = 0;
