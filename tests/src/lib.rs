@@ -65,6 +65,14 @@ pub fn launch(args: &[&str]) -> Output {
         .expect("launch.sh runs")
 }
 
+/// Runs launch.sh with `args`, writing into `out` under the iceoryx2 prefix `prefix`.
+pub fn launch_into(out: &Path, prefix: &str, args: &[&str]) -> Output {
+    let out = out.to_str().expect("test folders have UTF-8 paths");
+    let mut all = args.to_vec();
+    all.extend(["--out", out, "--prefix", prefix]);
+    launch(&all)
+}
+
 /// Reads `<dir>/<name>.json`.
 pub fn report(dir: &Path, name: &str) -> Value {
     let p = dir.join(format!("{name}.json"));

@@ -7,13 +7,7 @@ use tests::*;
 fn lockstep_through_three_processes_equals_the_in_process_run_bit_for_bit() {
     let out = fresh_dir("lockstep40");
     let prefix = unique_prefix("ls");
-    let o = launch(&[
-        "--lockstep",
-        "--out",
-        out.to_str().unwrap(),
-        "--prefix",
-        &prefix,
-    ]);
+    let o = launch_into(&out, &prefix, &["--lockstep"]);
     assert!(o.status.success(), "{}", describe(&o));
     let multi = std::fs::read(out.join("trajectory.csv")).unwrap();
     let reference = in_process_csv(40.0);
@@ -43,14 +37,7 @@ fn lockstep_through_three_processes_equals_the_in_process_run_bit_for_bit() {
 fn real_time_run_loses_nothing_silently() {
     let out = fresh_dir("realtime10");
     let prefix = unique_prefix("rt");
-    let o = launch(&[
-        "--duration",
-        "10",
-        "--out",
-        out.to_str().unwrap(),
-        "--prefix",
-        &prefix,
-    ]);
+    let o = launch_into(&out, &prefix, &["--duration", "10"]);
     assert!(
         o.status.success(),
         "all three processes must exit 0\n{}",
@@ -139,15 +126,7 @@ fn two_runs_at_once_under_different_prefixes_do_not_disturb_each_other() {
             let out = fresh_dir(&format!("parallel{i}"));
             let prefix = unique_prefix(&format!("p{i}"));
             thread::spawn(move || {
-                let o = launch(&[
-                    "--lockstep",
-                    "--duration",
-                    "10",
-                    "--out",
-                    out.to_str().unwrap(),
-                    "--prefix",
-                    &prefix,
-                ]);
+                let o = launch_into(&out, &prefix, &["--lockstep", "--duration", "10"]);
                 (o, out)
             })
         })
@@ -175,16 +154,7 @@ fn a_second_launch_under_a_prefix_in_use_is_refused() {
     let first = {
         let out1 = out1.clone();
         let prefix = prefix.clone();
-        thread::spawn(move || {
-            launch(&[
-                "--duration",
-                "4",
-                "--out",
-                out1.to_str().unwrap(),
-                "--prefix",
-                &prefix,
-            ])
-        })
+        thread::spawn(move || launch_into(&out1, &prefix, &["--duration", "4"]))
     };
     // Wait until the first run is up (its plant reports ready in plant.log's absence of errors).
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
@@ -192,14 +162,7 @@ fn a_second_launch_under_a_prefix_in_use_is_refused() {
         thread::sleep(std::time::Duration::from_millis(20));
     }
     let out2 = fresh_dir("busy2");
-    let second = launch(&[
-        "--duration",
-        "1",
-        "--out",
-        out2.to_str().unwrap(),
-        "--prefix",
-        &prefix,
-    ]);
+    let second = launch_into(&out2, &prefix, &["--duration", "1"]);
     assert!(!second.status.success());
     let log = std::fs::read_to_string(out2.join("planner.log")).unwrap_or_default();
     assert!(log.contains("is in use"), "{log}\n{}", describe(&second));
@@ -217,15 +180,11 @@ fn the_realistic_presets_fly_through_the_three_processes() {
         let cfg = root().join(format!("scenarios/{preset}.toml"));
         let out = fresh_dir(&format!("preset-{preset}"));
         let prefix = unique_prefix("pr");
-        let o = launch(&[
-            "--lockstep",
-            "--config",
-            cfg.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--prefix",
+        let o = launch_into(
+            &out,
             &prefix,
-        ]);
+            &["--lockstep", "--config", cfg.to_str().unwrap()],
+        );
         assert!(o.status.success(), "{preset}: {}", describe(&o));
         let sim = out.join("sim");
         let s = std::process::Command::new(bin("quadsim-sim"))
@@ -251,16 +210,11 @@ fn the_realistic_presets_fly_through_the_three_processes() {
     let cfg = root().join("scenarios/realistic.toml");
     let out = fresh_dir("preset-rt");
     let prefix = unique_prefix("prt");
-    let o = launch(&[
-        "--duration",
-        "8",
-        "--config",
-        cfg.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--prefix",
+    let o = launch_into(
+        &out,
         &prefix,
-    ]);
+        &["--duration", "8", "--config", cfg.to_str().unwrap()],
+    );
     assert!(o.status.success(), "{}", describe(&o));
     assert_eq!(num(&report(&out, "plant"), "/ticks"), 8000);
 }

@@ -235,14 +235,7 @@ fn after_kill_9_of_everything_the_next_launch_just_works() {
     assert!(kill.status().unwrap().success());
     let _ = run.join().unwrap();
     let out2 = fresh_dir("k9-second");
-    let o = launch(&[
-        "--duration",
-        "2",
-        "--out",
-        out2.to_str().unwrap(),
-        "--prefix",
-        &prefix,
-    ]);
+    let o = launch_into(&out2, &prefix, &["--duration", "2"]);
     assert!(
         o.status.success(),
         "the next launch after kill -9 must work\n{}",
@@ -254,16 +247,11 @@ fn run_with(name: &str, toml: &str) -> (std::path::PathBuf, std::process::Output
     let out = fresh_dir(name);
     let cfg = scenario_file(&out, "scenario.toml", toml);
     let prefix = unique_prefix(&name[..3]);
-    let o = launch(&[
-        "--duration",
-        "4",
-        "--config",
-        cfg.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--prefix",
+    let o = launch_into(
+        &out,
         &prefix,
-    ]);
+        &["--duration", "4", "--config", cfg.to_str().unwrap()],
+    );
     (out, o)
 }
 

@@ -76,14 +76,7 @@ fn in_process_log_holds_every_sample_and_decodes_to_the_simulated_values() {
 fn recorded_real_time_run_matches_its_trajectory_and_validates() {
     let out = fresh_dir("mcap-rt");
     let prefix = unique_prefix("mr");
-    let o = launch(&[
-        "--duration",
-        "5",
-        "--out",
-        out.to_str().unwrap(),
-        "--prefix",
-        &prefix,
-    ]);
+    let o = launch_into(&out, &prefix, &["--duration", "5"]);
     assert!(o.status.success(), "{}", describe(&o));
     let mcap = out.join("flight.mcap");
     let plant = report(&out, "plant");

@@ -43,16 +43,7 @@ fn soak(name: &str, stress: bool) {
     });
     let run = {
         let (out, prefix) = (out.clone(), prefix.clone());
-        thread::spawn(move || {
-            launch(&[
-                "--duration",
-                &seconds.to_string(),
-                "--out",
-                out.to_str().unwrap(),
-                "--prefix",
-                &prefix,
-            ])
-        })
+        thread::spawn(move || launch_into(&out, &prefix, &["--duration", &seconds.to_string()]))
     };
     // RSS of each process, sampled from outside every 5 s.
     let names = [
