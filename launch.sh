@@ -23,7 +23,7 @@ Options:
                        running launch is refused
   --rt | --no-rt       SCHED_FIFO (controller 82, plant 81) + mlockall (default: --rt as root)
   --mlock MODE         how --rt locks the plant's and controller's memory: on-fault (each page
-                       once touched, default: 8 MiB resident, 0 page faults in steady state) or
+                       once touched, default: 8.6-9.9 MiB peak, 0 page faults in steady state) or
                        all (every mapped page, including code never run: 11-13 MiB)
   --plant-core N       CPU of the plant loop      (default: 1 on a machine with 2+ CPUs)
   --controller-core N  CPU of the controller loop (default: same CPU as the plant, measured best)
