@@ -90,6 +90,12 @@ fn soak(name: &str, stress: bool) {
     assert_eq!(num(&plant, "/rows_written"), ticks);
     assert_eq!(num(&rec, "/messages/gaps"), 0, "{rec}");
     assert_eq!(num(&rec, "/messages/states"), ticks + 1, "{rec}");
+    // Each logged command has its tracking error (its state is logged before it).
+    assert_eq!(
+        num(&rec, "/messages/tracking_errors"),
+        num(&rec, "/messages/commands"),
+        "{rec}"
+    );
     let d = &plant["deadlines"];
     assert_eq!(num(d, "/on_time") + num(&plant, "/misses"), ticks);
     // No leak: the heap bytes the loops' processes hold at the end are those of the end of the

@@ -120,17 +120,6 @@ fn run() -> Result<()> {
     let mut next_wake = monotonic_ns();
     let outcome = loop {
         let mut any = false;
-        while let Some(s) = states.receive().context("receiving states")? {
-            any = true;
-            last_t = s.header.sim_time_ns;
-            if let Some(expected) = seq_state.check(s.header.seq) {
-                log.write_gap(topics::STATE, last_t, expected, s.header.seq)?;
-            }
-            log.write_state(&s)?;
-            if s.header.flags & FLAG_END_OF_RUN != 0 {
-                end = true;
-            }
-        }
         while let Some(c) = cycles.receive().context("receiving cycle reports")? {
             any = true;
             if let Some(expected) = seq_cycle.check(c.header.seq) {
@@ -151,6 +140,22 @@ fn run() -> Result<()> {
                 )?;
             }
             pending.push(*c);
+        }
+        // States after cycle reports and commands: state k is published before its command and
+        // its report, so every state a received command or report refers to is logged before
+        // the command is (its tracking error needs it). In the other order a recorder preempted
+        // between two drains logged a command without its tracking error (2 in 600 000 under
+        // stress-ng).
+        while let Some(s) = states.receive().context("receiving states")? {
+            any = true;
+            last_t = s.header.sim_time_ns;
+            if let Some(expected) = seq_state.check(s.header.seq) {
+                log.write_gap(topics::STATE, last_t, expected, s.header.seq)?;
+            }
+            log.write_state(&s)?;
+            if s.header.flags & FLAG_END_OF_RUN != 0 {
+                end = true;
+            }
         }
         // A command is logged once the plant's report says whether it was applied (the report
         // of state k comes at the next tick); after PENDING_TICKS without one, as unknown.
