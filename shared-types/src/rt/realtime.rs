@@ -153,11 +153,12 @@ pub fn lock_shared_memory(prefix: &str) -> std::io::Result<u64> {
 }
 
 /// Locks and makes resident the main malloc arena (the `[heap]` mapping) as it is now. Under
-/// [`MemoryLock::OnFault`] a free chunk that was never touched still faults, and stays resident,
-/// the first time an allocation lands on it: measured, the controller's heap crept up by
-/// 12-108 KiB over a 3-minute run (its malloc arena unchanged), one minor fault per page on the
-/// loop. Called at the end of the warm-up, it leaves later growth of the RSS to real growth of
-/// the arena. Returns the bytes locked.
+/// [`MemoryLock::OnFault`] a page of the arena that was never touched faults, and becomes
+/// resident, the first time an allocation lands on it: before this the controller's loop thread
+/// took up to 27 such minor faults in 10 minutes and its RSS crept up by up to 100 KiB (after a
+/// registry scan, see docs/REALTIME.md, "Memory"). Called at the end of the warm-up, with the
+/// arena at its full size, it leaves later growth of the RSS to real growth of the arena.
+/// Returns the bytes locked.
 pub fn lock_heap() -> std::io::Result<u64> {
     lock_mappings(|_, path| path == "[heap]")
 }
