@@ -417,6 +417,7 @@ fn run() -> Result<()> {
         }
     };
     let faults = realtime::thread_page_faults();
+    let arena_end = malloc_arena();
     // The steady state ends with the last state (what follows is shutdown).
     let steady = alloc_mark.map(|(a, l, n)| {
         (
@@ -457,8 +458,8 @@ fn run() -> Result<()> {
             "live_steady_start_bytes": heap_start.0,
             "live_bytes": live_heap_bytes(),
             "arena_steady_start_bytes": heap_start.1 .0,
-            "arena_bytes": malloc_arena().0,
-            "free_in_arena_bytes": malloc_arena().1,
+            "arena_bytes": arena_end.0,
+            "free_in_arena_bytes": arena_end.1,
         },
         "histograms": {
             "controller_wake": wake_hist.summary(),

@@ -138,26 +138,14 @@ pub fn signal(pid: u32, sig: &str) {
     assert!(s.success(), "kill {sig} {pid}");
 }
 
-/// Resident set size of a process, bytes.
-pub fn rss_of(pid: u32) -> Option<u64> {
-    let statm = std::fs::read_to_string(format!("/proc/{pid}/statm")).ok()?;
-    Some(statm.split_whitespace().nth(1)?.parse::<u64>().ok()? * 4096)
-}
-
-/// What a process's RSS is made of, KiB: `RssAnon`, `RssFile`, `RssShmem` from
-/// /proc/PID/status (heap and stacks; binary and libraries; shared-memory segments).
-pub fn rss_parts_of(pid: u32) -> Option<(u64, u64, u64)> {
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    let field = |name: &str| -> Option<u64> {
-        status
-            .lines()
-            .find_map(|l| l.strip_prefix(name))?
-            .split_whitespace()
-            .next()?
-            .parse()
-            .ok()
-    };
-    Some((field("RssAnon:")?, field("RssFile:")?, field("RssShmem:")?))
+/// One reading of a process's resident memory, KiB, from /proc/PID/status: the total
+/// (`VmRSS`) and what it is made of, `RssAnon` (heap and stacks), `RssFile` (binary and
+/// libraries) and `RssShmem` (shared-memory segments).
+pub fn rss_kib_of(pid: u32) -> Option<[u64; 4]> {
+    shared_types::rt::realtime::status_kib(
+        Some(pid),
+        ["VmRSS:", "RssAnon:", "RssFile:", "RssShmem:"],
+    )
 }
 
 /// A small deterministic generator for test choices (splitmix64).

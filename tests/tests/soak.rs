@@ -56,14 +56,13 @@ fn soak(name: &str, stress: bool) {
         .iter()
         .map(|n| wait_pid(&format!("{n}.*--prefix {prefix}")))
         .collect();
-    let mut samples: Vec<Vec<(f64, u64)>> = vec![Vec::new(); names.len()];
-    let mut parts: Vec<Vec<(u64, u64, u64)>> = vec![Vec::new(); names.len()];
+    // (seconds since start, [VmRSS, RssAnon, RssFile, RssShmem] in KiB) per process.
+    let mut samples: Vec<Vec<(f64, [u64; 4])>> = vec![Vec::new(); names.len()];
     let start = Instant::now();
     while !run.is_finished() {
         for (i, pid) in pids.iter().enumerate() {
-            if let (Some(r), Some(p)) = (rss_of(*pid), rss_parts_of(*pid)) {
+            if let Some(r) = rss_kib_of(*pid) {
                 samples[i].push((start.elapsed().as_secs_f64(), r));
-                parts[i].push(p);
             }
         }
         thread::sleep(Duration::from_secs(5));
@@ -120,33 +119,31 @@ fn soak(name: &str, stress: bool) {
     // chunk index per chunk (about 8 chunks and 1.5 KiB a second measured; 4 KiB/s allowed).
     for (i, s) in samples.iter().enumerate() {
         let t0 = seconds as f64 / 3.0;
-        let from_at = s.iter().position(|(t, _)| *t >= t0);
-        let from = from_at.map(|j| s[j]);
+        let from = s.iter().find(|(t, _)| *t >= t0).copied();
         let to = s.last().copied();
-        let breakdown = match (from_at.map(|j| parts[i][j]), parts[i].last()) {
-            (Some((a0, f0, s0)), Some((a1, f1, s1))) => {
-                format!("anon {a0} -> {a1} KiB, file {f0} -> {f1} KiB, shmem {s0} -> {s1} KiB")
-            }
-            _ => String::new(),
-        };
-        if let (Some((ta, a)), Some((tb, b))) = (from, to) {
+        if let (Some((ta, [a, a_anon, a_file, a_shm])), Some((tb, [b, b_anon, b_file, b_shm]))) =
+            (from, to)
+        {
+            let breakdown = format!(
+                "anon {a_anon} -> {b_anon} KiB, file {a_file} -> {b_file} KiB, shmem {a_shm} -> {b_shm} KiB"
+            );
             let growth = b as f64 / a as f64 - 1.0;
             let index_allowance = if names[i] == "quadsim-recorder" {
-                4096.0 * (tb - ta) / a as f64
+                4.0 * (tb - ta) / a as f64
             } else {
                 0.0
             };
             assert!(
                 growth <= 0.01 + index_allowance,
-                "{}: RSS {a} -> {b} bytes (+{:.2} %; {breakdown})",
+                "{}: RSS {a} -> {b} KiB (+{:.2} %; {breakdown})",
                 names[i],
                 growth * 100.0
             );
             eprintln!(
                 "{}: RSS {:.1} MiB -> {:.1} MiB ({:+.3} %; {breakdown})",
                 names[i],
-                a as f64 / 1048576.0,
-                b as f64 / 1048576.0,
+                a as f64 / 1024.0,
+                b as f64 / 1024.0,
                 growth * 100.0
             );
         }

@@ -217,25 +217,34 @@ pub fn thread_page_faults() -> (u64, u64) {
     (usage.ru_minflt as u64, usage.ru_majflt as u64)
 }
 
-/// Resident set size of this process, bytes (from /proc/self/statm), if readable.
+/// Resident set size of this process, bytes (`VmRSS` in /proc/self/status), if readable.
 pub fn rss_bytes() -> Option<u64> {
-    let statm = std::fs::read_to_string("/proc/self/statm").ok()?;
-    let pages: u64 = statm.split_whitespace().nth(1)?.parse().ok()?;
-    // SAFETY: sysconf has no preconditions.
-    let page = unsafe { libc::sysconf(libc::_SC_PAGESIZE) };
-    Some(pages * page.max(4096) as u64)
+    status_kib(None, ["VmRSS:"]).map(|[kib]| kib * 1024)
 }
 
 /// Peak resident set size of this process so far, bytes (`VmHWM` in /proc/self/status): what the
 /// process needed at its most, whatever it freed before its report.
 pub fn peak_rss_bytes() -> Option<u64> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let kib: u64 = status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmHWM:"))?
-        .split_whitespace()
-        .next()?
-        .parse()
-        .ok()?;
-    Some(kib * 1024)
+    status_kib(None, ["VmHWM:"]).map(|[kib]| kib * 1024)
+}
+
+/// Fields of `/proc/<pid>/status` (`None`: this process) that are given in kB, in the order
+/// asked (say `["RssAnon:", "RssFile:"]`); `None` when the file or any field is missing.
+pub fn status_kib<const N: usize>(pid: Option<u32>, fields: [&str; N]) -> Option<[u64; N]> {
+    let path = match pid {
+        Some(pid) => format!("/proc/{pid}/status"),
+        None => "/proc/self/status".to_string(),
+    };
+    let status = std::fs::read_to_string(path).ok()?;
+    let mut values = [0u64; N];
+    for (value, field) in values.iter_mut().zip(fields) {
+        *value = status
+            .lines()
+            .find_map(|l| l.strip_prefix(field))?
+            .split_whitespace()
+            .next()?
+            .parse()
+            .ok()?;
+    }
+    Some(values)
 }
