@@ -127,6 +127,8 @@ fi
 common=(--prefix "$prefix" --out "$out")
 [ -n "$config" ] && common+=(--config "$config")
 [ -n "$duration" ] && common+=(--duration "$duration")
+# Every process of a lockstep run knows it: the services it creates never overflow (nothing lost).
+[ "$lockstep" = 1 ] && common+=(--lockstep)
 plant_rt=() controller_rt=()
 # The controller above the plant: on a shared CPU it runs the moment the state is published.
 recorder_rt=()
@@ -195,7 +197,6 @@ cmd[controller]="$bin/controller-proc ${common[*]} ${controller_rt[*]} --poll-us
 plant_args=("${common[@]}" "${plant_rt[@]}" --poll-us "$poll_us")
 # The plant's stderr goes through tee (for plant.log): tell it whether a person is watching.
 if [ -t 2 ]; then plant_args+=(--status-line always); else plant_args+=(--status-line never); fi
-[ "$lockstep" = 1 ] && plant_args+=(--lockstep)
 # shellcheck disable=SC2046
 start plant "$bin/plant-proc" "${plant_args[@]}" $(core "$plant_core")
 

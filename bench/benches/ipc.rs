@@ -148,7 +148,7 @@ impl<P: Ping, Q: Pong> Link<P, Q> {
         placement: Placement,
         template: P,
     ) -> Self {
-        let cfg = ipc::config(prefix).expect("bench prefix");
+        let cfg = ipc::config(prefix, ipc::Delivery::Latest).expect("bench prefix");
         let node = ipc::node(&cfg, "bench").expect("bench node");
         let names = pingpong::names(mode);
         let pings =

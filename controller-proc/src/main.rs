@@ -52,7 +52,10 @@ fn main() {
     ipc::quiet_logs();
     ipc::install_termination_handler();
     if let Err(e) = run() {
-        eprintln!("controller-proc: error: {e:#}");
+        eprintln!(
+            "controller-proc: error: {}",
+            shared_types::rt::cli::error_text(e.as_ref())
+        );
         std::process::exit(1);
     }
 }
@@ -110,7 +113,7 @@ fn run() -> Result<()> {
     let mut law = controller::from_scenario(&scenario).context("building the controller")?;
     let lead = u64::from(scenario.planner.lead_ticks);
 
-    let cfg = ipc::config(&cli.common.prefix)?;
+    let cfg = ipc::config(&cli.common.prefix, cli.common.delivery())?;
     let node = ipc::node(&cfg, "controller")?;
     let states = ipc::subscriber::<VehicleState>(
         &node,
@@ -378,21 +381,29 @@ fn run() -> Result<()> {
         let out = law.compute(&state, &reference);
         let mut command = out.to_command(&state, &reference);
         command.state_received_ns = t_wake;
-        // The command's own sequence number (consecutive, so recorders can find gaps).
-        command.header.seq = answered;
+        let action = command_faults.before_publish(k);
+        // The command's own sequence number, over the commands published (consecutive, so
+        // recorders find a lost one; a command dropped by fault injection is not lost).
+        command.header.seq = answered - command_faults.dropped;
         command.header.flags = state.header.flags & FLAG_LOCKSTEP;
         if out.saturation != 0 {
             saturated += 1;
         }
         command.header.version = version;
-        let action = command_faults.before_publish(k);
         let t_pub = monotonic_ns();
         command.header.publish_time_ns = t_pub;
         if action != Action::Drop {
             if action == Action::Poison {
                 command.u[0] = f64::NAN;
             }
-            ipc::publish(&commands, command)?;
+            ipc::publish(&commands, command).map_err(|e| {
+                ipc::name_stuck::<shared_types::ActuatorCommand>(
+                    &node,
+                    services::COMMAND,
+                    ipc::COMMAND_BUFFER,
+                    e,
+                )
+            })?;
             loans.set(loans.get() + 1);
             let _ = command_event.notify();
         }

@@ -41,7 +41,10 @@ fn main() {
     ipc::quiet_logs();
     ipc::install_termination_handler();
     if let Err(e) = run() {
-        eprintln!("planner-proc: error: {e:#}");
+        eprintln!(
+            "planner-proc: error: {}",
+            shared_types::rt::cli::error_text(e.as_ref())
+        );
         std::process::exit(1);
     }
 }
@@ -53,7 +56,7 @@ fn run() -> Result<()> {
     let dt = scenario.plant.dt;
     let last_tick = scenario.ticks();
 
-    let cfg = ipc::config(&cli.common.prefix)?;
+    let cfg = ipc::config(&cli.common.prefix, cli.common.delivery())?;
     if cli.exclusive {
         let (alive, cleaned) = ipc::live_nodes(&cfg)?;
         if cleaned > 0 {
@@ -155,7 +158,14 @@ fn run() -> Result<()> {
             }
             sample.header.publish_time_ns = monotonic_ns();
             if action != Action::Drop {
-                ipc::publish(&publisher, sample)?;
+                ipc::publish(&publisher, sample).map_err(|e| {
+                    ipc::name_stuck::<ReferenceSample>(
+                        &node,
+                        services::REFERENCE,
+                        ipc::REFERENCE_BUFFER,
+                        e,
+                    )
+                })?;
                 published += 1;
             }
             next += 1;

@@ -95,6 +95,11 @@ pub struct Counts {
     pub gaps: u64,
     /// Samples lost, summed over the gaps.
     pub missing: u64,
+    /// [`Counts::missing`] by topic: states, commands, references, cycle reports.
+    pub missing_states: u64,
+    pub missing_commands: u64,
+    pub missing_references: u64,
+    pub missing_cycles: u64,
     /// Samples not logged because they held a non-finite number (their receivers reject them too).
     pub rejected: u64,
 }
@@ -411,7 +416,9 @@ impl<W: Write + Seek> FlightLog<W> {
         if let Some(a) = applied {
             msg["applied"] = json!(a);
         }
-        self.put(self.ch.command, c.state_seq, t, &msg)?;
+        // The MCAP sequence is the command's own (consecutive) number, so that a reader finds a
+        // lost command from the file alone; the message's `seq` is the state it answers.
+        self.put(self.ch.command, c.header.seq, t, &msg)?;
         self.counts.commands += 1;
         if let Some((seq, p, psi)) = self.states[(c.state_seq as usize) % STATE_RING] {
             if seq == c.state_seq {
@@ -460,6 +467,13 @@ impl<W: Write + Seek> FlightLog<W> {
         self.put(self.ch.gap, self.counts.gaps, t_ns, &msg)?;
         self.counts.gaps += 1;
         self.counts.missing += missing;
+        match topic {
+            topics::STATE => self.counts.missing_states += missing,
+            topics::COMMAND => self.counts.missing_commands += missing,
+            topics::REFERENCE => self.counts.missing_references += missing,
+            topics::CYCLE => self.counts.missing_cycles += missing,
+            _ => {}
+        }
         Ok(())
     }
 
@@ -573,6 +587,9 @@ pub mod read {
     pub struct Flight {
         /// Messages per topic.
         pub counts: BTreeMap<String, u64>,
+        /// Lowest and highest MCAP sequence number per topic (completeness: `hi - lo + 1`
+        /// messages were sent on a topic numbered consecutively).
+        pub sequences: BTreeMap<String, (u64, u64)>,
         /// The trajectory.csv rows: state k with the command applied after it.
         pub rows: Vec<Row>,
         pub trees: Vec<Tree>,
@@ -640,6 +657,15 @@ pub mod read {
             };
             let topic = m.channel.topic.clone();
             *flight.counts.entry(topic.clone()).or_insert(0) += 1;
+            let seq = u64::from(m.sequence);
+            flight
+                .sequences
+                .entry(topic.clone())
+                .and_modify(|(lo, hi)| {
+                    *lo = (*lo).min(seq);
+                    *hi = (*hi).max(seq);
+                })
+                .or_insert((seq, seq));
             let v: Value = serde_json::from_slice(&m.data)?;
             match topic.as_str() {
                 topics::STATE => {

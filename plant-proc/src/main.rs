@@ -44,9 +44,6 @@ const WARMUP: u64 = 1000;
 struct Cli {
     #[command(flatten)]
     common: CommonArgs,
-    /// Wait for every command instead of the clock (deterministic, as fast as possible).
-    #[arg(long)]
-    lockstep: bool,
     /// Lateness of a wake-up, in microseconds, that counts as a host stall.
     #[arg(long, value_name = "US", default_value_t = 300)]
     stall_threshold_us: u64,
@@ -149,7 +146,10 @@ fn main() {
     ipc::quiet_logs();
     ipc::install_termination_handler();
     if let Err(e) = run() {
-        eprintln!("plant-proc: error: {e:#}");
+        eprintln!(
+            "plant-proc: error: {}",
+            shared_types::rt::cli::error_text(e.as_ref())
+        );
         std::process::exit(1);
     }
 }
@@ -160,11 +160,11 @@ fn run() -> Result<()> {
     let mut plant = Plant::new(&scenario.vehicle, &scenario.plant).context("building the plant")?;
     let ticks = scenario.ticks();
     let period = (scenario.plant.dt * 1e9).round() as u64;
-    let lockstep = cli.lockstep;
+    let lockstep = cli.common.lockstep;
     std::fs::create_dir_all(&cli.common.out)
         .with_context(|| format!("cannot create output folder {}", cli.common.out.display()))?;
 
-    let cfg = ipc::config(&cli.common.prefix)?;
+    let cfg = ipc::config(&cli.common.prefix, cli.common.delivery())?;
     let node = ipc::node(&cfg, "plant")?;
     let states = ipc::publisher::<VehicleState>(&node, services::STATE, ipc::STATE_BUFFER)?;
     let cycles = ipc::publisher::<CycleReport>(&node, services::CYCLE, ipc::CYCLE_BUFFER)?;
@@ -250,20 +250,27 @@ fn run() -> Result<()> {
     let loans = std::cell::Cell::new(0u64);
     let version = cli.common.version();
     let mut state_faults = Injector::new(&scenario.faults.state);
+    // States not published on purpose (fault injection): not a loss of the log.
+    let fault_drops = std::cell::Cell::new(0u64);
     let mut publish = |state: &mut VehicleState| -> Result<u64> {
         let action = state_faults.before_publish(state.header.seq);
         let t = monotonic_ns();
         state.header.publish_time_ns = t;
         state.header.version = version;
         let sample = match action {
-            Action::Drop => return Ok(t),
+            Action::Drop => {
+                fault_drops.set(fault_drops.get() + 1);
+                return Ok(t);
+            }
             Action::Poison => VehicleState {
                 position: [f64::NAN; 3],
                 ..*state
             },
             Action::Publish => *state,
         };
-        ipc::publish(&states, sample)?;
+        ipc::publish(&states, sample).map_err(|e| {
+            ipc::name_stuck::<VehicleState>(&node, services::STATE, ipc::STATE_BUFFER, e)
+        })?;
         loans.set(loans.get() + 1);
         let _ = state_event.notify();
         Ok(t)
@@ -428,10 +435,22 @@ fn run() -> Result<()> {
                 ..held
             };
         }
-        recorder.push(CycleRecord {
+        let record = CycleRecord {
             row: Row::new(&truth, &held),
             round_trip_ns: round_trip,
-        });
+        };
+        if lockstep {
+            // No deadline in lockstep: the loop waits for the CSV writer, so no row is lost.
+            if let Err(e) = recorder.push_waiting(record, ipc::LOSSLESS_TIMEOUT) {
+                failure = Some(format!(
+                    "tick {k}: {e} ({} s)",
+                    ipc::LOSSLESS_TIMEOUT.as_secs()
+                ));
+                break;
+            }
+        } else {
+            recorder.push(record);
+        }
         let counts = *book.counts();
         live.host_stalls
             .store(counts.host_stalls, Ordering::Relaxed);
@@ -464,7 +483,9 @@ fn run() -> Result<()> {
         };
         report.header.flags = flags;
         report.header.publish_time_ns = monotonic_ns();
-        ipc::publish(&cycles, report)?;
+        ipc::publish(&cycles, report).map_err(|e| {
+            ipc::name_stuck::<CycleReport>(&node, services::CYCLE, ipc::CYCLE_BUFFER, e)
+        })?;
         loans.set(loans.get() + 1);
         if let Err(e) = plant.step() {
             failure = Some(format!("{e}"));
@@ -510,6 +531,7 @@ fn run() -> Result<()> {
     book.expire(k, true);
 
     let dropped = recorder.dropped();
+    let csv_waits = recorder.waits();
     let (rows, metrics) = recorder.finish().context("writing trajectory.csv")?;
     let counts = *book.counts();
     let outcome = match (&failure, interrupted) {
@@ -526,6 +548,8 @@ fn run() -> Result<()> {
         "ticks": k,
         "rows_written": rows,
         "records_dropped": dropped,
+        "csv_writer_waits": csv_waits,
+        "fault_dropped_states": fault_drops.get(),
         "wall_time_s": wall,
         "steps_per_second": k as f64 / wall,
         "stall_threshold_us": cli.stall_threshold_us,

@@ -55,8 +55,49 @@ pub fn fresh_dir(name: &str) -> PathBuf {
     d
 }
 
-/// Runs `./launch.sh --no-build` with `args`; returns its output.
+/// The machine-wide lock of the real-time tests: every test that launches a run holds it for the
+/// run's whole length, in every test binary (a `flock` on `target/realtime-tests.lock`), so that
+/// no two real-time loops share the machine's CPUs and measure each other instead of the code.
+/// Released when dropped.
+pub struct MachineLock {
+    _file: std::fs::File,
+}
+
+/// Takes the [`MachineLock`], waiting for the run that holds it.
+pub fn machine_lock() -> MachineLock {
+    use std::os::fd::AsRawFd;
+    let dir = root().join("target");
+    std::fs::create_dir_all(&dir).expect("create target/");
+    let path = dir.join("realtime-tests.lock");
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    loop {
+        // SAFETY: flock on a file descriptor this function owns.
+        let rc = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX) };
+        if rc == 0 {
+            return MachineLock { _file: file };
+        }
+        let err = std::io::Error::last_os_error();
+        assert!(
+            err.kind() == std::io::ErrorKind::Interrupted,
+            "flock {}: {err}",
+            path.display()
+        );
+    }
+}
+
+/// Runs `./launch.sh --no-build` with `args` under the [`MachineLock`]; returns its output.
 pub fn launch(args: &[&str]) -> Output {
+    let _lock = machine_lock();
+    launch_unlocked(args)
+}
+
+/// Runs `./launch.sh --no-build` with `args` without the [`MachineLock`] (for a caller that holds it).
+pub fn launch_unlocked(args: &[&str]) -> Output {
     Command::new(root().join("launch.sh"))
         .arg("--no-build")
         .args(args)
@@ -65,12 +106,20 @@ pub fn launch(args: &[&str]) -> Output {
         .expect("launch.sh runs")
 }
 
-/// Runs launch.sh with `args`, writing into `out` under the iceoryx2 prefix `prefix`.
+/// Runs launch.sh with `args`, writing into `out` under the iceoryx2 prefix `prefix`, under the
+/// [`MachineLock`].
 pub fn launch_into(out: &Path, prefix: &str, args: &[&str]) -> Output {
+    let _lock = machine_lock();
+    launch_into_unlocked(out, prefix, args)
+}
+
+/// [`launch_into`] without the [`MachineLock`]: for the tests that run two launches at once on
+/// purpose (they hold the lock themselves, around both).
+pub fn launch_into_unlocked(out: &Path, prefix: &str, args: &[&str]) -> Output {
     let out = out.to_str().expect("test folders have UTF-8 paths");
     let mut all = args.to_vec();
     all.extend(["--out", out, "--prefix", prefix]);
-    launch(&all)
+    launch_unlocked(&all)
 }
 
 /// Reads `<dir>/<name>.json`.
@@ -201,8 +250,13 @@ pub fn launch_in_background(
         "--prefix".to_string(),
         prefix.to_string(),
     ]);
+    // The lock is taken here, before the run starts, so that a test that waits for the run's
+    // processes does not count the time another test's run holds the machine.
+    let lock = machine_lock();
     std::thread::spawn(move || {
         let refs: Vec<&str> = all.iter().map(String::as_str).collect();
-        launch(&refs)
+        let o = launch_unlocked(&refs);
+        drop(lock);
+        o
     })
 }

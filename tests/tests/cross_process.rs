@@ -121,12 +121,15 @@ fn real_time_run_loses_nothing_silently() {
 
 #[test]
 fn two_runs_at_once_under_different_prefixes_do_not_disturb_each_other() {
+    // Two runs at once on purpose: the machine is theirs for the test, and what it asserts (two
+    // lockstep runs stay exact) does not depend on timing.
+    let _lock = machine_lock();
     let runs: Vec<_> = (0..2)
         .map(|i| {
             let out = fresh_dir(&format!("parallel{i}"));
             let prefix = unique_prefix(&format!("p{i}"));
             thread::spawn(move || {
-                let o = launch_into(&out, &prefix, &["--lockstep", "--duration", "10"]);
+                let o = launch_into_unlocked(&out, &prefix, &["--lockstep", "--duration", "10"]);
                 (o, out)
             })
         })
@@ -149,12 +152,14 @@ fn two_runs_at_once_under_different_prefixes_do_not_disturb_each_other() {
 
 #[test]
 fn a_second_launch_under_a_prefix_in_use_is_refused() {
+    // Two launches at once on purpose (the second is refused at start-up).
+    let _lock = machine_lock();
     let prefix = unique_prefix("busy");
     let out1 = fresh_dir("busy1");
     let first = {
         let out1 = out1.clone();
         let prefix = prefix.clone();
-        thread::spawn(move || launch_into(&out1, &prefix, &["--duration", "4"]))
+        thread::spawn(move || launch_into_unlocked(&out1, &prefix, &["--duration", "4"]))
     };
     // Wait until the first run is up (its plant reports ready in plant.log's absence of errors).
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
@@ -162,7 +167,7 @@ fn a_second_launch_under_a_prefix_in_use_is_refused() {
         thread::sleep(std::time::Duration::from_millis(20));
     }
     let out2 = fresh_dir("busy2");
-    let second = launch_into(&out2, &prefix, &["--duration", "1"]);
+    let second = launch_into_unlocked(&out2, &prefix, &["--duration", "1"]);
     assert!(!second.status.success());
     let log = std::fs::read_to_string(out2.join("planner.log")).unwrap_or_default();
     assert!(log.contains("is in use"), "{log}\n{}", describe(&second));

@@ -41,10 +41,7 @@ fn soak(name: &str, stress: bool) {
             .spawn()
             .expect("stress-ng runs (tests/run.sh installs it)")
     });
-    let run = {
-        let (out, prefix) = (out.clone(), prefix.clone());
-        thread::spawn(move || launch_into(&out, &prefix, &["--duration", &seconds.to_string()]))
-    };
+    let run = launch_in_background(&out, &prefix, &["--duration", &seconds.to_string()]);
     // RSS of each process, sampled from outside every 5 s.
     let names = [
         "plant-proc",

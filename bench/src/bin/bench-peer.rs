@@ -71,7 +71,7 @@ fn run() -> Res<()> {
     }) {
         eprintln!("bench-peer: warning: {w}");
     }
-    let cfg = ipc::config(&cli.prefix)?;
+    let cfg = ipc::config(&cli.prefix, ipc::Delivery::Latest)?;
     let node = ipc::node(&cfg, "bench-peer")?;
     let names = pingpong::names(cli.mode);
     let (outcome, answered) = match cli.mode {

@@ -1,6 +1,12 @@
 //! The plant's recorder thread: fed by the 1 kHz loop through a lock-free single-producer ring
 //! (no allocation, no lock, no I/O on the loop), it writes `trajectory.csv` and, on a terminal,
-//! a live status line. A full ring drops records and counts them; nothing is lost silently.
+//! a live status line. In real time a full ring drops records and counts them (nothing is lost
+//! silently); in lockstep the loop waits for room instead ([`Recorder::push_waiting`]).
+//!
+//! Rows reach the file whole: each row is formatted apart and handed to the buffered writer in
+//! one piece, so every write(2) of the file ends on a row boundary and a killed plant leaves a
+//! file of complete rows (but for a kill inside a write(2) itself, which the launch script's
+//! summary repairs and reports).
 
 use plant::metrics::Metrics;
 use plant::trajectory::{Row, CSV_HEADER};
@@ -28,10 +34,20 @@ pub struct Live {
     pub loop_misses: AtomicU64,
 }
 
+/// [`Recorder::push_waiting`] wakes the writer thread once per this many records.
+pub const WAKE_EVERY: u64 = 1024;
+
+/// The CSV writer took no record within the timeout.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("the trajectory.csv writer thread took no row for the whole timeout (is the disk full or stuck?)")]
+pub struct TimedOut;
+
 /// Handle of the recorder thread.
 pub struct Recorder {
     producer: rtrb::Producer<CycleRecord>,
     dropped: u64,
+    pushed: u64,
+    waits: u64,
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<std::io::Result<(u64, Metrics)>>>,
 }
@@ -60,6 +76,7 @@ impl Recorder {
             .spawn(move || {
             // 20 ms of rows between drains is about 6 KB.
             let mut out = BufWriter::with_capacity(64 * 1024, file);
+            let mut line: Vec<u8> = Vec::with_capacity(512);
             writeln!(out, "{CSV_HEADER}")?;
             let tty = status_line.unwrap_or_else(|| std::io::stderr().is_terminal());
             let mut rtt = Latency::new("status_round_trip");
@@ -68,7 +85,10 @@ impl Recorder {
             loop {
                 let done = stop_thread.load(Ordering::Acquire);
                 while let Ok(rec) = consumer.pop() {
-                    rec.row.write_csv(&mut out)?;
+                    line.clear();
+                    rec.row.write_csv(&mut line)?;
+                    // One piece: the buffer is flushed before a row that does not fit in it.
+                    out.write_all(&line)?;
                     metrics.add(&rec.row);
                     if rec.round_trip_ns > 0 {
                         rtt.record(rec.round_trip_ns);
@@ -90,7 +110,8 @@ impl Recorder {
                 if done {
                     break;
                 }
-                std::thread::sleep(Duration::from_millis(20));
+                // The loop unparks the thread when it waits for room (lockstep).
+                std::thread::park_timeout(Duration::from_millis(20));
             }
             if tty {
                 eprintln!();
@@ -101,6 +122,8 @@ impl Recorder {
         Ok(Self {
             producer,
             dropped: 0,
+            pushed: 0,
+            waits: 0,
             stop,
             thread: Some(thread),
         })
@@ -112,6 +135,46 @@ impl Recorder {
         if self.producer.push(rec).is_err() {
             self.dropped += 1;
         }
+    }
+
+    /// Hands a record over, waiting while the ring is full (lockstep: no deadline, nothing may
+    /// be dropped). Wakes the writer thread every [`WAKE_EVERY`] records and while it waits.
+    /// `Err(TimedOut)` when the writer took nothing for `timeout`.
+    pub fn push_waiting(
+        &mut self,
+        mut rec: CycleRecord,
+        timeout: Duration,
+    ) -> Result<(), TimedOut> {
+        self.pushed += 1;
+        if self.pushed % WAKE_EVERY == 0 {
+            self.wake_writer();
+        }
+        let mut since: Option<std::time::Instant> = None;
+        loop {
+            match self.producer.push(rec) {
+                Ok(()) => return Ok(()),
+                Err(rtrb::PushError::Full(r)) => rec = r,
+            }
+            let start = *since.get_or_insert_with(std::time::Instant::now);
+            if start.elapsed() > timeout {
+                self.dropped += 1;
+                return Err(TimedOut);
+            }
+            self.waits += 1;
+            self.wake_writer();
+            std::thread::sleep(Duration::from_micros(50));
+        }
+    }
+
+    fn wake_writer(&self) {
+        if let Some(t) = &self.thread {
+            t.thread().unpark();
+        }
+    }
+
+    /// How many times [`Recorder::push_waiting`] found the ring full and waited.
+    pub fn waits(&self) -> u64 {
+        self.waits
     }
 
     /// Records dropped because the ring was full.

@@ -4,6 +4,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 use plant::figures::{render_all, FigureData, LatencyCurve};
 use plant::flightlog::read::{read_flight, Flight};
+use plant::flightlog::topics;
 use shared_types::rt::histogram::Latency;
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
@@ -35,7 +36,8 @@ enum Command {
         #[arg(long, value_name = "FILE")]
         csv: PathBuf,
     },
-    /// Prints the message counts, gaps and whether the file was finished.
+    /// Prints the message counts, gaps, whether the file was finished, and each per-cycle
+    /// topic's completeness (messages present vs expected from their sequence numbers).
     Check {
         #[arg(long, value_name = "FILE")]
         mcap: PathBuf,
@@ -44,7 +46,10 @@ enum Command {
 
 fn main() {
     if let Err(e) = run() {
-        eprintln!("quadsim-log: error: {e:#}");
+        eprintln!(
+            "quadsim-log: error: {}",
+            shared_types::rt::cli::error_text(e.as_ref())
+        );
         std::process::exit(1);
     }
 }
@@ -150,6 +155,27 @@ fn run() -> Result<()> {
                     "gap in {}: {} missing ({}..{})",
                     g.topic, g.missing, g.expected_seq, g.received_seq
                 );
+            }
+            // Completeness of the per-cycle topics, from their consecutive sequence numbers:
+            // expected = highest - lowest + 1, present = messages in the file.
+            for topic in [
+                topics::STATE,
+                topics::TF,
+                topics::COMMAND,
+                topics::REFERENCE,
+                topics::CYCLE,
+            ] {
+                let present = flight.counts.get(topic).copied().unwrap_or(0);
+                match flight.sequences.get(topic) {
+                    Some(&(lo, hi)) => {
+                        let expected = hi - lo + 1;
+                        println!(
+                            "completeness {topic}: {present} of {expected} (seq {lo}..={hi}), {} missing",
+                            expected.saturating_sub(present)
+                        );
+                    }
+                    None => println!("completeness {topic}: no messages"),
+                }
             }
         }
     }

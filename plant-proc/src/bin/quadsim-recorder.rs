@@ -45,7 +45,10 @@ fn main() {
     ipc::quiet_logs();
     ipc::install_termination_handler();
     if let Err(e) = run() {
-        eprintln!("quadsim-recorder: error: {e:#}");
+        eprintln!(
+            "quadsim-recorder: error: {}",
+            shared_types::rt::cli::error_text(e.as_ref())
+        );
         std::process::exit(1);
     }
 }
@@ -62,7 +65,7 @@ fn run() -> Result<()> {
     std::fs::create_dir_all(&cli.common.out)
         .with_context(|| format!("cannot create output folder {}", cli.common.out.display()))?;
 
-    let cfg = ipc::config(&cli.common.prefix)?;
+    let cfg = ipc::config(&cli.common.prefix, cli.common.delivery())?;
     let node = ipc::node(&cfg, "recorder")?;
     let states = ipc::subscriber::<VehicleState>(
         &node,
@@ -116,7 +119,13 @@ fn run() -> Result<()> {
     let mut last_flush = monotonic_ns();
     let mut last_sample = None::<u64>;
     let idle_ns = (cli.idle_timeout * 1e9) as u64;
-    let poll_ns = cli.poll_ms.max(1) * 1_000_000;
+    // Lockstep: the loop waits for this recorder when one of its buffers is full, so it drains
+    // them every 200 us (a 256-command buffer lasts about 1 ms at lockstep speed).
+    let poll_ns = if cli.common.lockstep {
+        200_000
+    } else {
+        cli.poll_ms.max(1) * 1_000_000
+    };
     let mut next_wake = monotonic_ns();
     let outcome = loop {
         let mut any = false;

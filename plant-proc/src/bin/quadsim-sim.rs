@@ -27,7 +27,10 @@ struct Cli {
 
 fn main() {
     if let Err(e) = run() {
-        eprintln!("quadsim-sim: error: {e:#}");
+        eprintln!(
+            "quadsim-sim: error: {}",
+            shared_types::rt::cli::error_text(e.as_ref())
+        );
         std::process::exit(1);
     }
 }

@@ -18,7 +18,10 @@ struct Cli {
 
 fn main() {
     if let Err(e) = run() {
-        eprintln!("quadsim-summary: error: {e:#}");
+        eprintln!(
+            "quadsim-summary: error: {}",
+            shared_types::rt::cli::error_text(e.as_ref())
+        );
         std::process::exit(1);
     }
 }

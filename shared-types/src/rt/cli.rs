@@ -33,6 +33,10 @@ pub struct CommonArgs {
     /// Overrides run.duration of the scenario, seconds (give all three processes the same).
     #[arg(long, value_name = "SECONDS")]
     pub duration: Option<f64>,
+    /// Lockstep run: the plant waits for every command instead of the clock, and no sample is
+    /// ever lost: a publisher waits for a full subscriber (give every process of a run the same).
+    #[arg(long)]
+    pub lockstep: bool,
     /// Testing only: stamp published samples with this contract version (peers must refuse it).
     #[arg(long, value_name = "N", hide = true)]
     pub contract_version: Option<u32>,
@@ -61,6 +65,15 @@ impl CommonArgs {
         self.contract_version.unwrap_or(crate::CONTRACT_VERSION)
     }
 
+    /// How this run's services deliver: lossless in lockstep, latest-wins in real time.
+    pub fn delivery(&self) -> super::ipc::Delivery {
+        if self.lockstep {
+            super::ipc::Delivery::Lossless
+        } else {
+            super::ipc::Delivery::Latest
+        }
+    }
+
     pub fn rt_settings(&self) -> RtSettings {
         RtSettings {
             core: self.core,
@@ -84,4 +97,44 @@ pub fn write_outputs(
     }
     let text = serde_json::to_string_pretty(summary).unwrap_or_else(|_| "{}".to_string());
     std::fs::write(out.join(format!("{name}.json")), text + "\n")
+}
+
+/// An error and its causes on one line, each cause once: a cause whose text the message already
+/// holds (an error that prints its source and also returns it from `source()`) is not repeated.
+pub fn error_text(e: &(dyn std::error::Error + 'static)) -> String {
+    let mut text = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        let t = c.to_string();
+        if !text.contains(&t) {
+            text.push_str(": ");
+            text.push_str(&t);
+        }
+        cause = c.source();
+    }
+    text
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Debug, thiserror::Error)]
+    #[error("scenario file x.toml: {source}")]
+    struct Outer {
+        source: Inner,
+    }
+
+    #[derive(Debug, thiserror::Error)]
+    #[error("vehicle.mass = -1 is invalid: must be a finite number > 0")]
+    struct Inner;
+
+    #[test]
+    fn a_cause_the_message_already_holds_is_printed_once() {
+        let text = error_text(&Outer { source: Inner });
+        assert_eq!(
+            text,
+            "scenario file x.toml: vehicle.mass = -1 is invalid: must be a finite number > 0"
+        );
+    }
 }

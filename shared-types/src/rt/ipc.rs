@@ -12,6 +12,7 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::BackpressureAction;
 use iceoryx2::prelude::*;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
@@ -46,7 +47,43 @@ pub enum IpcError {
          different contract version (this binary: v{ours}); rebuild all three binaries"
     )]
     IncompatibleContract { service: String, ours: u32 },
+    /// Lossless delivery only: a subscriber's buffer stayed full for [`LOSSLESS_TIMEOUT`].
+    #[error(
+        "a subscriber took no sample for {} s (its buffer stayed full); see ipc::stuck_subscriber",
+        LOSSLESS_TIMEOUT.as_secs()
+    )]
+    SubscriberStuck { port: u128 },
+    /// [`IpcError::SubscriberStuck`] with the service and the subscriber's node named.
+    #[error(
+        "{service}: the subscriber of node '{node}' took no sample for {} s (its buffer stayed \
+         full): it is stuck or stopped",
+        LOSSLESS_TIMEOUT.as_secs()
+    )]
+    Stuck { service: String, node: String },
 }
+
+/// How a run's publish-subscribe services treat a subscriber whose buffer is full. The first
+/// process of a run creates the services and so decides; every process of a run is given the
+/// same mode by the launch script.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Delivery {
+    /// Real time: the oldest sample is overwritten (iceoryx2's safe overflow); the publisher
+    /// never waits, and the receiver finds the loss in the sequence numbers.
+    Latest,
+    /// Lockstep: no overflow; a publisher waits for room (iceoryx2's backpressure, retrying
+    /// until delivered) for up to [`LOSSLESS_TIMEOUT`], then fails with
+    /// [`IpcError::SubscriberStuck`]. Nothing is lost while every subscriber keeps reading.
+    Lossless,
+}
+
+/// How long a publisher waits for a full subscriber under [`Delivery::Lossless`].
+pub const LOSSLESS_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// Port id of the subscriber the last failed lossless delivery waited for (high, low halves).
+static STUCK_PORT: [std::sync::atomic::AtomicU64; 2] = [
+    std::sync::atomic::AtomicU64::new(0),
+    std::sync::atomic::AtomicU64::new(0),
+];
 
 fn setup(what: impl Into<String>, e: impl std::fmt::Debug) -> IpcError {
     IpcError::Setup {
@@ -60,10 +97,13 @@ pub fn quiet_logs() {
     set_log_level_from_env_or(LogLevel::Error);
 }
 
-/// An iceoryx2 config whose files all start with `prefix` (one prefix per run).
-pub fn config(prefix: &str) -> Result<Config, IpcError> {
+/// An iceoryx2 config whose files all start with `prefix` (one prefix per run), creating the
+/// run's services with `delivery`.
+pub fn config(prefix: &str, delivery: Delivery) -> Result<Config, IpcError> {
     services::validate_run_prefix(prefix).map_err(|e| setup("run prefix", e))?;
     let mut cfg = Config::default();
+    // Applies to the services this process creates; an opener takes the service as it is.
+    cfg.defaults.publish_subscribe.enable_safe_overflow = delivery == Delivery::Latest;
     cfg.global.prefix =
         FileName::new(prefix.as_bytes()).map_err(|e| setup(format!("run prefix {prefix:?}"), e))?;
     Ok(cfg)
@@ -95,20 +135,22 @@ pub fn pubsub<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
         .subscriber_max_buffer_size(buffer)
         .subscriber_max_borrowed_samples(4)
         .history_size(0)
-        .enable_safe_overflow(true)
         .max_publishers(4)
         .max_subscribers(MAX_SUBSCRIBERS)
         .max_nodes(16)
         .open_or_create()
         .map_err(|e| {
-            let text = format!("{e:?}");
-            if text.contains("IncompatibleTypes") {
-                IpcError::IncompatibleContract {
+            use iceoryx2::service::builder::publish_subscribe::{
+                PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
+            };
+            match e {
+                PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+                    PublishSubscribeOpenError::IncompatibleTypes,
+                ) => IpcError::IncompatibleContract {
                     service: name.to_string(),
                     ours: crate::CONTRACT_VERSION,
-                }
-            } else {
-                setup(format!("opening service {name}"), text)
+                },
+                e => setup(format!("opening service {name}"), e),
             }
         })
 }
@@ -127,8 +169,10 @@ pub fn event(
         .map_err(|e| setup(format!("opening event service {name}"), e))
 }
 
-/// A publisher that never blocks: a full subscriber loses its oldest sample (safe overflow) and
-/// the receiver sees the gap in the sequence numbers.
+/// A publisher. On a service of [`Delivery::Latest`] it never blocks: a full subscriber loses
+/// its oldest sample and sees the gap in the sequence numbers. On one of
+/// [`Delivery::Lossless`] it waits for room, up to [`LOSSLESS_TIMEOUT`] (or a termination
+/// request), then fails with [`IpcError::SubscriberStuck`].
 pub fn publisher<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
     node: &Node<Svc>,
     name: &str,
@@ -137,9 +181,74 @@ pub fn publisher<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
     pubsub::<T>(node, name, buffer)?
         .publisher_builder()
         .max_loaned_samples(2)
-        .backpressure_strategy(BackpressureStrategy::DiscardData)
+        .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+        .set_backpressure_handler(|info: &iceoryx2::port::BackpressureInfo| {
+            if termination_requested() {
+                BackpressureAction::DiscardData
+            } else if info.elapsed_time >= LOSSLESS_TIMEOUT {
+                STUCK_PORT[0].store((info.receiver_port_id >> 64) as u64, Ordering::Relaxed);
+                STUCK_PORT[1].store(info.receiver_port_id as u64, Ordering::Relaxed);
+                BackpressureAction::DiscardDataAndFail
+            } else {
+                BackpressureAction::Retry
+            }
+        })
         .create()
         .map_err(|e| setup(format!("publisher on {name}"), e))
+}
+
+/// Names the service and the stuck subscriber's node of an [`IpcError::SubscriberStuck`]
+/// (registry look-ups: for the error path only); other errors pass through.
+pub fn name_stuck<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
+    node: &Node<Svc>,
+    name: &str,
+    buffer: usize,
+    e: IpcError,
+) -> IpcError {
+    match e {
+        IpcError::SubscriberStuck { port } => IpcError::Stuck {
+            service: name.to_string(),
+            node: stuck_subscriber::<T>(node, name, buffer, port),
+        },
+        e => e,
+    }
+}
+
+/// The name of the node whose subscriber on service `name` is `port` (after
+/// [`IpcError::SubscriberStuck`]), or "an unknown subscriber" when it is gone.
+pub fn stuck_subscriber<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
+    node: &Node<Svc>,
+    name: &str,
+    buffer: usize,
+    port: u128,
+) -> String {
+    let unknown = || "an unknown subscriber".to_string();
+    let Ok(svc) = pubsub::<T>(node, name, buffer) else {
+        return unknown();
+    };
+    let mut owner = None;
+    svc.dynamic_config().list_subscribers(|d| {
+        if d.subscriber_id.value() == port {
+            owner = Some(d.node_id);
+            CallbackProgression::Stop
+        } else {
+            CallbackProgression::Continue
+        }
+    });
+    let Some(owner) = owner else {
+        return unknown();
+    };
+    let mut found = None;
+    let _ = Node::<Svc>::list(node.config(), |state| {
+        if let NodeState::Alive(view) = &state {
+            if *view.id() == owner {
+                found = view.details().as_ref().map(|d| d.name().to_string());
+                return CallbackProgression::Stop;
+            }
+        }
+        CallbackProgression::Continue
+    });
+    found.unwrap_or_else(unknown)
 }
 
 /// A subscriber with a buffer of `depth` samples.
@@ -177,10 +286,13 @@ pub fn publish<T: std::fmt::Debug + ZeroCopySend + Copy>(
     value: T,
 ) -> Result<usize, IpcError> {
     let sample = publisher.loan_uninit().map_err(|e| setup("loan", e))?;
-    sample
-        .write_payload(value)
-        .send()
-        .map_err(|e| setup("send", e))
+    sample.write_payload(value).send().map_err(|e| match e {
+        iceoryx2::port::SendError::UnableToDeliver => IpcError::SubscriberStuck {
+            port: (u128::from(STUCK_PORT[0].load(Ordering::Relaxed)) << 64)
+                | u128::from(STUCK_PORT[1].load(Ordering::Relaxed)),
+        },
+        e => setup("send", e),
+    })
 }
 
 /// Number of subscribers and publishers currently connected to a service.
