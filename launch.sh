@@ -33,12 +33,22 @@ Options:
   --no-record          no flight recorder (no flight.mcap, no figures)
   --restarts N         restart a controller or planner that dies, up to N times each (default 3;
                        the plant's failsafe flies the vehicle meanwhile); a dead plant ends the run
+  --allow-log-loss     exit 0 even when trajectory.csv or flight.mcap lost samples (the loss
+                       is still counted and shown)
   --no-build           use the binaries in target/release as they are
   -h, --help           this text
+
+Exit status:
+  0    the run completed and every log is whole
+  1    a process failed or died (summary.json names it and how it ended)
+  2    a bad option
+  3    the run completed but a log lost samples (real time: the deadline beats the log; the
+       loss per topic is in the summary); --allow-log-loss turns this into 0
+  130  stopped by a signal (the partial run is kept)
 EOF
 }
 
-lockstep=0 duration="" config="" out="" prefix="" rt=auto build=1 poll_us="" record=1 restarts=3 mlock=on-fault
+lockstep=0 duration="" config="" out="" prefix="" rt=auto build=1 poll_us="" record=1 restarts=3 mlock=on-fault allow_log_loss=0
 plant_core="" controller_core="" planner_core=""
 need_value() { [ $# -ge 2 ] && [ -n "$2" ] || { echo "launch.sh: $1 needs a value (try --help)" >&2; exit 2; }; }
 while [ $# -gt 0 ]; do
@@ -57,6 +67,7 @@ while [ $# -gt 0 ]; do
     --poll-us) need_value "$@"; poll_us=$2; shift ;;
     --no-build) build=0 ;;
     --no-record) record=0 ;;
+    --allow-log-loss) allow_log_loss=1 ;;
     --restarts) need_value "$@"; restarts=$2; shift ;;
     -h | --help) usage; exit 0 ;;
     *) echo "launch.sh: unknown option '$1' (try --help)" >&2; exit 2 ;;
@@ -140,9 +151,32 @@ rm -f "$fifo"
 mkfifo "$fifo" || exit 1
 exec 3<>"$fifo"
 
-declare -A pid=()
+declare -A pid=() ended=()
 names=()
-stopping=0
+stopping=0 flying=0
+# how RC: how a process ended, from its wait status.
+how() {
+  if [ "$1" -gt 128 ]; then
+    echo "killed by signal $(($1 - 128)) (SIG$(kill -l $(($1 - 128)) 2>/dev/null || echo '?'))"
+  else
+    echo "exit status $1"
+  fi
+}
+
+# summarize: writes summary.json from the reports that exist (naming each process that wrote
+# none, and how it ended), prints the one-screen summary and draws the figures. Returns 3 when
+# a log lost samples (unless --allow-log-loss), 1 when the summary itself failed.
+summarize() {
+  local args=(--out "$out") n rc
+  for n in "${!ended[@]}"; do args+=(--ended "$n=${ended[$n]}"); done
+  [ "$allow_log_loss" = 1 ] && args+=(--allow-log-loss)
+  "$bin/quadsim-summary" "${args[@]}"
+  rc=$?
+  if [ "$record" = 1 ] && [ -s "$out/flight.mcap" ]; then
+    "$bin/quadsim-log" plot --mcap "$out/flight.mcap" --out "$out/figures" || rc=1
+  fi
+  return "$rc"
+}
 on_signal() {
   stopping=1
   for n in "${names[@]}"; do kill -TERM "${pid[$n]}" 2>/dev/null; done
@@ -156,9 +190,16 @@ log_tail() {
 fail() {
   echo "launch.sh: $1" >&2
   for n in "${names[@]}"; do kill -TERM "${pid[$n]}" 2>/dev/null; done
-  for n in "${names[@]}"; do wait "${pid[$n]}" 2>/dev/null; done
+  local n rc
+  for n in "${names[@]}"; do
+    wait "${pid[$n]}" 2>/dev/null
+    rc=$?
+    [ -n "${ended[$n]:-}" ] || ended[$n]=$(how "$rc")
+  done
   [ -n "${2:-}" ] && log_tail "$2"
   rm -f "$fifo"
+  # Once the flight began, the run's summary is written whatever died.
+  [ "$flying" = 1 ] && summarize
   exit 1
 }
 
@@ -199,6 +240,7 @@ plant_args=("${common[@]}" "${plant_rt[@]}" --poll-us "$poll_us")
 if [ -t 2 ]; then plant_args+=(--status-line always); else plant_args+=(--status-line never); fi
 # shellcheck disable=SC2046
 start plant "$bin/plant-proc" "${plant_args[@]}" $(core "$plant_core")
+flying=1
 
 # Supervise: the run ends when the plant ends. A dead plant stops everything; a dead controller
 # or planner is restarted (the plant's failsafe flies meanwhile), or, with no restarts left, the
@@ -224,6 +266,7 @@ while [ "${#live[@]}" -gt 0 ]; do
       if ! kill -0 "${live[$n]}" 2>/dev/null; then
         wait "${live[$n]}"
         rc=$?
+        ended[$n]=$(how "$rc")
         unset "live[$n]"
         if [ "$rc" -ne 0 ] && [ "$rc" -ne 143 ] && [ "$stopping" = 0 ]; then
           status=1
@@ -255,6 +298,7 @@ while [ "${#live[@]}" -gt 0 ]; do
   for n in "${!live[@]}"; do
     [ "${live[$n]}" = "$done_pid" ] || continue
     unset "live[$n]"
+    ended[$n]=$(how "$rc")
     if [ "$n" = plant ]; then
       [ "$rc" -eq 0 ] || [ "$stopping" = 1 ] || fail "plant-proc failed (exit status $rc); stopped the others" plant
       plant_done_at=$SECONDS
@@ -263,6 +307,7 @@ while [ "${#live[@]}" -gt 0 ]; do
     [ "$rc" -eq 0 ] || [ "$stopping" = 1 ] || [ -z "${live[plant]:-}" ] && continue
     if ! kill -0 "${live[plant]}" 2>/dev/null; then
       wait "${live[plant]}" 2>/dev/null
+      ended[plant]=$(how $?)
       fail "plant-proc died (and $n-proc with it); stopped the others" plant
     fi
     if { [ "$n" = controller ] || [ "$n" = planner ]; } && [ "${restarted[$n]:-0}" -lt "$restarts" ]; then
@@ -283,13 +328,15 @@ done
 rm -f "$fifo"
 exec 3>&-
 
-"$bin/quadsim-summary" --out "$out" || status=1
+summarize
+case $? in
+  0) ;;
+  3) [ "$status" = 0 ] && status=3 ;;
+  *) status=1 ;;
+esac
 for n in controller planner; do
   [ "${restarted[$n]:-0}" -gt 0 ] && echo "  $n-proc was restarted ${restarted[$n]} time(s) in flight (logs: $out/$n.*.log)"
 done
-if [ "$record" = 1 ] && [ -s "$out/flight.mcap" ]; then
-  "$bin/quadsim-log" plot --mcap "$out/flight.mcap" --out "$out/figures" || status=1
-fi
 if [ "$stopping" = 1 ]; then
   echo "launch.sh: stopped by signal; the partial run is in $out" >&2
   exit 130

@@ -55,6 +55,7 @@ impl ControlOutput {
             header: Header::new(state.header.seq, state.header.sim_time_ns),
             state_seq: state.header.seq,
             state_received_ns: 0,
+            compute_cpu_ns: 0,
             u: self.u,
             saturation: self.saturation,
             _reserved: 0,

@@ -9,7 +9,7 @@ use clap::Parser;
 use controller::ControlLaw;
 use shared_types::rt::alloc::{live_heap_bytes, malloc_arena, thread_allocations, CountingAlloc};
 use shared_types::rt::cli::{write_outputs, CommonArgs};
-use shared_types::rt::clock::monotonic_ns;
+use shared_types::rt::clock::{monotonic_ns, thread_cpu_ns};
 use shared_types::rt::faults::{Action, Injector};
 use shared_types::rt::histogram::Latency;
 use shared_types::rt::ipc::{self, Wake};
@@ -254,6 +254,7 @@ fn run() -> Result<()> {
             ipc::wait_readable(state_fd, Some(20_000_000))
         };
         let t_wake = monotonic_ns();
+        let cpu_wake = thread_cpu_ns();
         if ipc::termination_requested() {
             break "interrupted";
         }
@@ -390,6 +391,7 @@ fn run() -> Result<()> {
             saturated += 1;
         }
         command.header.version = version;
+        command.compute_cpu_ns = thread_cpu_ns().saturating_sub(cpu_wake);
         let t_pub = monotonic_ns();
         command.header.publish_time_ns = t_pub;
         if action != Action::Drop {

@@ -3,12 +3,20 @@
 //! Tick k publishes state k at P_k (nominal T_k); the command answering it is due at T_{k+1}.
 //! A command counts when it was *published* by the deadline (CLOCK_MONOTONIC is shared by all
 //! processes, so this does not depend on when the plant happened to look). Otherwise the plant
-//! holds the last command and counts a miss, attributed to:
-//! * a **host stall** when one of the clock owner's own wake-ups was late beyond the threshold
-//!   (state k left late, or the plant woke late at the deadline), or when the controller's
-//!   wake-up for the state was late beyond the threshold (its vCPU did not run);
-//! * a **loop miss** otherwise: the state left on time, the controller woke on time, and still the
-//!   command came late (or never).
+//! holds the last command and counts a miss, attributed by evidence to one kind:
+//! * **host stall** (`host_stalls`): one of the clock owner's own wake-ups was late beyond the
+//!   threshold (state k left late, or the plant woke late at the deadline);
+//! * **controller woke late** (`controller_late_wakes`): the state left on time, but the
+//!   controller took it later than the threshold (its vCPU did not run, or it was not scheduled);
+//! * **controller descheduled** (`controller_descheduled`): it woke on time, but the wall time
+//!   of its compute exceeds the CPU time its thread spent on it (CLOCK_THREAD_CPUTIME_ID, carried
+//!   in the command) by more than the threshold: it was preempted, or its vCPU stalled;
+//! * **loop miss** (`loop_misses`): it woke on time and ran on the CPU the whole time, and still
+//!   the command came late: our code was slow. Only this kind indicts the code;
+//! * **no answer** (`unanswered`): no command for that state (or a later one) within
+//!   [`RESOLVE_TICKS`]: nothing to attribute by;
+//! * **controller absent**: its node was dead or gone, or the failsafe flew (a crash, not a
+//!   lateness).
 //!
 //! Pure bookkeeping: no clock, no I/O, no allocation.
 
@@ -20,6 +28,28 @@ pub enum MissKind {
 }
 
 const RING: usize = 64;
+
+/// What a command says about its own timing (all CLOCK_MONOTONIC but the CPU time).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Evidence {
+    /// When the controller took the state.
+    pub state_received_ns: u64,
+    /// When it published the command.
+    pub publish_ns: u64,
+    /// CPU time of its thread in between (0: not measured).
+    pub compute_cpu_ns: u64,
+}
+
+impl Evidence {
+    /// The evidence a wire command carries.
+    pub fn of(c: &shared_types::ActuatorCommand) -> Self {
+        Self {
+            state_received_ns: c.state_received_ns,
+            publish_ns: c.header.publish_time_ns,
+            compute_cpu_ns: c.compute_cpu_ns,
+        }
+    }
+}
 /// A miss still waiting for the controller's answer is called a loop miss after this many ticks.
 pub const RESOLVE_TICKS: u64 = 50;
 
@@ -30,10 +60,16 @@ pub struct Counts {
     pub deadlines: u64,
     /// Commands applied on time.
     pub on_time: u64,
-    /// Misses attributed to host stalls.
+    /// Misses attributed to host stalls of the plant (the clock owner woke late).
     pub host_stalls: u64,
-    /// Misses attributed to our own loop.
+    /// Misses where the controller took the on-time state late.
+    pub controller_late_wakes: u64,
+    /// Misses where the controller woke on time but was off the CPU during its compute.
+    pub controller_descheduled: u64,
+    /// Misses of our own loop: the controller woke on time, ran on the CPU, and was late.
     pub loop_misses: u64,
+    /// Misses never answered within [`RESOLVE_TICKS`] (no evidence either way).
+    pub unanswered: u64,
     /// Misses while the controller's node was dead or gone (a crash, not a lateness).
     pub controller_absent: u64,
     /// Commands that arrived after their deadline (already counted as misses).
@@ -44,7 +80,17 @@ pub struct Counts {
 
 impl Counts {
     pub fn misses(&self) -> u64 {
-        self.host_stalls + self.loop_misses + self.controller_absent
+        self.host_stalls
+            + self.controller_late_wakes
+            + self.controller_descheduled
+            + self.loop_misses
+            + self.unanswered
+            + self.controller_absent
+    }
+
+    /// Misses whose evidence points away from our code (host stall, late wake, descheduled).
+    pub fn not_our_code(&self) -> u64 {
+        self.host_stalls + self.controller_late_wakes + self.controller_descheduled
     }
 }
 
@@ -139,21 +185,31 @@ impl DeadlineBook {
         None
     }
 
-    /// A command answering state `seq` arrived; the controller took that state at
-    /// `state_received_ns`. Resolves the pending misses up to `seq`.
-    pub fn command_arrived(&mut self, seq: u64, state_received_ns: u64, current: u64) {
-        let controller_late = match self.publish_time(seq, current) {
-            Some(p) => state_received_ns.saturating_sub(p) > self.threshold_ns,
-            None => false,
-        };
-        for p in self
-            .pending
-            .iter_mut()
-            .filter(|p| p.active && p.tick <= seq)
-        {
-            p.active = false;
+    /// A command answering state `seq` arrived, with its evidence. Resolves the pending misses
+    /// up to `seq`.
+    pub fn command_arrived(&mut self, seq: u64, evidence: Evidence, current: u64) {
+        let wall = evidence
+            .publish_ns
+            .saturating_sub(evidence.state_received_ns);
+        let descheduled = evidence.compute_cpu_ns > 0
+            && wall.saturating_sub(evidence.compute_cpu_ns) > self.threshold_ns;
+        for i in 0..RING {
+            let p = self.pending[i];
+            if !p.active || p.tick > seq {
+                continue;
+            }
+            self.pending[i].active = false;
+            // Late for *that* state: a controller that skipped state p (it took a later one)
+            // did not take p in time either.
+            let controller_late = (current.saturating_sub(p.tick) < RING as u64)
+                && evidence
+                    .state_received_ns
+                    .saturating_sub(self.publish_ns[i])
+                    > self.threshold_ns;
             if controller_late {
-                self.counts.host_stalls += 1;
+                self.counts.controller_late_wakes += 1;
+            } else if descheduled {
+                self.counts.controller_descheduled += 1;
             } else {
                 self.counts.loop_misses += 1;
             }
@@ -170,12 +226,13 @@ impl DeadlineBook {
         self.counts.rejected_commands += 1;
     }
 
-    /// Misses with no answer for [`RESOLVE_TICKS`] become loop misses; `flush` resolves all.
+    /// Misses with no answer for [`RESOLVE_TICKS`] are counted as unanswered; `flush`
+    /// resolves all.
     pub fn expire(&mut self, current: u64, flush: bool) {
         for p in self.pending.iter_mut().filter(|p| p.active) {
             if flush || current.saturating_sub(p.tick) >= RESOLVE_TICKS {
                 p.active = false;
-                self.counts.loop_misses += 1;
+                self.counts.unanswered += 1;
             }
         }
     }
@@ -230,14 +287,59 @@ mod tests {
         assert_eq!(b.settle(5, false, 6 * MS, 6 * MS + 10_000), None);
         assert_eq!(b.unresolved(), 1);
         // The controller took state 5 only 8 ms after it left: its vCPU was stalled.
-        b.command_arrived(5, 5 * MS + 8 * MS, 13);
-        assert_eq!(b.counts().host_stalls, 1);
+        b.command_arrived(
+            5,
+            answer(5 * MS + 8 * MS, 5 * MS + 8 * MS + 20_000, 20_000),
+            13,
+        );
+        assert_eq!(b.counts().controller_late_wakes, 1);
+        assert_eq!(b.counts().loop_misses, 0);
         assert_eq!(b.unresolved(), 0);
+
+        // It skipped state 9 (missed) and answered state 10, taken 1.5 ms after state 9 left.
+        b.state_published(9, 9 * MS, 9 * MS + 20_000);
+        b.settle(9, false, 10 * MS, 10 * MS);
+        b.state_published(10, 10 * MS, 10 * MS + 20_000);
+        b.command_arrived(10, answer(10 * MS + 500_000, 10 * MS + 520_000, 20_000), 10);
+        assert_eq!(b.counts().controller_late_wakes, 2);
 
         b.state_published(20, 20 * MS, 20 * MS + 20_000);
         b.settle(20, false, 21 * MS, 21 * MS);
-        // It woke in time but answered late: our loop was slow.
-        b.command_arrived(20, 20 * MS + 60_000, 21);
+        // It woke in time and was on the CPU for the whole 1.2 ms: our loop was slow.
+        let woke = 20 * MS + 60_000;
+        b.command_arrived(20, answer(woke, woke + 1_200_000, 1_190_000), 21);
+        assert_eq!(b.counts().loop_misses, 1);
+    }
+
+    fn answer(received: u64, published: u64, cpu: u64) -> Evidence {
+        Evidence {
+            state_received_ns: received,
+            publish_ns: published,
+            compute_cpu_ns: cpu,
+        }
+    }
+
+    #[test]
+    fn a_controller_off_the_cpu_during_its_compute_is_descheduled_not_slow() {
+        let mut b = DeadlineBook::new(THR);
+        b.state_published(7, 7 * MS, 7 * MS + 20_000);
+        assert_eq!(b.settle(7, false, 8 * MS, 8 * MS + 5_000), None);
+        // Woke 30 us after the state, published 9.5 ms later having run 15 us on the CPU.
+        let woke = 7 * MS + 50_000;
+        b.command_arrived(7, answer(woke, woke + 9_500_000, 15_000), 17);
+        assert_eq!(b.counts().controller_descheduled, 1);
+        assert_eq!(b.counts().loop_misses, 0);
+        assert_eq!(b.counts().not_our_code(), 1);
+        assert_eq!(b.counts().misses(), 1);
+    }
+
+    #[test]
+    fn a_command_without_cpu_time_is_judged_by_its_wake_up_only() {
+        let mut b = DeadlineBook::new(THR);
+        b.state_published(2, 2 * MS, 2 * MS + 20_000);
+        b.settle(2, false, 3 * MS, 3 * MS);
+        let woke = 2 * MS + 40_000;
+        b.command_arrived(2, answer(woke, woke + 5 * MS, 0), 8);
         assert_eq!(b.counts().loop_misses, 1);
     }
 
@@ -248,19 +350,23 @@ mod tests {
         assert_eq!(b.settle_with_peer(1, false, 2 * MS, 2 * MS, true), None);
         b.expire(1 + RESOLVE_TICKS, true);
         assert_eq!(b.counts().controller_absent, 1);
-        assert_eq!(b.counts().host_stalls + b.counts().loop_misses, 0);
+        assert_eq!(
+            b.counts().host_stalls + b.counts().loop_misses + b.counts().unanswered,
+            0
+        );
         assert_eq!(b.counts().misses(), 1);
     }
 
     #[test]
-    fn an_unanswered_miss_becomes_a_loop_miss() {
+    fn an_unanswered_miss_is_counted_as_unanswered() {
         let mut b = DeadlineBook::new(THR);
         b.state_published(1, MS, MS + 1_000);
         b.settle(1, false, 2 * MS, 2 * MS);
         b.expire(1 + RESOLVE_TICKS - 1, false);
         assert_eq!(b.unresolved(), 1);
         b.expire(1 + RESOLVE_TICKS, false);
-        assert_eq!(b.counts().loop_misses, 1);
+        assert_eq!(b.counts().unanswered, 1);
+        assert_eq!(b.counts().loop_misses, 0);
         assert_eq!(b.counts().deadlines, 1);
     }
 }

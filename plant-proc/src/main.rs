@@ -12,7 +12,7 @@ mod recorder;
 use anyhow::{bail, Context, Result};
 use clap::Parser;
 use controller::model::euler_rates;
-use plant::deadline::DeadlineBook;
+use plant::deadline::{DeadlineBook, Evidence};
 use plant::failsafe::{Policy, SafeDescent, Supervisor, Transition};
 use plant::trajectory::Row;
 use plant::Plant;
@@ -284,6 +284,7 @@ fn run() -> Result<()> {
         sleep_until(t0);
     }
     let wall_start = monotonic_ns();
+    let steal_start = realtime::steal_ms();
     // `state` is what the controller sees (with the sensor noise of [plant.state_noise], if any);
     // `truth` is what the log records.
     let mut truth = plant.sample();
@@ -315,11 +316,11 @@ fn run() -> Result<()> {
                         answer = Some(c);
                         round_trip = t.saturating_sub(p_k);
                         rtt_hist.record(round_trip);
-                        book.command_arrived(k, c.state_received_ns, k);
+                        book.command_arrived(k, Evidence::of(&c), k);
                     }
                 } else {
                     book.late_command();
-                    book.command_arrived(c.state_seq, c.state_received_ns, k);
+                    book.command_arrived(c.state_seq, Evidence::of(&c), k);
                 }
             }
             if answer.is_some() || ipc::termination_requested() {
@@ -453,7 +454,7 @@ fn run() -> Result<()> {
         }
         let counts = *book.counts();
         live.host_stalls
-            .store(counts.host_stalls, Ordering::Relaxed);
+            .store(counts.not_our_code(), Ordering::Relaxed);
         live.loop_misses
             .store(counts.loop_misses, Ordering::Relaxed);
         // For recorders: what happened to state k (no wake-up event: recorders poll).
@@ -476,7 +477,9 @@ fn run() -> Result<()> {
                 OUTCOME_HELD
             },
             _reserved: 0,
-            host_stalls: counts.host_stalls,
+            // On the wire: misses not caused by our code (host stall, controller late or
+            // descheduled), and true loop misses.
+            host_stalls: counts.not_our_code(),
             loop_misses: counts.loop_misses,
             slips,
             applied_u: held.u,
@@ -522,7 +525,7 @@ fn run() -> Result<()> {
         while let Ok(Some(c)) = commands.receive() {
             if c.state_seq < k {
                 book.late_command();
-                book.command_arrived(c.state_seq, c.state_received_ns, k);
+                book.command_arrived(c.state_seq, Evidence::of(&c), k);
             } else {
                 book.rejected_command();
             }
@@ -557,6 +560,19 @@ fn run() -> Result<()> {
         "slips": slips,
         "slipped_ms": slipped_ns as f64 * 1e-6,
         "deadlines": counts,
+        // Time the hypervisor ran something else on our vCPUs during the run (/proc/stat, in
+        // USER_HZ ticks: 10 ms resolution), per CPU: the host's share of the misses.
+        "steal_ms": realtime::steal_ms().map(|end| {
+            end.iter()
+                .map(|(cpu, ms)| {
+                    let start = steal_start
+                        .as_ref()
+                        .and_then(|s| s.iter().find(|(c, _)| c == cpu).map(|(_, m)| *m))
+                        .unwrap_or(0);
+                    (cpu.clone(), serde_json::json!(ms.saturating_sub(start)))
+                })
+                .collect::<serde_json::Map<_, _>>()
+        }),
         "misses": counts.misses(),
         "steady_allocations": steady.map(|s| s.0),
         // One zero-copy loan per published state (iceoryx2 0.10 allocates one small object per loan).
@@ -597,10 +613,14 @@ fn run() -> Result<()> {
     )
     .context("writing plant outputs")?;
     eprintln!(
-        "plant-proc: {outcome}: {k} ticks in {wall:.2} s, misses {} (host stall {}, loop {}), {} late commands",
+        "plant-proc: {outcome}: {k} ticks in {wall:.2} s, misses {} (host stall {}, controller woke late {}, descheduled {}, loop {}, unanswered {}, controller absent {}), {} late commands",
         counts.misses(),
         counts.host_stalls,
+        counts.controller_late_wakes,
+        counts.controller_descheduled,
         counts.loop_misses,
+        counts.unanswered,
+        counts.controller_absent,
         counts.late_commands
     );
     if let Some(f) = failure {

@@ -4,7 +4,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Version of the wire layout. Bump on any change to a sample below; peers refuse a mismatch.
-pub const CONTRACT_VERSION: u32 = 1;
+pub const CONTRACT_VERSION: u32 = 2;
 
 /// [`Header::flags`]: this is the last sample of the run; the receiver should finish and exit.
 pub const FLAG_END_OF_RUN: u32 = 1 << 0;
@@ -85,6 +85,11 @@ pub struct ActuatorCommand {
     /// CLOCK_MONOTONIC when the controller took that state, ns (lets the plant tell a late
     /// wake-up of the controller from a slow computation).
     pub state_received_ns: u64,
+    /// CPU time the controller's thread spent from taking that state to publishing this command,
+    /// ns (CLOCK_THREAD_CPUTIME_ID); 0 when not measured. With `header.publish_time_ns -
+    /// state_received_ns` it tells a controller that was descheduled (or whose vCPU stalled)
+    /// during its compute from code that ran long on the CPU.
+    pub compute_cpu_ns: u64,
     /// (u1, u2, u3, u4) of eq. (3): u1 = sum F_i [N], u2 = F3 - F1 [N], u3 = F2 - F4 [N],
     /// u4 = c (F1 - F2 + F3 - F4) [N m].
     pub u: [f64; 4],
@@ -212,7 +217,7 @@ const _: () = {
     assert!(size_of::<Header>() == 32);
     assert!(align_of::<Header>() == 8);
     assert!(size_of::<VehicleState>() == 32 + 16 * 8);
-    assert!(size_of::<ActuatorCommand>() == 32 + 16 + 32 + 8 + 32 + 32);
+    assert!(size_of::<ActuatorCommand>() == 32 + 24 + 32 + 8 + 32 + 32);
     assert!(size_of::<ReferenceRequest>() == 48);
     assert!(size_of::<CycleReport>() == 32 + 24 + 8 + 24 + 32);
     assert!(size_of::<ReferenceSample>() == 32 + 18 * 8);

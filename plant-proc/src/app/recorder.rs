@@ -30,6 +30,7 @@ pub struct CycleRecord {
 /// Counters the loop shares with the status line (relaxed atomics, written once per cycle).
 #[derive(Debug, Default)]
 pub struct Live {
+    /// Misses not caused by our code (host stall, controller woke late or was descheduled).
     pub host_stalls: AtomicU64,
     pub loop_misses: AtomicU64,
 }
@@ -100,7 +101,7 @@ impl Recorder {
                     let mut err = std::io::stderr().lock();
                     let _ = write!(
                         err,
-                        "\r[plant] cycle {written}/{total_ticks}  misses: host stall {}  loop {}  round trip p99 {:.1} us   ",
+                        "\r[plant] cycle {written}/{total_ticks}  misses: host/scheduler {}  loop {}  round trip p99 {:.1} us   ",
                         live.host_stalls.load(Ordering::Relaxed),
                         live.loop_misses.load(Ordering::Relaxed),
                         rtt.quantile_us(0.99)

@@ -1,36 +1,87 @@
-//! `quadsim-summary`: merges the three processes' reports of a run into `summary.json` and
-//! prints the one-screen summary.
+//! `quadsim-summary`: merges the processes' reports of a run into `summary.json` and prints the
+//! one-screen summary. It works from the reports that exist: a process that wrote none (it was
+//! killed, or failed) is named with how it ended (`--ended`, from the launch script). It counts
+//! what the logs lost (CSV rows, MCAP messages per topic), repairs a `trajectory.csv` whose last
+//! row a kill tore, and exits with [`LOG_LOSS_EXIT`] when anything was lost, unless
+//! `--allow-log-loss`.
 
 use anyhow::{Context, Result};
 use clap::Parser;
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
 
-/// Merges plant.json, controller.json and planner.json of a run folder into summary.json and
-/// prints a one-screen summary.
+/// Exit status when a log lost samples (and `--allow-log-loss` was not given).
+const LOG_LOSS_EXIT: i32 = 3;
+
+/// Merges plant.json, controller.json, planner.json and recorder.json of a run folder into
+/// summary.json and prints a one-screen summary; exits 3 when a log lost samples.
 #[derive(Parser, Debug)]
 #[command(version, about, long_about = None)]
 struct Cli {
     /// The run's output folder.
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
+    /// How a process ended, as NAME=TEXT (e.g. `plant=killed by signal 9 (SIGKILL)`); given by
+    /// the launch script for every process it started.
+    #[arg(long, value_name = "NAME=HOW", value_parser = parse_ended)]
+    ended: Vec<(String, String)>,
+    /// Exit 0 even when a log lost samples (the loss is still counted and shown).
+    #[arg(long)]
+    allow_log_loss: bool,
+}
+
+fn parse_ended(s: &str) -> Result<(String, String), String> {
+    s.split_once('=')
+        .map(|(n, h)| (n.to_string(), h.to_string()))
+        .ok_or_else(|| format!("'{s}' is not NAME=HOW (e.g. plant=exit status 0)"))
 }
 
 fn main() {
-    if let Err(e) = run() {
-        eprintln!(
-            "quadsim-summary: error: {}",
-            shared_types::rt::cli::error_text(e.as_ref())
-        );
-        std::process::exit(1);
+    match run() {
+        Ok(code) => std::process::exit(code),
+        Err(e) => {
+            eprintln!(
+                "quadsim-summary: error: {}",
+                shared_types::rt::cli::error_text(e.as_ref())
+            );
+            std::process::exit(1);
+        }
     }
 }
 
-fn read(dir: &Path, name: &str) -> Result<Value> {
+/// `<name>.json` of the run, or None when the process wrote no report.
+fn read(dir: &Path, name: &str) -> Result<Option<Value>> {
     let path = dir.join(format!("{name}.json"));
-    let text = std::fs::read_to_string(&path)
-        .with_context(|| format!("cannot read {} (did {name}-proc finish?)", path.display()))?;
-    serde_json::from_str(&text).with_context(|| format!("{} is not valid JSON", path.display()))
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(e).with_context(|| format!("cannot read {}", path.display())),
+    };
+    serde_json::from_str(&text)
+        .map(Some)
+        .with_context(|| format!("{} is not valid JSON", path.display()))
+}
+
+/// What `trajectory.csv` holds: complete data rows, and whether a torn last row (a kill inside
+/// a write) was cut off.
+fn repair_csv(path: &Path) -> Result<Option<(u64, bool)>> {
+    let bytes = match std::fs::read(path) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(e).with_context(|| format!("cannot read {}", path.display())),
+    };
+    let whole = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    let torn = whole < bytes.len();
+    if torn {
+        let f = std::fs::OpenOptions::new()
+            .write(true)
+            .open(path)
+            .with_context(|| format!("cannot open {}", path.display()))?;
+        f.set_len(whole as u64)
+            .with_context(|| format!("cannot cut the torn row of {}", path.display()))?;
+    }
+    let lines = bytes[..whole].iter().filter(|&&b| b == b'\n').count() as u64;
+    Ok(Some((lines.saturating_sub(1), torn)))
 }
 
 fn us(v: &Value) -> String {
@@ -43,17 +94,73 @@ fn sci(v: &Value) -> String {
         .map_or_else(|| "-".to_string(), |x| format!("{x:.2e}"))
 }
 
-fn run() -> Result<()> {
+fn run() -> Result<i32> {
     let cli = Cli::parse();
-    let plant = read(&cli.out, "plant")?;
-    let controller = read(&cli.out, "controller")?;
-    let planner = read(&cli.out, "planner")?;
-    // The recorder's report exists only for a recorded run that finished its log.
-    let recorder = read(&cli.out, "recorder").unwrap_or(Value::Null);
+    let ended: std::collections::BTreeMap<_, _> = cli.ended.iter().cloned().collect();
+    let names = ["plant", "controller", "planner", "recorder"];
+    let mut reports = Vec::new();
+    for n in names {
+        reports.push(read(&cli.out, n)?);
+    }
+    let processes: serde_json::Map<String, Value> = names
+        .iter()
+        .zip(&reports)
+        .filter(|(n, r)| r.is_some() || ended.contains_key(**n))
+        .map(|(n, r)| {
+            let v = json!({
+                "report": r.is_some(),
+                "outcome": r.as_ref().map_or(Value::Null, |r| r["outcome"].clone()),
+                "ended": ended.get(*n),
+            });
+            (n.to_string(), v)
+        })
+        .collect();
+    let [plant, controller, planner, recorder] =
+        <[Option<Value>; 4]>::try_from(reports).expect("four reports");
+    let no_report: Vec<String> = processes
+        .iter()
+        .filter(|(_, v)| v["report"] == false)
+        .map(|(n, v)| format!("{n} ({})", v["ended"].as_str().unwrap_or("unknown")))
+        .collect();
+    let plant = plant.unwrap_or(Value::Null);
+    let controller = controller.unwrap_or(Value::Null);
+    let planner = planner.unwrap_or(Value::Null);
+    let recorder = recorder.unwrap_or(Value::Null);
+
+    // What the logs lost. CSV: rows the plant dropped (real time, a full ring), and a torn last
+    // row. MCAP: samples missing per topic (gaps in the sequence numbers), less the states the
+    // plant did not publish on purpose (fault injection).
+    let csv = repair_csv(&cli.out.join("trajectory.csv"))?;
+    let csv_dropped = plant["records_dropped"].as_u64().unwrap_or(0);
+    let torn = u64::from(csv.is_some_and(|c| c.1));
+    let m = &recorder["messages"];
+    let get = |k: &str| m[k].as_u64().unwrap_or(0);
+    let fault_states = plant["fault_dropped_states"].as_u64().unwrap_or(0);
+    let mcap_loss = json!({
+        "states": get("missing_states").saturating_sub(fault_states),
+        "commands": get("missing_commands"),
+        "references": get("missing_references"),
+        "cycles": get("missing_cycles"),
+    });
+    let mcap_total: u64 = mcap_loss
+        .as_object()
+        .map_or(0, |o| o.values().filter_map(Value::as_u64).sum());
+    let loss_total = csv_dropped + torn + mcap_total;
+    let log_loss = json!({
+        "total": loss_total,
+        "csv_rows_dropped": csv_dropped,
+        "csv_torn_rows_removed": torn,
+        "csv_rows": csv.map(|c| c.0),
+        "mcap_missing": mcap_loss,
+        "mcap_gaps": m["gaps"],
+        "allowed": cli.allow_log_loss,
+    });
     let d = &plant["deadlines"];
     let summary = json!({
         "run": cli.out.display().to_string(),
         "mode": plant["mode"],
+        "processes": processes,
+        "log_loss": log_loss,
         "outcome": {
             "plant": plant["outcome"], "controller": controller["outcome"], "planner": planner["outcome"],
         },
@@ -63,11 +170,15 @@ fn run() -> Result<()> {
         "misses": {
             "total": plant["misses"],
             "host_stall": d["host_stalls"],
+            "controller_late_wake": d["controller_late_wakes"],
+            "controller_descheduled": d["controller_descheduled"],
             "loop": d["loop_misses"],
+            "unanswered": d["unanswered"],
             "controller_absent": d["controller_absent"],
             "late_commands": d["late_commands"],
             "rejected_commands": d["rejected_commands"],
         },
+        "steal_ms": plant["steal_ms"],
         "late_policy": plant["late_policy"],
         "slips": plant["slips"],
         "slipped_ms": plant["slipped_ms"],
@@ -115,10 +226,13 @@ fn run() -> Result<()> {
         planner["outcome"]
     );
     println!(
-        "  misses {} (host stall {}, loop {}, controller absent {}); late commands {}; state gaps {}; states skipped {}",
+        "  misses {} (host stall {}, controller woke late {}, controller descheduled {}, loop {}, unanswered {}, controller absent {}); late commands {}; state gaps {}; states skipped {}",
         plant["misses"],
         d["host_stalls"],
+        d["controller_late_wakes"],
+        d["controller_descheduled"],
         d["loop_misses"],
+        d["unanswered"],
         d["controller_absent"],
         d["late_commands"],
         controller["state_gaps"],
@@ -130,6 +244,23 @@ fn run() -> Result<()> {
             plant["slips"],
             plant["slipped_ms"].as_f64().unwrap_or(0.0),
             plant["late_policy"].as_str().unwrap_or("?")
+        );
+    }
+    if !no_report.is_empty() {
+        println!("  NO REPORT from: {}", no_report.join(", "));
+    }
+    if loss_total == 0 {
+        println!("  logs: complete (trajectory.csv and flight.mcap lost nothing)");
+    } else {
+        println!(
+            "  LOG LOSS: trajectory.csv {} rows dropped{}; flight.mcap missing states {}, commands {}, references {}, cycle reports {}{}",
+            csv_dropped,
+            if torn > 0 { ", 1 torn row removed" } else { "" },
+            mcap_loss["states"],
+            mcap_loss["commands"],
+            mcap_loss["references"],
+            mcap_loss["cycles"],
+            if cli.allow_log_loss { " (allowed)" } else { " (exit status 3; --allow-log-loss accepts it)" }
         );
     }
     println!(
@@ -187,5 +318,9 @@ fn run() -> Result<()> {
         "  files: trajectory.csv, *.hgrm, summary.json in {}",
         cli.out.display()
     );
-    Ok(())
+    Ok(if loss_total > 0 && !cli.allow_log_loss {
+        LOG_LOSS_EXIT
+    } else {
+        0
+    })
 }

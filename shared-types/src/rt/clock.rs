@@ -12,6 +12,19 @@ pub fn monotonic_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
+/// CPU time of the calling thread, ns (CLOCK_THREAD_CPUTIME_ID: one syscall, no vDSO path):
+/// the evidence that tells a descheduled thread from a thread that computed long.
+#[inline]
+pub fn thread_cpu_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid timespec; the thread CPU clock always exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
 /// Sleeps until CLOCK_MONOTONIC reaches `deadline_ns` (absolute, so no drift accumulates).
 /// Returns at once when the deadline has passed.
 #[inline]
@@ -49,5 +62,18 @@ mod tests {
         assert!(monotonic_ns() >= deadline);
         // A past deadline returns at once.
         sleep_until(t0);
+    }
+
+    #[test]
+    fn a_sleeping_thread_uses_no_cpu_time_and_a_spinning_one_does() {
+        let c0 = thread_cpu_ns();
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        let slept = thread_cpu_ns() - c0;
+        assert!(slept < 5_000_000, "sleeping cost {slept} ns of CPU");
+        let (c1, t1) = (thread_cpu_ns(), monotonic_ns());
+        while monotonic_ns() - t1 < 5_000_000 {
+            std::hint::spin_loop();
+        }
+        assert!(thread_cpu_ns() > c1, "spinning used CPU time");
     }
 }

@@ -248,3 +248,23 @@ pub fn status_kib<const N: usize>(pid: Option<u32>, fields: [&str; N]) -> Option
     }
     Some(values)
 }
+
+/// Steal time per CPU from /proc/stat (`cpu`, `cpu0`, ...), ms: time the hypervisor gave our
+/// vCPU to something else. None when /proc/stat cannot be read. Not for a 1 kHz path.
+pub fn steal_ms() -> Option<Vec<(String, u64)>> {
+    let text = std::fs::read_to_string("/proc/stat").ok()?;
+    // SAFETY: sysconf has no preconditions.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1) as u64;
+    Some(
+        text.lines()
+            .filter(|l| l.starts_with("cpu"))
+            .filter_map(|l| {
+                let mut f = l.split_whitespace();
+                let name = f.next()?.to_string();
+                // user nice system idle iowait irq softirq steal
+                let steal: u64 = f.nth(7)?.parse().ok()?;
+                Some((name, steal * 1000 / hz))
+            })
+            .collect(),
+    )
+}
