@@ -58,10 +58,16 @@ fn real_time_run_loses_nothing_silently() {
     // Every deadline is settled: on time, or a miss of a named kind.
     let d = &plant["deadlines"];
     assert_eq!(num(d, "/deadlines"), ticks);
+    assert_eq!(num(d, "/on_time") + num(&plant, "/misses"), ticks, "{d}");
     assert_eq!(
-        num(d, "/on_time") + num(d, "/host_stalls") + num(d, "/loop_misses"),
-        ticks,
-        "{d}"
+        num(&plant, "/misses"),
+        num(d, "/host_stalls")
+            + num(d, "/controller_late_wakes")
+            + num(d, "/controller_descheduled")
+            + num(d, "/loop_misses")
+            + num(d, "/unanswered")
+            + num(d, "/controller_absent"),
+        "every miss has one kind: {d}"
     );
     // Every command sent reaches the plant: applied, or counted late.
     assert_eq!(
@@ -222,4 +228,80 @@ fn the_realistic_presets_fly_through_the_three_processes() {
     );
     assert!(o.status.success(), "{}", describe(&o));
     assert_eq!(num(&report(&out, "plant"), "/ticks"), 8000);
+}
+
+/// `quadsim-log check`'s completeness line of `topic`: (present, expected, missing).
+fn completeness(mcap: &std::path::Path, topic: &str) -> (u64, u64, u64) {
+    let o = std::process::Command::new(bin("quadsim-log"))
+        .args(["check", "--mcap", mcap.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", describe(&o));
+    let text = String::from_utf8_lossy(&o.stdout).to_string();
+    let line = text
+        .lines()
+        .find_map(|l| l.strip_prefix(&format!("completeness {topic}: ")))
+        .unwrap_or_else(|| panic!("no completeness of {topic}:\n{text}"));
+    // "N of M (seq a..=b), K missing"
+    let words: Vec<&str> = line.split_whitespace().collect();
+    let n = |i: usize| words[i].trim_end_matches(',').parse::<u64>().unwrap();
+    (n(0), n(2), n(5))
+}
+
+#[test]
+fn five_lockstep_runs_under_stress_record_every_sample_and_equal_the_in_process_run() {
+    let _lock = machine_lock();
+    let sim = fresh_dir("lossless-sim");
+    let s = std::process::Command::new(bin("quadsim-sim"))
+        .args(["--out", sim.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(s.status.success(), "{}", describe(&s));
+    let reference = std::fs::read(sim.join("trajectory.csv")).unwrap();
+    let mut stress = std::process::Command::new("stress-ng")
+        .args(["--cpu", "2", "--timeout", "600s", "--quiet"])
+        .spawn()
+        .expect("stress-ng runs (tests/run.sh installs it)");
+    let mut rates = Vec::new();
+    for i in 0..5 {
+        let out = fresh_dir(&format!("lossless{i}"));
+        let prefix = unique_prefix(&format!("ll{i}"));
+        let o = launch_into_unlocked(&out, &prefix, &["--lockstep"]);
+        assert!(o.status.success(), "run {i}: {}", describe(&o));
+        let csv = std::fs::read(out.join("trajectory.csv")).unwrap();
+        assert_eq!(
+            csv.iter().filter(|&&b| b == b'\n').count(),
+            40_001,
+            "run {i}: header + 40 000 rows"
+        );
+        assert!(
+            csv == reference,
+            "run {i}: trajectory differs from quadsim-sim"
+        );
+        let mcap = out.join("flight.mcap");
+        for (topic, expected) in [
+            ("/quadsim/state", 40_001),
+            ("/tf", 40_001),
+            ("/quadsim/command", 40_000),
+            ("/quadsim/cycle", 40_000),
+        ] {
+            assert_eq!(
+                completeness(&mcap, topic),
+                (expected, expected, 0),
+                "run {i}: {topic}"
+            );
+        }
+        // References: one per tick the controller asked for (0..=40 000), each exactly once.
+        let (present, expected, missing) = completeness(&mcap, "/quadsim/reference");
+        assert!(
+            present == expected && missing == 0 && present >= 40_000,
+            "run {i}: references {present} of {expected}"
+        );
+        let summary = report(&out, "summary");
+        assert_eq!(num(&summary, "/log_loss/total"), 0, "run {i}: {summary}");
+        rates.push(summary["steps_per_second"].as_f64().unwrap_or(0.0));
+    }
+    let _ = stress.kill();
+    let _ = stress.wait();
+    eprintln!("lockstep steps/s with recording, under stress-ng --cpu 2: {rates:?}");
 }

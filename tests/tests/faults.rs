@@ -429,3 +429,46 @@ fn bad_scenes_and_colliding_paths_are_refused_with_the_place() {
         describe(&o)
     );
 }
+
+#[test]
+fn a_plant_killed_at_a_random_moment_leaves_whole_rows_a_summary_naming_it_and_a_valid_log() {
+    let seed = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(7, |d| d.as_nanos() as u64);
+    let after_ms = 800 + (Rng(seed).next_f64() * 3000.0) as u64;
+    eprintln!("killing the plant {after_ms} ms after it started (seed {seed})");
+    let out = fresh_dir("plant-k9");
+    let prefix = unique_prefix("pk");
+    let run = launch_in_background(&out, &prefix, &["--duration", "6"]);
+    let pid = wait_pid(&format!("plant-proc.*--prefix {prefix}"));
+    thread::sleep(Duration::from_millis(after_ms));
+    signal(pid, "-KILL");
+    let o = run.join().unwrap();
+    assert_eq!(o.status.code(), Some(1), "{}", describe(&o));
+    // Every row is complete: 15 numbers, none torn.
+    let text = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    assert!(text.ends_with('\n'), "the file ends on a complete row");
+    let rows = csv_rows(&out.join("trajectory.csv"));
+    assert!(rows.len() > 100, "{} rows", rows.len());
+    for (i, r) in rows.iter().enumerate() {
+        assert!(
+            r.len() == 15 && r.iter().all(|x| x.is_finite()),
+            "row {i}: {r:?}"
+        );
+    }
+    // The summary exists and names the plant's death.
+    let summary = report(&out, "summary");
+    assert_eq!(summary["processes"]["plant"]["report"], false, "{summary}");
+    let ended = summary["processes"]["plant"]["ended"]
+        .as_str()
+        .unwrap_or("");
+    assert!(ended.contains("signal 9"), "{summary}");
+    assert_eq!(num(&summary, "/log_loss/csv_rows"), rows.len() as u64);
+    // The flight log validates (the recorder finished it when the launch script stopped it).
+    let v = Command::new("python3")
+        .arg(root().join("tests/validate_mcap.py"))
+        .arg(out.join("flight.mcap"))
+        .output()
+        .unwrap();
+    assert!(v.status.success(), "{}", describe(&v));
+}

@@ -110,18 +110,35 @@ fn recorder_pid(prefix: &str) -> u32 {
     wait_pid(&format!("quadsim-recorder.*--prefix {prefix}"))
 }
 
-#[test]
-fn a_paused_recorder_records_the_gap_and_the_loop_does_not_care() {
-    let out = fresh_dir("mcap-gap");
-    let prefix = unique_prefix("mg");
-    let run = launch_in_background(&out, &prefix, &["--duration", "5"]);
+/// A 5 s real-time run whose recorder is stopped (SIGSTOP) for 2 s, longer than its 1 s buffers.
+fn paused_recorder_run(name: &str, extra: &[&str]) -> (std::path::PathBuf, std::process::Output) {
+    let out = fresh_dir(name);
+    let prefix = unique_prefix(&name[..2]);
+    let mut args = vec!["--duration", "5"];
+    args.extend_from_slice(extra);
+    let run = launch_in_background(&out, &prefix, &args);
     let pid = recorder_pid(&prefix);
     thread::sleep(Duration::from_millis(1500));
     signal(pid, "-STOP");
-    thread::sleep(Duration::from_millis(2000)); // longer than its 1 s state buffer
+    thread::sleep(Duration::from_millis(2000));
     signal(pid, "-CONT");
-    let o = run.join().unwrap();
-    assert!(o.status.success(), "{}", describe(&o));
+    (out, run.join().unwrap())
+}
+
+#[test]
+fn a_paused_recorder_records_the_gap_counts_the_loss_per_topic_and_the_exit_status_says_so() {
+    let (out, o) = paused_recorder_run("mcap-gap", &[]);
+    assert_eq!(
+        o.status.code(),
+        Some(3),
+        "log loss is exit status 3: {}",
+        describe(&o)
+    );
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        stdout.contains("LOG LOSS"),
+        "the summary shows the loss: {stdout}"
+    );
     let mcap = out.join("flight.mcap");
     let check = Command::new(bin("quadsim-log"))
         .args(["check", "--mcap", mcap.to_str().unwrap()])
@@ -129,12 +146,26 @@ fn a_paused_recorder_records_the_gap_and_the_loop_does_not_care() {
         .unwrap();
     let text = String::from_utf8_lossy(&check.stdout);
     assert!(text.contains("gap in /quadsim/state"), "{text}");
+    // The loss per topic, in the recorder's report and in the summary, agree.
     let rec = report(&out, "recorder");
-    assert!(num(&rec, "/messages/missing") > 0, "{rec}");
-    // What was recorded plus what is missing is every state.
-    // The loop never waits for the recorder: no loop miss (a host stall of the VM may still
-    // happen, as in any run), and with its memory locked the plant publishes into resident
-    // pages even while the paused recorder holds a full buffer of samples.
+    let summary = report(&out, "summary");
+    assert!(num(&rec, "/messages/missing_states") > 0, "{rec}");
+    assert!(num(&rec, "/messages/missing_cycles") > 0, "{rec}");
+    for (topic, key) in [
+        ("states", "missing_states"),
+        ("commands", "missing_commands"),
+        ("cycles", "missing_cycles"),
+    ] {
+        assert_eq!(
+            num(&summary, &format!("/log_loss/mcap_missing/{topic}")),
+            num(&rec, &format!("/messages/{key}")),
+            "{topic}"
+        );
+    }
+    assert!(num(&summary, "/log_loss/total") >= num(&rec, "/messages/missing"));
+    // The loop never waits for the recorder in real time: no loop miss on the evidence (the host
+    // may still stall the VM, as in any run), and with its memory locked the plant publishes
+    // into resident pages even while the paused recorder holds a full buffer of samples.
     let plant = report(&out, "plant");
     assert_eq!(
         num(&plant, "/deadlines/loop_misses"),
@@ -144,12 +175,17 @@ fn a_paused_recorder_records_the_gap_and_the_loop_does_not_care() {
     if plant["memory_lock"] != "Off" {
         assert_eq!(num(&plant, "/steady_page_faults/major"), 0, "{plant}");
     }
-    eprintln!(
-        "plant page faults in steady state: {}",
-        plant["steady_page_faults"]
-    );
     let v = python_validate(&mcap, &[]);
     assert!(v.status.success(), "{}", describe(&v));
+}
+
+#[test]
+fn with_allow_log_loss_a_paused_recorder_still_counts_the_loss_and_exits_0() {
+    let (out, o) = paused_recorder_run("mcap-allow", &["--allow-log-loss"]);
+    assert!(o.status.success(), "{}", describe(&o));
+    let summary = report(&out, "summary");
+    assert!(num(&summary, "/log_loss/total") > 0, "{summary}");
+    assert_eq!(summary["log_loss"]["allowed"], true);
 }
 
 #[test]
