@@ -147,7 +147,7 @@ impl Recorder {
         timeout: Duration,
     ) -> Result<(), TimedOut> {
         self.pushed += 1;
-        if self.pushed % WAKE_EVERY == 0 {
+        if self.pushed.is_multiple_of(WAKE_EVERY) {
             self.wake_writer();
         }
         let mut since: Option<std::time::Instant> = None;
