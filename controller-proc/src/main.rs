@@ -254,7 +254,6 @@ fn run() -> Result<()> {
             ipc::wait_readable(state_fd, Some(20_000_000))
         };
         let t_wake = monotonic_ns();
-        let cpu_wake = thread_cpu_ns();
         if ipc::termination_requested() {
             break "interrupted";
         }
@@ -308,6 +307,11 @@ fn run() -> Result<()> {
             latest = Some(s);
         }
         let Some(state) = latest else { continue };
+        // The evidence for the plant's miss attribution: this thread's CPU time over the compute
+        // (a syscall each end; not in lockstep, which has no deadline and where two syscalls a
+        // step cost a third of the step rate).
+        let lockstep = state.header.flags & FLAG_LOCKSTEP != 0;
+        let cpu_wake = if lockstep { 0 } else { thread_cpu_ns() };
         last_state_ns = t_wake;
         if state.header.flags & FLAG_END_OF_RUN != 0 {
             break "end of run";
@@ -391,7 +395,11 @@ fn run() -> Result<()> {
             saturated += 1;
         }
         command.header.version = version;
-        command.compute_cpu_ns = thread_cpu_ns().saturating_sub(cpu_wake);
+        command.compute_cpu_ns = if lockstep {
+            0
+        } else {
+            thread_cpu_ns().saturating_sub(cpu_wake)
+        };
         let t_pub = monotonic_ns();
         command.header.publish_time_ns = t_pub;
         if action != Action::Drop {

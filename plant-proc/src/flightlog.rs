@@ -118,6 +118,147 @@ pub const PATH_POINTS_PER_S: f64 = 20.0;
 /// Most points in one `/scene/path` message (one minute of the path).
 pub const PATH_SEGMENT: usize = 1200;
 
+/// The per-cycle messages, serialized straight from borrowed fields (no `serde_json::Value`
+/// tree per message: the recorder writes six of them per tick, and in lockstep it sets the pace).
+mod msg {
+    use serde::Serialize;
+
+    #[derive(Serialize)]
+    pub struct Xyz {
+        pub x: f64,
+        pub y: f64,
+        pub z: f64,
+    }
+
+    impl From<&[f64; 3]> for Xyz {
+        fn from(v: &[f64; 3]) -> Self {
+            Self {
+                x: v[0],
+                y: v[1],
+                z: v[2],
+            }
+        }
+    }
+
+    #[derive(Serialize)]
+    pub struct Euler {
+        pub phi: f64,
+        pub theta: f64,
+        pub psi: f64,
+    }
+
+    #[derive(Serialize)]
+    pub struct Rates {
+        pub p: f64,
+        pub q: f64,
+        pub r: f64,
+    }
+
+    #[derive(Serialize)]
+    pub struct State<'a> {
+        pub seq: u64,
+        pub t: f64,
+        pub position: Xyz,
+        pub velocity: Xyz,
+        pub euler: Euler,
+        pub body_rates: Rates,
+        pub rotor_speeds: &'a [f64; 4],
+    }
+
+    #[derive(Serialize)]
+    pub struct Stamp {
+        pub sec: u64,
+        pub nsec: u64,
+    }
+
+    #[derive(Serialize)]
+    pub struct Quaternion {
+        pub x: f64,
+        pub y: f64,
+        pub z: f64,
+        pub w: f64,
+    }
+
+    #[derive(Serialize)]
+    pub struct FrameTransform {
+        pub timestamp: Stamp,
+        pub parent_frame_id: &'static str,
+        pub child_frame_id: &'static str,
+        pub translation: Xyz,
+        pub rotation: Quaternion,
+    }
+
+    #[derive(Serialize)]
+    pub struct Reference {
+        pub seq: u64,
+        pub t: f64,
+        pub position: Xyz,
+        pub velocity: Xyz,
+        pub acceleration: Xyz,
+        pub jerk: Xyz,
+        pub snap: Xyz,
+        pub psi: f64,
+        pub psi_dot: f64,
+        pub psi_ddot: f64,
+    }
+
+    #[derive(Serialize)]
+    pub struct Lyapunov {
+        pub z: f64,
+        pub x: f64,
+        pub y: f64,
+        pub psi: f64,
+    }
+
+    #[derive(Serialize)]
+    pub struct Command {
+        pub seq: u64,
+        pub t: f64,
+        pub u1: f64,
+        pub u2: f64,
+        pub u3: f64,
+        pub u4: f64,
+        pub saturation: u32,
+        pub saturation_flags: Vec<&'static str>,
+        pub lyapunov: Lyapunov,
+        pub reference: Lyapunov,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        pub applied: Option<bool>,
+    }
+
+    #[derive(Serialize)]
+    pub struct TrackingError {
+        pub seq: u64,
+        pub t: f64,
+        pub x: f64,
+        pub y: f64,
+        pub z: f64,
+        pub psi: f64,
+    }
+
+    #[derive(Serialize)]
+    pub struct Cycle {
+        pub seq: u64,
+        pub t: f64,
+        pub outcome: &'static str,
+        pub host_stalls: u64,
+        pub loop_misses: u64,
+        pub slips: u64,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        pub round_trip_us: Option<f64>,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        pub wake_jitter_us: Option<f64>,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        pub deadline_slack_us: Option<f64>,
+    }
+}
+
+/// Microseconds of a duration in ns, None for [`NO_DURATION`] (absent values are omitted:
+/// Foxglove's schema parser takes no nullable types).
+fn opt_us(ns: u64) -> Option<f64> {
+    (ns != NO_DURATION).then(|| ns as f64 * 1e-3)
+}
+
 /// A point of a foxglove line primitive.
 #[derive(Debug, Clone, Copy, Serialize)]
 struct Point {
@@ -126,24 +267,12 @@ struct Point {
     z: f64,
 }
 
-fn xyz(v: &[f64; 3]) -> serde_json::Value {
-    json!({"x": v[0], "y": v[1], "z": v[2]})
-}
-
 fn stamp(ns: u64) -> serde_json::Value {
     json!({"sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000})
 }
 
 fn secs(ns: u64) -> f64 {
     ns as f64 * 1e-9
-}
-
-/// Adds `key` = ns in microseconds unless it is [`NO_DURATION`] (absent values are omitted:
-/// Foxglove's schema parser takes no nullable types).
-fn put_us(msg: &mut serde_json::Value, key: &str, ns: u64) {
-    if ns != NO_DURATION {
-        msg[key] = json!(ns as f64 * 1e-3);
-    }
 }
 
 /// Quaternion (x, y, z, w) of the ZYX Euler angles (phi, theta, psi): q = q_z(psi) q_y(theta) q_x(phi).
@@ -356,20 +485,40 @@ impl<W: Write + Seek> FlightLog<W> {
             return Ok(());
         }
         let t = s.header.sim_time_ns;
-        let msg = json!({
-            "seq": s.header.seq, "t": secs(t),
-            "position": xyz(&s.position), "velocity": xyz(&s.velocity),
-            "euler": {"phi": s.euler[0], "theta": s.euler[1], "psi": s.euler[2]},
-            "body_rates": {"p": s.body_rates[0], "q": s.body_rates[1], "r": s.body_rates[2]},
-            "rotor_speeds": s.rotor_speeds,
-        });
-        self.put(self.ch.state, s.header.seq, t, &msg)?;
+        let state = msg::State {
+            seq: s.header.seq,
+            t: secs(t),
+            position: (&s.position).into(),
+            velocity: (&s.velocity).into(),
+            euler: msg::Euler {
+                phi: s.euler[0],
+                theta: s.euler[1],
+                psi: s.euler[2],
+            },
+            body_rates: msg::Rates {
+                p: s.body_rates[0],
+                q: s.body_rates[1],
+                r: s.body_rates[2],
+            },
+            rotor_speeds: &s.rotor_speeds,
+        };
+        self.put(self.ch.state, s.header.seq, t, &state)?;
         let q = quaternion(&s.euler);
-        let tf = json!({
-            "timestamp": stamp(t), "parent_frame_id": "world", "child_frame_id": "body",
-            "translation": xyz(&s.position),
-            "rotation": {"x": q[0], "y": q[1], "z": q[2], "w": q[3]},
-        });
+        let tf = msg::FrameTransform {
+            timestamp: msg::Stamp {
+                sec: t / 1_000_000_000,
+                nsec: t % 1_000_000_000,
+            },
+            parent_frame_id: "world",
+            child_frame_id: "body",
+            translation: (&s.position).into(),
+            rotation: msg::Quaternion {
+                x: q[0],
+                y: q[1],
+                z: q[2],
+                w: q[3],
+            },
+        };
         self.put(self.ch.tf, s.header.seq, t, &tf)?;
         self.states[(s.header.seq as usize) % STATE_RING] =
             Some((s.header.seq, s.position, s.euler[2]));
@@ -383,13 +532,24 @@ impl<W: Write + Seek> FlightLog<W> {
             self.counts.rejected += 1;
             return Ok(());
         }
-        let msg = json!({
-            "seq": r.header.seq, "t": secs(r.header.sim_time_ns),
-            "position": xyz(&r.position), "velocity": xyz(&r.velocity),
-            "acceleration": xyz(&r.acceleration), "jerk": xyz(&r.jerk), "snap": xyz(&r.snap),
-            "psi": r.psi[0], "psi_dot": r.psi[1], "psi_ddot": r.psi[2],
-        });
-        self.put(self.ch.reference, r.header.seq, r.header.sim_time_ns, &msg)?;
+        let reference = msg::Reference {
+            seq: r.header.seq,
+            t: secs(r.header.sim_time_ns),
+            position: (&r.position).into(),
+            velocity: (&r.velocity).into(),
+            acceleration: (&r.acceleration).into(),
+            jerk: (&r.jerk).into(),
+            snap: (&r.snap).into(),
+            psi: r.psi[0],
+            psi_dot: r.psi[1],
+            psi_ddot: r.psi[2],
+        };
+        self.put(
+            self.ch.reference,
+            r.header.seq,
+            r.header.sim_time_ns,
+            &reference,
+        )?;
         self.counts.references += 1;
         Ok(())
     }
@@ -406,27 +566,43 @@ impl<W: Write + Seek> FlightLog<W> {
             return Ok(());
         }
         let t = c.header.sim_time_ns;
-        let mut msg = json!({
-            "seq": c.state_seq, "t": secs(t),
-            "u1": c.u[0], "u2": c.u[1], "u3": c.u[2], "u4": c.u[3],
-            "saturation": c.saturation, "saturation_flags": saturation_names(c.saturation),
-            "lyapunov": {"z": c.lyapunov[0], "x": c.lyapunov[1], "y": c.lyapunov[2], "psi": c.lyapunov[3]},
-            "reference": {"x": c.reference[0], "y": c.reference[1], "z": c.reference[2], "psi": c.reference[3]},
-        });
-        if let Some(a) = applied {
-            msg["applied"] = json!(a);
-        }
+        let command = msg::Command {
+            seq: c.state_seq,
+            t: secs(t),
+            u1: c.u[0],
+            u2: c.u[1],
+            u3: c.u[2],
+            u4: c.u[3],
+            saturation: c.saturation,
+            saturation_flags: saturation_names(c.saturation),
+            lyapunov: msg::Lyapunov {
+                z: c.lyapunov[0],
+                x: c.lyapunov[1],
+                y: c.lyapunov[2],
+                psi: c.lyapunov[3],
+            },
+            reference: msg::Lyapunov {
+                x: c.reference[0],
+                y: c.reference[1],
+                z: c.reference[2],
+                psi: c.reference[3],
+            },
+            applied,
+        };
         // The MCAP sequence is the command's own (consecutive) number, so that a reader finds a
         // lost command from the file alone; the message's `seq` is the state it answers.
-        self.put(self.ch.command, c.header.seq, t, &msg)?;
+        self.put(self.ch.command, c.header.seq, t, &command)?;
         self.counts.commands += 1;
         if let Some((seq, p, psi)) = self.states[(c.state_seq as usize) % STATE_RING] {
             if seq == c.state_seq {
-                let e = json!({
-                    "seq": seq, "t": secs(t),
-                    "x": p[0] - c.reference[0], "y": p[1] - c.reference[1],
-                    "z": p[2] - c.reference[2], "psi": psi - c.reference[3],
-                });
+                let e = msg::TrackingError {
+                    seq,
+                    t: secs(t),
+                    x: p[0] - c.reference[0],
+                    y: p[1] - c.reference[1],
+                    z: p[2] - c.reference[2],
+                    psi: psi - c.reference[3],
+                };
                 self.put(self.ch.error, seq, t, &e)?;
                 self.counts.tracking_errors += 1;
             }
@@ -440,15 +616,22 @@ impl<W: Write + Seek> FlightLog<W> {
             self.counts.rejected += 1;
             return Ok(());
         }
-        let mut msg = json!({
-            "seq": c.header.seq, "t": secs(c.header.sim_time_ns),
-            "outcome": if c.outcome == OUTCOME_ON_TIME { "on_time" } else { "held" },
-            "host_stalls": c.host_stalls, "loop_misses": c.loop_misses, "slips": c.slips,
-        });
-        put_us(&mut msg, "round_trip_us", c.round_trip_ns);
-        put_us(&mut msg, "wake_jitter_us", c.wake_jitter_ns);
-        put_us(&mut msg, "deadline_slack_us", c.deadline_slack_ns);
-        self.put(self.ch.cycle, c.header.seq, c.header.sim_time_ns, &msg)?;
+        let cycle = msg::Cycle {
+            seq: c.header.seq,
+            t: secs(c.header.sim_time_ns),
+            outcome: if c.outcome == OUTCOME_ON_TIME {
+                "on_time"
+            } else {
+                "held"
+            },
+            host_stalls: c.host_stalls,
+            loop_misses: c.loop_misses,
+            slips: c.slips,
+            round_trip_us: opt_us(c.round_trip_ns),
+            wake_jitter_us: opt_us(c.wake_jitter_ns),
+            deadline_slack_us: opt_us(c.deadline_slack_ns),
+        };
+        self.put(self.ch.cycle, c.header.seq, c.header.sim_time_ns, &cycle)?;
         self.counts.cycles += 1;
         Ok(())
     }
