@@ -31,6 +31,9 @@ Options:
   --poll-us N          busy-poll N us before blocking on an event (default: 0 in real time;
                        200 in lockstep, where plant and controller get a CPU each)
   --no-record          no flight recorder (no flight.mcap, no figures)
+  --log-segment SECONDS  split the flight log into complete MCAP files of this many simulated
+                       seconds (flight.mcap, flight.001.mcap, ...; default 600, 0: one file);
+                       the recorder's memory stays flat for any run length
   --restarts N         restart a controller or planner that dies, up to N times each (default 3;
                        the plant's failsafe flies the vehicle meanwhile); a dead plant ends the run
   --allow-log-loss     exit 0 even when trajectory.csv or flight.mcap lost samples (the loss
@@ -48,7 +51,7 @@ Exit status:
 EOF
 }
 
-lockstep=0 duration="" config="" out="" prefix="" rt=auto build=1 poll_us="" record=1 restarts=3 mlock=on-fault allow_log_loss=0
+lockstep=0 duration="" config="" out="" prefix="" rt=auto build=1 poll_us="" record=1 restarts=3 mlock=on-fault allow_log_loss=0 log_segment=""
 plant_core="" controller_core="" planner_core=""
 need_value() { [ $# -ge 2 ] && [ -n "$2" ] || { echo "launch.sh: $1 needs a value (try --help)" >&2; exit 2; }; }
 while [ $# -gt 0 ]; do
@@ -68,6 +71,7 @@ while [ $# -gt 0 ]; do
     --no-build) build=0 ;;
     --no-record) record=0 ;;
     --allow-log-loss) allow_log_loss=1 ;;
+    --log-segment) need_value "$@"; log_segment=$2; shift ;;
     --restarts) need_value "$@"; restarts=$2; shift ;;
     -h | --help) usage; exit 0 ;;
     *) echo "launch.sh: unknown option '$1' (try --help)" >&2; exit 2 ;;
@@ -81,6 +85,10 @@ if [ -n "$duration" ] && ! [[ $duration =~ ^[0-9]+([.][0-9]+)?$ ]]; then
 fi
 if [ -n "$config" ] && [ ! -f "$config" ]; then
   echo "launch.sh: --config '$config': no such file" >&2
+  exit 2
+fi
+if [ -n "$log_segment" ] && ! [[ $log_segment =~ ^[0-9]+([.][0-9]+)?$ ]]; then
+  echo "launch.sh: --log-segment '$log_segment' is not a number of seconds (e.g. 600; 0: one file)" >&2
   exit 2
 fi
 if [ "$mlock" != all ] && [ "$mlock" != on-fault ]; then
@@ -143,6 +151,8 @@ common=(--prefix "$prefix" --out "$out")
 plant_rt=() controller_rt=()
 # The controller above the plant: on a shared CPU it runs the moment the state is published.
 recorder_rt=()
+recorder_args=()
+[ -n "$log_segment" ] && recorder_args=(--segment-seconds "$log_segment")
 [ "$rt" = on ] && plant_rt=(--fifo 81 --mlock "$mlock") controller_rt=(--fifo 82 --mlock "$mlock") recorder_rt=(--fifo 10)
 core() { [ -n "$1" ] && echo "--core $1"; }
 
@@ -227,7 +237,7 @@ echo "launch.sh: $mode run, output $out, prefix $prefix, rt $rt, poll ${poll_us}
 start planner "$bin/planner-proc" "${common[@]}" --exclusive $(core "$planner_core")
 if [ "$record" = 1 ]; then
   # shellcheck disable=SC2046
-  start recorder "$bin/quadsim-recorder" "${common[@]}" "${recorder_rt[@]}" $(core "$planner_core")
+  start recorder "$bin/quadsim-recorder" "${common[@]}" "${recorder_rt[@]}" "${recorder_args[@]}" $(core "$planner_core")
 fi
 declare -A cmd=() restarted=()
 # shellcheck disable=SC2206

@@ -397,6 +397,18 @@ impl<W: Write + Seek> FlightLog<W> {
     /// The photogrammetric scene: `/quadsim/scene`, the trees as cylinders and the reference path
     /// as a line (Foxglove SceneUpdate), at log time 0.
     pub fn write_scene(&mut self, planner: &Planner, duration: f64) -> Result<(), LogError> {
+        self.write_scene_window(planner, duration, None)
+    }
+
+    /// [`FlightLog::write_scene`] for one segment of a long run: the reference path's messages
+    /// that overlap `window` (seconds of simulated time) only, so that a segment's scene stays
+    /// small however long the run.
+    pub fn write_scene_window(
+        &mut self,
+        planner: &Planner,
+        duration: f64,
+        window: Option<(f64, f64)>,
+    ) -> Result<(), LogError> {
         let g = planner.geometry();
         let s = planner.slalom();
         let m = |v: &planner::Measured| json!({"value": v.value, "sigma": v.sigma});
@@ -454,6 +466,15 @@ impl<W: Write + Seek> FlightLog<W> {
         let mut segment = 0usize;
         while first < n {
             let last = (first + PATH_SEGMENT).min(n);
+            let (from, to) = (
+                duration * first as f64 / n as f64,
+                duration * last as f64 / n as f64,
+            );
+            if window.is_some_and(|(a, b)| to < a || from > b) {
+                first = last;
+                segment += 1;
+                continue;
+            }
             let points: Vec<Point> = (first..=last)
                 .map(|i| {
                     let p = planner.at_time(duration * i as f64 / n as f64).position;
@@ -660,6 +681,21 @@ impl<W: Write + Seek> FlightLog<W> {
         Ok(())
     }
 
+    /// Ends this file (summary and footer) and goes on in `w`, a new complete MCAP with the same
+    /// channels and the run description `run`: one segment of a long run. The counts go on, and
+    /// so does the ring of states that pairs commands with their tracking error.
+    pub fn next_segment<W2: Write + Seek>(
+        mut self,
+        w: W2,
+        run: &serde_json::Value,
+    ) -> Result<FlightLog<W2>, LogError> {
+        self.writer.finish()?;
+        let mut next = FlightLog::new(w, run)?;
+        next.states = std::mem::take(&mut self.states);
+        next.counts = self.counts;
+        Ok(next)
+    }
+
     /// Closes the open chunk and flushes it to the file: what is written so far survives a kill.
     pub fn flush(&mut self) -> Result<(), LogError> {
         self.writer.flush()?;
@@ -671,6 +707,31 @@ impl<W: Write + Seek> FlightLog<W> {
         self.writer.finish()?;
         Ok(self.counts)
     }
+}
+
+/// File of segment `index` of the log `first` (`flight.mcap`): the first segment is `first`
+/// itself, then `flight.001.mcap`, `flight.002.mcap`, ... in order.
+pub fn segment_path(first: &Path, index: usize) -> std::path::PathBuf {
+    if index == 0 {
+        return first.to_path_buf();
+    }
+    let stem = first
+        .file_stem()
+        .map_or_else(|| "flight".into(), |s| s.to_string_lossy().to_string());
+    first.with_file_name(format!("{stem}.{index:03}.mcap"))
+}
+
+/// The segment files of the log `first` that exist, in order.
+pub fn segments(first: &Path) -> Vec<std::path::PathBuf> {
+    let mut files = vec![first.to_path_buf()];
+    for i in 1.. {
+        let p = segment_path(first, i);
+        if !p.exists() {
+            break;
+        }
+        files.push(p);
+    }
+    files
 }
 
 /// Gap detection of one topic: expects consecutive sequence numbers.
@@ -815,20 +876,67 @@ pub mod read {
         u: [f64; 4],
     }
 
-    /// Reads `path`; a file cut short is read up to its last complete chunk.
+    /// Reads the log `path` and its later segments (`flight.001.mcap`, ... see
+    /// [`super::segments`]) as one; a file cut short is read up to its last complete chunk.
     pub fn read_flight(path: &Path) -> Result<Flight, LogError> {
-        let bytes = std::fs::read(path).map_err(|source| LogError::Io {
-            path: path.display().to_string(),
-            source,
-        })?;
-        let mut flight = Flight {
-            truncated: mcap::read::footer(&bytes).is_err(),
-            ..Flight::default()
-        };
+        let mut flight = Flight::default();
         let mut states: BTreeMap<u64, StateRec> = BTreeMap::new();
         let mut commands: BTreeMap<u64, CommandRec> = BTreeMap::new();
         let mut outcomes: BTreeMap<u64, bool> = BTreeMap::new();
-        let stream = mcap::MessageStream::new_with_options(&bytes, Options::IgnoreEndMagic.into())?;
+        // Path messages by their index: every segment repeats the ones its window overlaps.
+        let mut path_parts: BTreeMap<u64, Vec<[f64; 2]>> = BTreeMap::new();
+        for file in super::segments(path) {
+            let bytes = std::fs::read(&file).map_err(|source| LogError::Io {
+                path: file.display().to_string(),
+                source,
+            })?;
+            flight.truncated |= mcap::read::footer(&bytes).is_err();
+            read_file(
+                &bytes,
+                &mut flight,
+                &mut states,
+                &mut commands,
+                &mut outcomes,
+                &mut path_parts,
+            )?;
+        }
+        // Path parts in order; each repeats the previous one's last point.
+        for points in path_parts.values() {
+            let skip = usize::from(!flight.path.is_empty());
+            flight.path.extend(points.iter().skip(skip));
+        }
+        // Rows: every state whose cycle was settled, with the command held after it.
+        let mut held = CommandRec {
+            reference: [0.0; 4],
+            u: [0.0; 4],
+        };
+        for (seq, applied) in &outcomes {
+            let Some(s) = states.get(seq) else { continue };
+            if *applied {
+                if let Some(c) = commands.get(seq) {
+                    held = *c;
+                }
+            }
+            flight.rows.push(Row {
+                t: s.t,
+                position: s.position,
+                euler: s.euler,
+                reference: held.reference,
+                u: held.u,
+            });
+        }
+        Ok(flight)
+    }
+
+    fn read_file(
+        bytes: &[u8],
+        flight: &mut Flight,
+        states: &mut BTreeMap<u64, StateRec>,
+        commands: &mut BTreeMap<u64, CommandRec>,
+        outcomes: &mut BTreeMap<u64, bool>,
+        path_parts: &mut BTreeMap<u64, Vec<[f64; 2]>>,
+    ) -> Result<(), LogError> {
+        let stream = mcap::MessageStream::new_with_options(bytes, Options::IgnoreEndMagic.into())?;
         for m in stream {
             let m = match m {
                 Ok(m) => m,
@@ -909,37 +1017,20 @@ pub mod read {
                         .pointer("/entities/0/lines/0/points")
                         .and_then(Value::as_array)
                     {
-                        // Segments in order; each repeats the previous one's last point.
-                        let skip = usize::from(!flight.path.is_empty());
-                        flight
-                            .path
-                            .extend(points.iter().skip(skip).map(|p| [f(p, "/x"), f(p, "/y")]));
+                        path_parts.insert(
+                            u64::from(m.sequence),
+                            points.iter().map(|p| [f(p, "/x"), f(p, "/y")]).collect(),
+                        );
                     }
                 }
-                topics::RUN => flight.run = v,
+                topics::RUN => {
+                    if flight.run.is_null() {
+                        flight.run = v;
+                    }
+                }
                 _ => {}
             }
         }
-        // Rows: every state whose cycle was settled, with the command held after it.
-        let mut held = CommandRec {
-            reference: [0.0; 4],
-            u: [0.0; 4],
-        };
-        for (seq, applied) in &outcomes {
-            let Some(s) = states.get(seq) else { continue };
-            if *applied {
-                if let Some(c) = commands.get(seq) {
-                    held = *c;
-                }
-            }
-            flight.rows.push(Row {
-                t: s.t,
-                position: s.position,
-                euler: s.euler,
-                reference: held.reference,
-                u: held.u,
-            });
-        }
-        Ok(flight)
+        Ok(())
     }
 }

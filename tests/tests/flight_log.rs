@@ -227,3 +227,33 @@ fn a_recorder_killed_with_sigkill_leaves_a_readable_file() {
     let lenient = python_validate(&mcap, &["--allow-unfinished"]);
     assert!(lenient.status.success(), "{}", describe(&lenient));
 }
+
+#[test]
+fn a_segmented_log_is_complete_files_that_read_back_as_one() {
+    let out = fresh_dir("mcap-seg");
+    let prefix = unique_prefix("ms");
+    let o = launch_into(
+        &out,
+        &prefix,
+        &["--lockstep", "--duration", "25", "--log-segment", "10"],
+    );
+    assert!(o.status.success(), "{}", describe(&o));
+    let first = out.join("flight.mcap");
+    let files: Vec<_> = ["flight.mcap", "flight.001.mcap", "flight.002.mcap"]
+        .iter()
+        .map(|f| out.join(f))
+        .collect();
+    assert!(!out.join("flight.003.mcap").exists());
+    // Each segment is a complete MCAP file on its own, with the scene and the run description.
+    for f in &files {
+        let v = python_validate(f, &["--expect-topic", "/scene/trees:1"]);
+        assert!(v.status.success(), "{}: {}", f.display(), describe(&v));
+    }
+    // Read as one: every sample once, and the trajectory equals the CSV bit for bit.
+    assert_eq!(count(&first, "/quadsim/state"), 25_001);
+    assert_eq!(count(&first, "/quadsim/cycle"), 25_000);
+    assert_eq!(count(&first, "/quadsim/command"), 25_000);
+    assert!(export(&first) == std::fs::read(out.join("trajectory.csv")).unwrap());
+    let rec = report(&out, "recorder");
+    assert_eq!(rec["segments"].as_array().map(Vec::len), Some(3), "{rec}");
+}

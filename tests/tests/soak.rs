@@ -41,7 +41,19 @@ fn soak(name: &str, stress: bool) {
             .spawn()
             .expect("stress-ng runs (tests/run.sh installs it)")
     });
-    let run = launch_in_background(&out, &prefix, &["--duration", &seconds.to_string()]);
+    // The flight log in six segments: the recorder's memory must stay as flat as everyone's
+    // (one MCAP file would keep a chunk index per chunk until its end).
+    let segment = (seconds / 6).max(10).to_string();
+    let run = launch_in_background(
+        &out,
+        &prefix,
+        &[
+            "--duration",
+            &seconds.to_string(),
+            "--log-segment",
+            &segment,
+        ],
+    );
     // RSS of each process, sampled from outside every 5 s.
     let names = [
         "plant-proc",
@@ -111,27 +123,21 @@ fn soak(name: &str, stress: bool) {
             "{who}: live heap {start} -> {end} bytes after the warm-up"
         );
     }
-    // RSS growth <= 1 % from the end of the first third (all shared-memory chunks touched) on.
-    // The recorder may also grow by what MCAP must keep until the file's summary is written: one
-    // chunk index per chunk (about 8 chunks and 1.5 KiB a second measured; 4 KiB/s allowed).
+    // RSS growth <= 1 % from the end of the first third (all shared-memory chunks touched) on,
+    // for every process, the recorder included (its log is segmented).
     for (i, s) in samples.iter().enumerate() {
         let t0 = seconds as f64 / 3.0;
         let from = s.iter().find(|(t, _)| *t >= t0).copied();
         let to = s.last().copied();
-        if let (Some((ta, [a, a_anon, a_file, a_shm])), Some((tb, [b, b_anon, b_file, b_shm]))) =
+        if let (Some((_, [a, a_anon, a_file, a_shm])), Some((_, [b, b_anon, b_file, b_shm]))) =
             (from, to)
         {
             let breakdown = format!(
                 "anon {a_anon} -> {b_anon} KiB, file {a_file} -> {b_file} KiB, shmem {a_shm} -> {b_shm} KiB"
             );
             let growth = b as f64 / a as f64 - 1.0;
-            let index_allowance = if names[i] == "quadsim-recorder" {
-                4.0 * (tb - ta) / a as f64
-            } else {
-                0.0
-            };
             assert!(
-                growth <= 0.01 + index_allowance,
+                growth <= 0.01,
                 "{}: RSS {a} -> {b} KiB (+{:.2} %; {breakdown})",
                 names[i],
                 growth * 100.0

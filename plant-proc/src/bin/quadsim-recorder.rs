@@ -8,10 +8,10 @@
 //! leaves the flushed chunks readable by a streaming reader (`tests/validate_mcap.py
 //! --allow-unfinished`, or `quadsim-log export` which reads sequentially).
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use clap::Parser;
 use planner::Planner;
-use plant::flightlog::{topics, FlightLog, SeqCheck};
+use plant::flightlog::{segment_path, topics, FlightLog, SeqCheck};
 use shared_types::rt::cli::{write_outputs, CommonArgs};
 use shared_types::rt::clock::{monotonic_ns, sleep_until};
 use shared_types::rt::ipc;
@@ -36,6 +36,12 @@ struct Cli {
     /// Close and flush the open chunk at least every this many milliseconds.
     #[arg(long, value_name = "MS", default_value_t = 500)]
     flush_ms: u64,
+    /// Length of one log segment, seconds of simulated time (0: one file). A long run's log is a
+    /// series of complete MCAP files, flight.mcap, flight.001.mcap, ..., each with its own
+    /// summary and index, so that the recorder's memory stays flat for any run length and a
+    /// crash loses at most the open segment's index. `quadsim-log` reads them as one.
+    #[arg(long, value_name = "SECONDS", default_value_t = 600.0)]
+    segment_seconds: f64,
     /// Seconds without any new sample, after the first, before the run is taken as over.
     #[arg(long, value_name = "SECONDS", default_value_t = 10.0)]
     idle_timeout: f64,
@@ -98,10 +104,28 @@ fn run() -> Result<()> {
         "prefix": cli.common.prefix,
         "scenario": serde_json::to_value(&scenario)?,
         "contract_version": CONTRACT_VERSION,
+        "segment": 0,
+        "segment_seconds": cli.segment_seconds,
     });
+    if !(cli.segment_seconds >= 0.0 && cli.segment_seconds.is_finite()) {
+        bail!(
+            "--segment-seconds {} is invalid: give a number of seconds >= 0 (0: one file)",
+            cli.segment_seconds
+        );
+    }
+    let duration = scenario.run.duration;
+    let segment_ns = (cli.segment_seconds * 1e9) as u64;
+    let window = |i: u64| {
+        (segment_ns > 0).then(|| {
+            let a = (i * segment_ns) as f64 * 1e-9;
+            (a, a + cli.segment_seconds)
+        })
+    };
     let mut log = FlightLog::create(&path, &run_info)?;
-    log.write_scene(&planner, scenario.run.duration)?;
+    log.write_scene_window(&planner, duration, window(0))?;
     log.flush()?;
+    let mut segment: u64 = 0;
+    let mut files = vec![path.display().to_string()];
     for w in realtime::apply(&cli.common.rt_settings()) {
         eprintln!("quadsim-recorder: warning: {w}");
     }
@@ -158,6 +182,21 @@ fn run() -> Result<()> {
         while let Some(s) = states.receive().context("receiving states")? {
             any = true;
             last_t = s.header.sim_time_ns;
+            // The next segment starts with the first state past this one's end.
+            if segment_ns > 0
+                && last_t >= (segment + 1) * segment_ns
+                && s.header.flags & FLAG_END_OF_RUN == 0
+            {
+                segment = last_t / segment_ns;
+                let next = segment_path(&path, segment as usize);
+                let file = std::fs::File::create(&next)
+                    .with_context(|| format!("cannot create {}", next.display()))?;
+                let mut info = run_info.clone();
+                info["segment"] = serde_json::json!(segment);
+                log = log.next_segment(std::io::BufWriter::with_capacity(1 << 16, file), &info)?;
+                log.write_scene_window(&planner, duration, window(segment))?;
+                files.push(next.display().to_string());
+            }
             if let Some(expected) = seq_state.check(s.header.seq) {
                 log.write_gap(topics::STATE, last_t, expected, s.header.seq)?;
             }
@@ -236,6 +275,8 @@ fn run() -> Result<()> {
         "process": "recorder",
         "outcome": outcome,
         "file": path.display().to_string(),
+        "segments": files,
+        "segment_seconds": cli.segment_seconds,
         "messages": counts,
         "last_sim_time_s": last_t as f64 * 1e-9,
         "rss_bytes": realtime::rss_bytes(),

@@ -54,6 +54,8 @@ fn run() -> Result<()> {
         "prefix": "",
         "scenario": serde_json::to_value(&scenario)?,
         "contract_version": shared_types::CONTRACT_VERSION,
+        "segment": 0,
+        "segment_seconds": 0,
     });
     let mut log = FlightLog::create(&mcap_path, &run_info)?;
     let started = std::time::Instant::now();
