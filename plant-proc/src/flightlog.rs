@@ -256,7 +256,7 @@ mod msg {
 /// Microseconds of a duration in ns, None for [`NO_DURATION`] (absent values are omitted:
 /// Foxglove's schema parser takes no nullable types).
 fn opt_us(ns: u64) -> Option<f64> {
-    (ns != NO_DURATION).then(|| ns as f64 * 1e-3)
+    (ns != NO_DURATION).then_some(ns as f64 * 1e-3)
 }
 
 /// A point of a foxglove line primitive.
@@ -1023,11 +1023,8 @@ pub mod read {
                         );
                     }
                 }
-                topics::RUN => {
-                    if flight.run.is_null() {
-                        flight.run = v;
-                    }
-                }
+                // The first segment's run description (later ones add their index).
+                topics::RUN if flight.run.is_null() => flight.run = v,
                 _ => {}
             }
         }
