@@ -43,8 +43,10 @@ for phase in $phases; do
   fi
   cyclictest -m -t2 -a 0,1 -p 80 -i 1000 -D "$((duration + 2))" -q -h 1000 >"$out/$phase/cyclictest.txt" 2>&1 &
   ct=$!
-  ./launch.sh --no-build --duration "$duration" --out "$out/$phase/run" "$@" >"$out/$phase/launch.txt" 2>&1 ||
-    { cat "$out/$phase/launch.txt"; exit 1; }
+  # Exit status 3 (a log lost samples) is a finding for the report, not a failure of it.
+  rc=0
+  ./launch.sh --no-build --duration "$duration" --out "$out/$phase/run" "$@" >"$out/$phase/launch.txt" 2>&1 || rc=$?
+  [ "$rc" = 0 ] || [ "$rc" = 3 ] || { cat "$out/$phase/launch.txt"; exit 1; }
   wait "$ct"
   if [ -n "$load_pid" ]; then
     kill "$load_pid" 2>/dev/null || true
@@ -108,8 +110,11 @@ for phase in phases:
         return f"{f['minor']} minor / {f['major']} major" if f else "-"
     a = s["allocations"]
     lines += ["",
-              f"Cycles {cyc}; misses {m['total']} ({100*miss_share:.4f} %): host stall {m['host_stall']}, loop {m['loop']}, "
+              f"Cycles {cyc}; misses {m['total']} ({100*miss_share:.4f} %): host stall {m['host_stall']}, "
+              f"controller woke late {m.get('controller_late_wake', '-')}, controller descheduled {m.get('controller_descheduled', '-')}, "
+              f"loop {m['loop']}, unanswered {m.get('unanswered', '-')}, "
               f"controller absent {m['controller_absent']}; late commands {m['late_commands']}; "
+              f"log loss {s.get('log_loss', {}).get('total', '-')}; steal {s.get('steal_ms')} ms; "
               f"plant slips {s['slips']} ({s['slipped_ms']:.1f} ms, policy {s['late_policy']}); state gaps {s['state_gaps']}.",
               f"cyclictest's share of wake-ups over 1 ms: {100*share:.4f} %; our misses / that share: {ratio:.2f} (goal <= 1.2).",
               "",
