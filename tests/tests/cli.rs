@@ -70,6 +70,11 @@ fn a_bad_config_is_refused_naming_the_key_and_its_place() {
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("vehicle.mass") && err.contains("> 0"), "{err}");
+    assert_eq!(
+        err.matches("is invalid").count(),
+        1,
+        "the error is printed once: {err}"
+    );
 }
 
 #[test]
