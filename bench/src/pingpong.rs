@@ -19,7 +19,7 @@ use std::fmt::Debug;
 
 /// Words of a [`RawPing`]: `size_of::<VehicleState>() / 8` (160 bytes).
 pub const PING_WORDS: usize = core::mem::size_of::<VehicleState>() / 8;
-/// Words of a [`RawPong`]: `size_of::<ActuatorCommand>() / 8` (152 bytes).
+/// Words of a [`RawPong`]: `size_of::<ActuatorCommand>() / 8` (160 bytes).
 pub const PONG_WORDS: usize = core::mem::size_of::<ActuatorCommand>() / 8;
 
 /// Subscriber buffer (service maximum and depth) of the ping service: the state service's.
