@@ -486,9 +486,12 @@ fn run() -> Result<()> {
         };
         report.header.flags = flags;
         report.header.publish_time_ns = monotonic_ns();
-        ipc::publish(&cycles, report).map_err(|e| {
-            ipc::name_stuck::<CycleReport>(&node, services::CYCLE, ipc::CYCLE_BUFFER, e)
-        })?;
+        // A failed delivery (lockstep: a stuck subscriber) ends the run with its report written.
+        if let Err(e) = ipc::publish(&cycles, report) {
+            let e = ipc::name_stuck::<CycleReport>(&node, services::CYCLE, ipc::CYCLE_BUFFER, e);
+            failure = Some(format!("tick {k}: cycle report: {e}"));
+            break;
+        }
         loans.set(loans.get() + 1);
         if let Err(e) = plant.step() {
             failure = Some(format!("{e}"));
@@ -498,7 +501,13 @@ fn run() -> Result<()> {
         truth = plant.sample();
         state = plant.measured_sample();
         state.header.flags = flags | if k == ticks { FLAG_END_OF_RUN } else { 0 };
-        let p = publish(&mut state)?;
+        let p = match publish(&mut state) {
+            Ok(p) => p,
+            Err(e) => {
+                failure = Some(format!("tick {k}: state: {e:#}"));
+                break;
+            }
+        };
         book.state_published(k, deadline, p);
         book.expire(k, false);
         if k == WARMUP {

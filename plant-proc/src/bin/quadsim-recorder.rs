@@ -136,7 +136,19 @@ fn run() -> Result<()> {
     let mut seq_command = SeqCheck::default();
     let mut seq_reference = SeqCheck::default();
     let mut seq_cycle = SeqCheck::default();
-    let mut outcomes = vec![(u64::MAX, false); OUTCOMES];
+    // (tick, applied on time, its command logged) of the recent cycle reports. An on-time cycle
+    // whose command never reached the log is a lost command even when the commands' own numbers
+    // show no gap (a controller that failed and was restarted numbers from 0 again).
+    let mut outcomes = vec![(u64::MAX, false, false); OUTCOMES];
+    let mut unlogged_commands: u64 = 0;
+    let set_outcome =
+        |outcomes: &mut Vec<(u64, bool, bool)>, seq: u64, on_time: bool, lost: &mut u64| {
+            let slot = &mut outcomes[(seq as usize) % OUTCOMES];
+            if slot.0 != u64::MAX && slot.1 && !slot.2 {
+                *lost += 1;
+            }
+            *slot = (seq, on_time, false);
+        };
     let mut pending: Vec<ActuatorCommand> = Vec::with_capacity(ipc::COMMAND_BUFFER);
     let mut last_t = 0u64;
     let mut end = false;
@@ -158,8 +170,12 @@ fn run() -> Result<()> {
             if let Some(expected) = seq_cycle.check(c.header.seq) {
                 log.write_gap(topics::CYCLE, c.header.sim_time_ns, expected, c.header.seq)?;
             }
-            outcomes[(c.header.seq as usize) % OUTCOMES] =
-                (c.header.seq, c.outcome == OUTCOME_ON_TIME);
+            set_outcome(
+                &mut outcomes,
+                c.header.seq,
+                c.outcome == OUTCOME_ON_TIME,
+                &mut unlogged_commands,
+            );
             log.write_cycle(&c)?;
         }
         while let Some(c) = commands.receive().context("receiving commands")? {
@@ -211,9 +227,10 @@ fn run() -> Result<()> {
         let mut i = 0;
         while i < pending.len() {
             let c = pending[i];
-            let (seq, applied) = outcomes[(c.state_seq as usize) % OUTCOMES];
-            if seq == c.state_seq {
-                log.write_command(&c, Some(applied))?;
+            let slot = &mut outcomes[(c.state_seq as usize) % OUTCOMES];
+            if slot.0 == c.state_seq {
+                slot.2 = true;
+                log.write_command(&c, Some(slot.1))?;
             } else if newest.is_some_and(|n| n > c.state_seq + PENDING_TICKS) {
                 log.write_command(&c, None)?;
             } else {
@@ -257,7 +274,12 @@ fn run() -> Result<()> {
     // Commands and cycle reports of the last tick may still be on their way.
     sleep_until(monotonic_ns() + 20_000_000);
     while let Some(c) = cycles.receive().context("receiving cycle reports")? {
-        outcomes[(c.header.seq as usize) % OUTCOMES] = (c.header.seq, c.outcome == OUTCOME_ON_TIME);
+        set_outcome(
+            &mut outcomes,
+            c.header.seq,
+            c.outcome == OUTCOME_ON_TIME,
+            &mut unlogged_commands,
+        );
         log.write_cycle(&c)?;
     }
     while let Some(c) = commands.receive().context("receiving commands")? {
@@ -265,9 +287,17 @@ fn run() -> Result<()> {
     }
     pending.sort_by_key(|c| c.header.seq);
     for c in &pending {
-        let (seq, applied) = outcomes[(c.state_seq as usize) % OUTCOMES];
-        log.write_command(c, (seq == c.state_seq).then_some(applied))?;
+        let slot = &mut outcomes[(c.state_seq as usize) % OUTCOMES];
+        let known = slot.0 == c.state_seq;
+        if known {
+            slot.2 = true;
+        }
+        log.write_command(c, known.then_some(slot.1))?;
     }
+    unlogged_commands += outcomes
+        .iter()
+        .filter(|(seq, on_time, logged)| *seq != u64::MAX && *on_time && !*logged)
+        .count() as u64;
     let counts = log
         .finish()
         .with_context(|| format!("finishing {}", path.display()))?;
@@ -278,6 +308,8 @@ fn run() -> Result<()> {
         "segments": files,
         "segment_seconds": cli.segment_seconds,
         "messages": counts,
+        // On-time cycles whose applied command is not in the log (see `outcomes`).
+        "unlogged_commands": unlogged_commands,
         "last_sim_time_s": last_t as f64 * 1e-9,
         "rss_bytes": realtime::rss_bytes(),
         "peak_rss_bytes": realtime::peak_rss_bytes(),

@@ -138,14 +138,19 @@ fn run() -> Result<i32> {
     let fault_states = plant["fault_dropped_states"].as_u64().unwrap_or(0);
     let mcap_loss = json!({
         "states": get("missing_states").saturating_sub(fault_states),
-        "commands": get("missing_commands"),
+        // Two views of one loss: gaps in the commands' numbers, and on-time cycles whose
+        // command is not in the log (which also sees a restarted controller's lost command).
+        "commands": get("missing_commands").max(recorder["unlogged_commands"].as_u64().unwrap_or(0)),
         "references": get("missing_references"),
         "cycles": get("missing_cycles"),
     });
     let mcap_total: u64 = mcap_loss
         .as_object()
         .map_or(0, |o| o.values().filter_map(Value::as_u64).sum());
-    let loss_total = csv_dropped + torn + mcap_total;
+    // A recorder that wrote no report (killed) left a log whose loss nobody counted: the log is
+    // not whole, and the summary says so.
+    let recorder_silent = recorder.is_null() && cli.out.join("flight.mcap").exists();
+    let loss_total = csv_dropped + torn + mcap_total + u64::from(recorder_silent);
     let log_loss = json!({
         "total": loss_total,
         "csv_rows_dropped": csv_dropped,
@@ -153,6 +158,7 @@ fn run() -> Result<i32> {
         "csv_rows": csv.map(|c| c.0),
         "mcap_missing": mcap_loss,
         "mcap_gaps": m["gaps"],
+        "mcap_uncounted": recorder_silent,
         "allowed": cli.allow_log_loss,
     });
     let d = &plant["deadlines"];
@@ -262,6 +268,12 @@ fn run() -> Result<i32> {
             mcap_loss["cycles"],
             if cli.allow_log_loss { " (allowed)" } else { " (exit status 3; --allow-log-loss accepts it)" }
         );
+        if recorder_silent {
+            println!(
+                "  LOG LOSS: the recorder wrote no report ({}): flight.mcap is unfinished and its loss uncounted (quadsim-log check reads what it holds)",
+                ended.get("recorder").map_or("ended unknown", String::as_str)
+            );
+        }
     }
     println!(
         "  {:<34} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9} {:>8}",
