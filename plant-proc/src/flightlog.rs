@@ -202,8 +202,10 @@ mod msg {
         pub psi_ddot: f64,
     }
 
+    /// Four values keyed x, y, z, psi: the Lyapunov values of the four subsystems, or a
+    /// reference (position and yaw).
     #[derive(Serialize)]
-    pub struct Lyapunov {
+    pub struct XyzPsi {
         pub z: f64,
         pub x: f64,
         pub y: f64,
@@ -220,8 +222,8 @@ mod msg {
         pub u4: f64,
         pub saturation: u32,
         pub saturation_flags: Vec<&'static str>,
-        pub lyapunov: Lyapunov,
-        pub reference: Lyapunov,
+        pub lyapunov: XyzPsi,
+        pub reference: XyzPsi,
         #[serde(skip_serializing_if = "Option::is_none")]
         pub applied: Option<bool>,
     }
@@ -596,13 +598,13 @@ impl<W: Write + Seek> FlightLog<W> {
             u4: c.u[3],
             saturation: c.saturation,
             saturation_flags: saturation_names(c.saturation),
-            lyapunov: msg::Lyapunov {
+            lyapunov: msg::XyzPsi {
                 z: c.lyapunov[0],
                 x: c.lyapunov[1],
                 y: c.lyapunov[2],
                 psi: c.lyapunov[3],
             },
-            reference: msg::Lyapunov {
+            reference: msg::XyzPsi {
                 x: c.reference[0],
                 y: c.reference[1],
                 z: c.reference[2],

@@ -1,28 +1,28 @@
-//! CLOCK_MONOTONIC, the one clock of the machine every process shares.
+//! The clocks: CLOCK_MONOTONIC, the one clock every process shares, and the thread CPU clock.
 
-/// CLOCK_MONOTONIC now, ns.
+/// `clock_id` now, ns.
 #[inline]
-pub fn monotonic_ns() -> u64 {
+fn read_ns(clock_id: libc::clockid_t) -> u64 {
     let mut ts = libc::timespec {
         tv_sec: 0,
         tv_nsec: 0,
     };
-    // SAFETY: `ts` is a valid timespec; CLOCK_MONOTONIC always exists on Linux.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    // SAFETY: `ts` is a valid timespec; the callers pass clocks that always exist on Linux.
+    unsafe { libc::clock_gettime(clock_id, &mut ts) };
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// CLOCK_MONOTONIC now, ns.
+#[inline]
+pub fn monotonic_ns() -> u64 {
+    read_ns(libc::CLOCK_MONOTONIC)
 }
 
 /// CPU time of the calling thread, ns (CLOCK_THREAD_CPUTIME_ID: one syscall, no vDSO path):
 /// the evidence that tells a descheduled thread from a thread that computed long.
 #[inline]
 pub fn thread_cpu_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid timespec; the thread CPU clock always exists on Linux.
-    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+    read_ns(libc::CLOCK_THREAD_CPUTIME_ID)
 }
 
 /// Sleeps until CLOCK_MONOTONIC reaches `deadline_ns` (absolute, so no drift accumulates).
