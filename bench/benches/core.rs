@@ -119,21 +119,19 @@ fn closed_loop_step(c: &mut Criterion) {
     let mut sim = mid_flight_loop(&scenario, MID_FLIGHT_SECONDS).expect("the paper's scenario");
     // Snapshot at 5 s; the loop flies on to the end of the scenario (40 s), then starts again
     // from the snapshot (outside the timed region).
-    let plant_at_start = sim.plant.clone();
-    let controller_at_start = sim.controller.clone();
+    let at_start = sim.clone();
     let end_tick = scenario.ticks();
-    assert!(sim.plant.tick() < end_tick);
+    assert!(sim.plant().tick() < end_tick);
 
     c.bench_function("closed_loop_step", |b| {
         b.iter_custom(|iters| {
             let mut total = Duration::ZERO;
             let mut left = iters;
             while left > 0 {
-                if sim.plant.tick() >= end_tick {
-                    sim.plant = plant_at_start.clone();
-                    sim.controller = controller_at_start.clone();
+                if sim.plant().tick() >= end_tick {
+                    sim = at_start.clone();
                 }
-                let n = left.min(end_tick - sim.plant.tick());
+                let n = left.min(end_tick - sim.plant().tick());
                 let t0 = Instant::now();
                 for _ in 0..n {
                     black_box(closed_loop_tick(black_box(&mut sim)))

@@ -2,7 +2,7 @@
 //!
 //! Every benchmark times its kernel on inputs taken from the paper's scenario in flight, not on
 //! a vehicle resting on the ground: [`mid_flight`] runs the in-process closed loop
-//! ([`plant::scenario::ClosedLoop`]) for a few seconds and hands back its parts together with the
+//! ([`sim::ClosedLoop`]) for a few seconds and hands back its parts together with the
 //! state and reference of the next tick. [`closed_loop_tick`] is one tick of that loop, in the
 //! same order and with the same arithmetic as [`ClosedLoop::run`].
 //!
@@ -11,33 +11,26 @@
 
 pub mod pingpong;
 
-use controller::{Backstepping, ControlLaw, ControlOutput};
+use controller::Backstepping;
 use planner::Planner;
-use plant::scenario::{ClosedLoop, SimError};
 use plant::Plant;
 use shared_types::config::Scenario;
-use shared_types::{ReferenceSample, VehicleState};
+use shared_types::{ActuatorCommand, ReferenceSample, VehicleState};
+use sim::{ClosedLoop, SimError};
 
 /// Simulated time the benchmarks fly before they take their inputs, s: well past the climb to
 /// z_ref = 1 m and the first transient, inside the slalom of eq. (45).
 pub const MID_FLIGHT_SECONDS: f64 = 5.0;
 
-/// One tick of the in-process closed loop, exactly as [`ClosedLoop::run`] does it (without the
-/// metrics and the trajectory row): x_k = plant state, r_k = planner sample for tick k,
-/// u_k = controller(x_k, r_k), then x_{k+1} = RK4(x_k, u_k, dt). Returns u_k.
+/// One tick of the in-process closed loop ([`ClosedLoop::tick`]: the nodes of the three
+/// processes, in their order). Returns u_k.
 ///
 /// # Errors
 ///
 /// The plant's errors (non-finite command or state); the plant then keeps its state.
 #[inline]
-pub fn closed_loop_tick(sim: &mut ClosedLoop) -> Result<ControlOutput, SimError> {
-    let k = sim.plant.tick();
-    let state = sim.plant.sample();
-    let reference = sim.planner.sample(k, sim.plant.dt());
-    let out = sim.controller.compute(&state, &reference);
-    sim.plant.set_command(&out.u)?;
-    sim.plant.step()?;
-    Ok(out)
+pub fn closed_loop_tick(sim: &mut ClosedLoop) -> Result<ActuatorCommand, SimError> {
+    Ok(sim.tick()?.command)
 }
 
 /// Builds the closed loop of `scenario` ([`ClosedLoop::new`]) and flies it for `seconds` of
@@ -81,12 +74,8 @@ pub fn mid_flight_in(
     seconds: f64,
 ) -> Result<(Plant, Backstepping, Planner, VehicleState, ReferenceSample), SimError> {
     let sim = mid_flight_loop(scenario, seconds)?;
-    let ClosedLoop {
-        plant,
-        controller,
-        planner,
-        ..
-    } = sim;
+    let (plant, controller, planner) = sim.into_parts();
+    let planner = planner.into_planner();
     let state = plant.sample();
     let reference = planner.sample(plant.tick(), plant.dt());
     Ok((plant, controller, planner, state, reference))
@@ -106,9 +95,9 @@ mod tests {
         let mut last_u = [0.0; 4];
         reference_run.run(|v| last_u = v.command.u).unwrap();
         let mine = mid_flight_loop(&Scenario::paper(), 1.0).unwrap();
-        assert_eq!(mine.plant.tick(), reference_run.plant.tick());
-        assert_eq!(mine.plant.state(), reference_run.plant.state());
-        assert_eq!(*mine.plant.command(), last_u);
+        assert_eq!(mine.plant().tick(), reference_run.plant().tick());
+        assert_eq!(mine.plant().state(), reference_run.plant().state());
+        assert_eq!(*mine.plant().command(), last_u);
     }
 
     /// After 5 s the vehicle is airborne near z_ref = 1 m and following the slalom.

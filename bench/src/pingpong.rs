@@ -13,7 +13,7 @@
 //! has its own service names; every configuration also runs under its own iceoryx2 prefix.
 
 use iceoryx2::prelude::*;
-use shared_types::rt::ipc;
+use runtime::ipc;
 use shared_types::{ActuatorCommand, VehicleState, FLAG_END_OF_RUN};
 use std::fmt::Debug;
 
@@ -144,7 +144,7 @@ impl Ping for VehicleState {
     #[inline]
     fn stamp(&mut self, seq: u64) {
         self.header.seq = seq;
-        self.header.publish_time_ns = shared_types::rt::clock::monotonic_ns();
+        self.header.publish_time_ns = runtime::clock::monotonic_ns();
     }
     fn flags(&self) -> u32 {
         self.header.flags

@@ -116,14 +116,7 @@ mod tests {
 
     /// eq. (3) inverse, as the plant computes it.
     fn forces(u: &[f64; 4], c: f64) -> [f64; 4] {
-        let q = u[0] / 4.0;
-        let yaw = u[3] / (4.0 * c);
-        [
-            q - u[1] / 2.0 + yaw,
-            q + u[2] / 2.0 - yaw,
-            q + u[1] / 2.0 + yaw,
-            q - u[2] / 2.0 - yaw,
-        ]
+        shared_types::mixer::inputs_to_forces(u, c)
     }
 
     #[test]

@@ -75,10 +75,107 @@ pub struct Errors {
 #[derive(Debug, Clone, Copy, Default)]
 struct FiniteDifference {
     valid: bool,
-    s_theta: f64,
-    s_phi: f64,
-    omega_theta_ref: f64,
-    omega_phi_ref: f64,
+    theta: DifferenceAxis,
+    phi: DifferenceAxis,
+}
+
+/// Memory of the finite-difference variant for one tilt axis (theta or phi).
+#[derive(Debug, Clone, Copy, Default)]
+struct DifferenceAxis {
+    s: f64,
+    omega_ref: f64,
+}
+
+impl DifferenceAxis {
+    /// Finite-difference variant: replaces the analytic first derivatives of s_ref.
+    fn sine(&mut self, s: Jet, valid: bool, dt: f64) -> Jet {
+        let d = if valid { (s.v - self.s) / dt } else { 0.0 };
+        self.s = s.v;
+        Jet::known(s.v, d, 0.0)
+    }
+
+    /// Finite-difference variant: replaces omega_ref_dot by a backward difference.
+    fn rate(&mut self, w_ref: f64, valid: bool, dt: f64) -> Affine {
+        let out = if valid {
+            Affine::constant((w_ref - self.omega_ref) / dt)
+        } else {
+            Affine::default()
+        };
+        self.omega_ref = w_ref;
+        out
+    }
+}
+
+/// The position reference the law tracks, p_ref - k_i xi (the reference itself without integral
+/// action), up to its second derivative, and what its higher derivatives need.
+#[derive(Debug, Clone, Copy)]
+struct TrackedReference {
+    /// p_ref - k_i xi, m.
+    position: [f64; 3],
+    /// Its first derivative, m/s.
+    velocity: [f64; 3],
+    /// Its second derivative, m/s^2.
+    acceleration: [f64; 3],
+    /// zeta and its e-derivatives per axis (zero without integral action).
+    zeta: [[f64; 4]; 3],
+    /// e' = v - v_ref per axis (zero without integral action).
+    e_d: [f64; 3],
+}
+
+/// The attitude along model (8), shared by the subsystems.
+#[derive(Debug, Clone, Copy)]
+struct Attitude {
+    /// Euler-angle rates, eq. (5).
+    w_phi: f64,
+    w_theta: f64,
+    w_psi: f64,
+    /// w_p of eq. (6).
+    wp: f64,
+    s_phi: Jet,
+    c_phi: Jet,
+    s_theta: Jet,
+    c_theta: Jet,
+    s_psi: Jet,
+    c_psi: Jet,
+    /// The cosines kept away from zero (divisors).
+    c_phi_g: Jet,
+    c_theta_g: Jet,
+    c_psi_g: Jet,
+}
+
+/// Result of the yaw law, eq. (41).
+#[derive(Debug, Clone, Copy)]
+struct YawLaw {
+    /// (e_psi1, e_psi2).
+    errors: [f64; 2],
+    u4: f64,
+    /// psi_ddot along model (8) under u4.
+    psi_dd: f64,
+}
+
+/// Result of the altitude law, eq. (13).
+#[derive(Debug, Clone, Copy)]
+struct AltitudeLaw {
+    /// (e_z1, e_z2).
+    errors: [f64; 2],
+    /// u1 (after the thrust limits) with its derivatives along model (8).
+    u1: Jet,
+}
+
+/// Result of one horizontal chain: x via theta (u2) or y via phi (u3).
+#[derive(Debug, Clone, Copy)]
+struct TiltChain {
+    /// Position errors (e_1, e_2).
+    position: [f64; 2],
+    /// Angle errors (e_1, e_2).
+    angle: [f64; 2],
+    /// s_ref after the tilt limit (and the finite-difference variant).
+    s_ref: Jet,
+    /// omega_ref and its time derivative (affine in (u2, u3)).
+    w_ref: f64,
+    w_ref_d: Affine,
+    /// The input law, affine in (u2, u3) through omega_ref_dot.
+    input: Affine,
 }
 
 /// The paper's backstepping controller, designed on model (8).
@@ -243,52 +340,98 @@ impl Backstepping {
     }
 
     fn step(&mut self, state: &VehicleState, r: &ReferenceSample) -> ControlOutput {
-        // Plain-number structs: copies, so the memory updates below can borrow self.
-        let veh = self.vehicle.clone();
-        let g = self.gains.clone();
-        let m = veh.mass;
-        let l = veh.arm_length;
-        let (jx, jy, jz, jp) = (veh.jx, veh.jy, veh.jz, veh.jp);
         let mut flags = 0u32;
-
-        let [x, y, z] = state.position;
-        let [vx, vy, vz] = state.velocity;
-        let [phi, theta, psi] = state.euler;
         // Model (8) is written in Euler-angle rates; the plant reports body rates: eq. (5).
-        let [w_phi, w_theta, w_psi] = euler_rates(&state.euler, &state.body_rates);
-        let wp = rotor_relative_speed(&state.rotor_speeds);
-        let [mut xr, mut yr, mut zr] = r.position;
-        let [mut xr_d, mut yr_d, mut zr_d] = r.velocity;
-        let [mut xr_dd, mut yr_dd, mut zr_dd] = r.acceleration;
-        let [mut xr_ddd, mut yr_ddd, mut zr_ddd] = r.jerk;
-        let [mut xr_dddd, mut yr_dddd, mut zr_dddd] = r.snap;
-        let [psi_r, psi_r_d, psi_r_dd] = r.psi;
-        // Integral action: the law tracks p_ref - k_i xi. Its derivatives, -k_i (p - p_ref)^(n),
-        // are known from the state (n <= 1) or along model (8) (n = 2, 3: set below, once the
-        // thrust accelerations are known).
-        let ki = g.integral_gains;
-        let kd = self.xi_rate_gain;
-        // zeta and its e-derivatives per axis, and e' = v - v_ref.
-        let mut zeta = [[0.0; 4]; 3];
-        let mut e_d = [0.0; 3];
-        if self.integral {
-            let [p0, v0, a0] = [r.position, r.velocity, r.acceleration];
-            for i in 0..3 {
-                zeta[i] = integration_zone(state.position[i] - p0[i], g.integral_zone);
-                e_d[i] = state.velocity[i] - v0[i];
-            }
-            xr = p0[0] - ki[0] * self.xi[0];
-            yr = p0[1] - ki[1] * self.xi[1];
-            zr = p0[2] - ki[2] * self.xi[2];
-            xr_d = v0[0] - kd[0] * zeta[0][0];
-            yr_d = v0[1] - kd[1] * zeta[1][0];
-            zr_d = v0[2] - kd[2] * zeta[2][0];
-            xr_dd = a0[0] - kd[0] * zeta[0][1] * e_d[0];
-            yr_dd = a0[1] - kd[1] * zeta[1][1] * e_d[1];
-            zr_dd = a0[2] - kd[2] * zeta[2][1] * e_d[2];
+        let rates = euler_rates(&state.euler, &state.body_rates);
+        let tracked = self.tracked_reference(state, r);
+        let yaw = self.yaw(state.euler[2], rates, r.psi);
+        let att = self.attitude(state, rates, yaw.psi_dd, &mut flags);
+        let altitude = self.altitude(state, r, &tracked, &att, &mut flags);
+        let u1_j = altitude.u1;
+        let u1 = u1_j.v;
+        let x = self.x_via_theta(state, r, &tracked, &att, u1_j, &mut flags);
+        let y = self.y_via_phi(state, r, &tracked, &att, u1_j, &mut flags);
+        if self.gains.derivative != DerivativeMode::Analytic {
+            self.fd.valid = true;
         }
 
-        // Yaw, eqs. (39)-(41).
+        let (u2, u3) = solve_inputs(x.input, y.input, &mut flags);
+        let mut u = [u1, u2, u3, yaw.u4];
+        if let Some(a) = &self.allocator {
+            u = a.allocate(u, &mut flags);
+        }
+        if self.integral {
+            self.integrate(state, r, flags);
+        }
+
+        // Evaluate the affine second derivatives at the chosen inputs for the diagnostics.
+        let ki = self.gains.integral_gains;
+        let [e_z1, e_z2] = altitude.errors;
+        let [e_x1, e_x2] = x.position;
+        let [e_theta1, e_theta2] = x.angle;
+        let [e_y1, e_y2] = y.position;
+        let [e_phi1, e_phi2] = y.angle;
+        let [e_psi1, e_psi2] = yaw.errors;
+        let (s_theta_ref, s_phi_ref) = (x.s_ref, y.s_ref);
+        self.last = Errors {
+            z: [e_z1, e_z2],
+            x: [e_x1, e_x2],
+            theta: [e_theta1, e_theta2],
+            y: [e_y1, e_y2],
+            phi: [e_phi1, e_phi2],
+            psi: [e_psi1, e_psi2],
+            s_theta_ref: [s_theta_ref.v, s_theta_ref.d, s_theta_ref.dd.eval(u2, u3)],
+            s_phi_ref: [s_phi_ref.v, s_phi_ref.d, s_phi_ref.dd.eval(u2, u3)],
+            omega_theta_ref: [x.w_ref, x.w_ref_d.eval(u2, u3)],
+            omega_phi_ref: [y.w_ref, y.w_ref_d.eval(u2, u3)],
+            integral_shift: [ki[0] * self.xi[0], ki[1] * self.xi[1], ki[2] * self.xi[2]],
+        };
+        let lyapunov = [
+            self.v_z.value(e_z1, e_z2),
+            self.v_x.value(e_x1, e_x2) + self.v_theta.value(e_theta1, e_theta2),
+            self.v_y.value(e_y1, e_y2) + self.v_phi.value(e_phi1, e_phi2),
+            self.v_psi.value(e_psi1, e_psi2),
+        ];
+        ControlOutput {
+            u,
+            saturation: flags,
+            lyapunov,
+        }
+    }
+
+    /// The position reference the law tracks. Integral action: the law tracks p_ref - k_i xi. Its
+    /// derivatives, -k_i (p - p_ref)^(n), are known from the state (n <= 1) or along model (8)
+    /// (n = 2, 3: set in the subsystems, once the thrust accelerations are known).
+    fn tracked_reference(&self, state: &VehicleState, r: &ReferenceSample) -> TrackedReference {
+        let mut t = TrackedReference {
+            position: r.position,
+            velocity: r.velocity,
+            acceleration: r.acceleration,
+            zeta: [[0.0; 4]; 3],
+            e_d: [0.0; 3],
+        };
+        if self.integral {
+            let ki = self.gains.integral_gains;
+            let kd = self.xi_rate_gain;
+            let [p0, v0, a0] = [r.position, r.velocity, r.acceleration];
+            // zeta and its e-derivatives per axis, and e' = v - v_ref.
+            for i in 0..3 {
+                t.zeta[i] = integration_zone(state.position[i] - p0[i], self.gains.integral_zone);
+                t.e_d[i] = state.velocity[i] - v0[i];
+                t.position[i] = p0[i] - ki[i] * self.xi[i];
+                t.velocity[i] = v0[i] - kd[i] * t.zeta[i][0];
+                t.acceleration[i] = a0[i] - kd[i] * t.zeta[i][1] * t.e_d[i];
+            }
+        }
+        t
+    }
+
+    /// Yaw, eqs. (39)-(41): e_psi1, e_psi2 and the input u4 of eq. (41).
+    fn yaw(&self, psi: f64, rates: [f64; 3], psi_ref: [f64; 3]) -> YawLaw {
+        let g = &self.gains;
+        let (jx, jy, jz) = (self.vehicle.jx, self.vehicle.jy, self.vehicle.jz);
+        let [w_phi, w_theta, w_psi] = rates;
+        let [psi_r, psi_r_d, psi_r_dd] = psi_ref;
         let e_psi1 = wrap_angle(psi - psi_r);
         let w_psi_ref = psi_r_d - g.kpsi1 * e_psi1;
         let e_psi2 = w_psi - w_psi_ref;
@@ -296,8 +439,29 @@ impl Backstepping {
         let u4 = -(jx - jy) * w_phi * w_theta + jz * w_psi_ref_d - g.kpsi2 * jz * e_psi2;
         // psi_ddot along model (8) (errata E11: gain 1/J_z) under u4: eq. (42).
         let psi_dd = w_psi_ref_d - g.kpsi2 * e_psi2;
+        YawLaw {
+            errors: [e_psi1, e_psi2],
+            u4,
+            psi_dd,
+        }
+    }
 
-        // Angle jets along model (8): omega_dot is affine in (u2, u3).
+    /// Angle jets along model (8): omega_dot is affine in (u2, u3). `psi_dd` is psi_ddot under
+    /// the yaw law (42).
+    fn attitude(
+        &self,
+        state: &VehicleState,
+        rates: [f64; 3],
+        psi_dd: f64,
+        flags: &mut u32,
+    ) -> Attitude {
+        let veh = &self.vehicle;
+        let l = veh.arm_length;
+        let (jx, jy, jz, jp) = (veh.jx, veh.jy, veh.jz, veh.jp);
+        let min_cosine = self.gains.min_cosine;
+        let [phi, theta, psi] = state.euler;
+        let [w_phi, w_theta, w_psi] = rates;
+        let wp = rotor_relative_speed(&state.rotor_speeds);
         let f_phi = (jy - jz) / jx * w_theta * w_psi - jp / jx * wp * w_theta;
         let f_theta = (jz - jx) / jy * w_phi * w_psi + jp / jy * wp * w_phi;
         let phi_j = Jet::new(
@@ -322,23 +486,56 @@ impl Backstepping {
         let (s_phi, c_phi) = (phi_j.sin(), phi_j.cos());
         let (s_theta, c_theta) = (theta_j.sin(), theta_j.cos());
         let (s_psi, c_psi) = (psi_j.sin(), psi_j.cos());
-        let c_phi_g = guard_cosine(c_phi, g.min_cosine, &mut flags);
-        let c_theta_g = guard_cosine(c_theta, g.min_cosine, &mut flags);
-        let c_psi_g = guard_cosine(c_psi, g.min_cosine, &mut flags);
+        Attitude {
+            w_phi,
+            w_theta,
+            w_psi,
+            wp,
+            s_phi,
+            c_phi,
+            s_theta,
+            c_theta,
+            s_psi,
+            c_psi,
+            c_phi_g: guard_cosine(c_phi, min_cosine, flags),
+            c_theta_g: guard_cosine(c_theta, min_cosine, flags),
+            c_psi_g: guard_cosine(c_psi, min_cosine, flags),
+        }
+    }
+
+    /// Altitude, eqs. (11)-(13): e_z1, e_z2 and the thrust u1 of eq. (13), with its first two
+    /// derivatives along model (8) (from eq. (14)) for the horizontal chains.
+    fn altitude(
+        &self,
+        state: &VehicleState,
+        r: &ReferenceSample,
+        t: &TrackedReference,
+        att: &Attitude,
+        flags: &mut u32,
+    ) -> AltitudeLaw {
+        let veh = &self.vehicle;
+        let g = &self.gains;
+        let m = veh.mass;
+        let z = state.position[2];
+        let vz = state.velocity[2];
+        let (zr, zr_d, zr_dd) = (t.position[2], t.velocity[2], t.acceleration[2]);
+        let mut zr_ddd = r.jerk[2];
+        let mut zr_dddd = r.snap[2];
+        let (zeta, e_d, kd) = (&t.zeta[2], t.e_d[2], self.xi_rate_gain[2]);
 
         // Altitude, eqs. (11)-(13); v_z,ref := z_ref_dot, so (13)'s v_zref - z_ref_dot = 0 (C1).
         let kz1 = g.kz1;
         let e_z1 = z - zr;
         let e_z2 = vz - zr_d + kz1 * e_z1;
         let n = veh.gravity + zr_dd - kz1 * (e_z2 - kz1 * e_z1) - g.k3 * e_z1 - g.k4 * e_z2;
-        let tilt = c_phi_g * c_theta_g;
+        let tilt = att.c_phi_g * att.c_theta_g;
         let u1_raw = m * n / tilt.v;
         let u1_j = if u1_raw < self.min_thrust {
-            flags |= saturation::THRUST_MIN;
+            *flags |= saturation::THRUST_MIN;
             Jet::constant(self.min_thrust)
         } else if u1_raw > self.max_thrust {
             // Thrust-priority allocation: the law uses the thrust the rotors can give.
-            flags |= saturation::ROTOR_LIMIT;
+            *flags |= saturation::ROTOR_LIMIT;
             Jet::constant(self.max_thrust)
         } else {
             // Along model (8) with (13): v_z_dot = N - g exactly, so N's derivatives follow (14).
@@ -347,32 +544,74 @@ impl Backstepping {
             // z_dd = N - g along model (8) with (13).
             let e_dd = (n - veh.gravity) - r.acceleration[2];
             if self.integral {
-                zr_ddd = r.jerk[2] - kd[2] * zeta_rate2(&zeta[2], e_d[2], e_dd);
+                zr_ddd = r.jerk[2] - kd * zeta_rate2(zeta, e_d, e_dd);
             }
             let n_d = zr_ddd - kz1 * (e_z2_d - kz1 * e_z1_d) - g.k3 * e_z1_d - g.k4 * e_z2_d;
             if self.integral {
                 let e_ddd = n_d - r.jerk[2];
-                zr_dddd = r.snap[2] - kd[2] * zeta_rate3(&zeta[2], e_d[2], e_dd, e_ddd);
+                zr_dddd = r.snap[2] - kd * zeta_rate3(zeta, e_d, e_dd, e_ddd);
             }
             let e_z1_dd = (n - veh.gravity) - zr_dd;
             let e_z2_dd = n_d - zr_ddd + kz1 * e_z1_dd;
             let n_dd = zr_dddd - kz1 * (e_z2_dd - kz1 * e_z1_dd) - g.k3 * e_z1_dd - g.k4 * e_z2_dd;
             Jet::known(n, n_d, n_dd).scale(m).over(tilt)
         };
-        let u1 = u1_j.v;
-
-        // Thrust accelerations of model (8) (as jets: their first derivatives are x''', y''').
-        let a_x = (c_phi * s_theta * c_psi + s_phi * s_psi) * u1_j.scale(1.0 / m);
-        let a_y = (c_phi * s_theta * s_psi - s_phi * c_psi) * u1_j.scale(1.0 / m);
-        if self.integral {
-            // x_dd = a_x, x_ddd = a_x' along model (8).
-            let (ex2, ey2) = (a_x.v - r.acceleration[0], a_y.v - r.acceleration[1]);
-            let (ex3, ey3) = (a_x.d - r.jerk[0], a_y.d - r.jerk[1]);
-            xr_ddd = r.jerk[0] - kd[0] * zeta_rate2(&zeta[0], e_d[0], ex2);
-            yr_ddd = r.jerk[1] - kd[1] * zeta_rate2(&zeta[1], e_d[1], ey2);
-            xr_dddd = r.snap[0] - kd[0] * zeta_rate3(&zeta[0], e_d[0], ex2, ex3);
-            yr_dddd = r.snap[1] - kd[1] * zeta_rate3(&zeta[1], e_d[1], ey2, ey3);
+        AltitudeLaw {
+            errors: [e_z1, e_z2],
+            u1: u1_j,
         }
+    }
+
+    /// The tracked reference's third and fourth derivatives on the horizontal axis `i` (0: x,
+    /// 1: y), given the thrust acceleration `a` of model (8) on that axis (the reference's own
+    /// jerk and snap without integral action).
+    fn reference_jerk_snap(
+        &self,
+        r: &ReferenceSample,
+        t: &TrackedReference,
+        i: usize,
+        a: Jet,
+    ) -> (f64, f64) {
+        if !self.integral {
+            return (r.jerk[i], r.snap[i]);
+        }
+        // x_dd = a_x, x_ddd = a_x' along model (8) (y likewise).
+        let (zeta, e_d, kd) = (&t.zeta[i], t.e_d[i], self.xi_rate_gain[i]);
+        let e2 = a.v - r.acceleration[i];
+        let e3 = a.d - r.jerk[i];
+        (
+            r.jerk[i] - kd * zeta_rate2(zeta, e_d, e2),
+            r.snap[i] - kd * zeta_rate3(zeta, e_d, e2, e3),
+        )
+    }
+
+    /// Longitudinal x via theta: the x errors of eqs. (19)-(23), the reference s_theta_ref of
+    /// eq. (24), the pitch errors and omega_theta_ref of eqs. (25)-(29) and the pitch input u2 of
+    /// eq. (30) (errata C7), affine in (u2, u3).
+    fn x_via_theta(
+        &mut self,
+        state: &VehicleState,
+        r: &ReferenceSample,
+        t: &TrackedReference,
+        att: &Attitude,
+        u1_j: Jet,
+        flags: &mut u32,
+    ) -> TiltChain {
+        let g = &self.gains;
+        let veh = &self.vehicle;
+        let (m, l) = (veh.mass, veh.arm_length);
+        let (jx, jy, jz, jp) = (veh.jx, veh.jy, veh.jz, veh.jp);
+        let (s_phi, c_phi, s_theta, c_theta) = (att.s_phi, att.c_phi, att.s_theta, att.c_theta);
+        let (s_psi, c_psi) = (att.s_psi, att.c_psi);
+        let (w_phi, w_theta, w_psi, wp) = (att.w_phi, att.w_theta, att.w_psi, att.wp);
+        let (c_phi_g, c_theta_g, c_psi_g) = (att.c_phi_g, att.c_theta_g, att.c_psi_g);
+        let x = state.position[0];
+        let vx = state.velocity[0];
+        let (xr, xr_d, xr_dd) = (t.position[0], t.velocity[0], t.acceleration[0]);
+
+        // Thrust acceleration of model (8) (as a jet: its first derivative is x''').
+        let a_x = (c_phi * s_theta * c_psi + s_phi * s_psi) * u1_j.scale(1.0 / m);
+        let (xr_ddd, xr_dddd) = self.reference_jerk_snap(r, t, 0, a_x);
 
         // Longitudinal x, eqs. (19)-(24).
         let (kx1, kx2) = (g.kx1, g.kx2);
@@ -386,6 +625,72 @@ impl Backstepping {
         // eq. (24).
         let s_theta_ref =
             bx.scale(m).over(c_phi_g * c_psi_g * u1_j) - (s_phi * s_psi).over(c_phi_g * c_psi_g);
+        let s_theta_ref = self.limit_tilt(s_theta_ref, saturation::TILT_THETA, flags);
+        let finite_difference = g.derivative != DerivativeMode::Analytic;
+        let s_theta_ref = if finite_difference {
+            self.fd.theta.sine(s_theta_ref, self.fd.valid, self.dt)
+        } else {
+            s_theta_ref
+        };
+
+        // Pitch, eqs. (25)-(30) with the sign of (30)'s first term corrected (errata C7).
+        let (kt1, kt2) = (g.ktheta1, g.ktheta2);
+        let e_theta1 = s_theta.v - s_theta_ref.v;
+        let e_theta1_d = c_theta.v * w_theta - s_theta_ref.d;
+        let w_theta_ref = (s_theta_ref.d - kt1 * e_theta1) / c_theta_g.v;
+        let e_theta2 = w_theta - w_theta_ref;
+        let w_theta_ref_d = s_theta_ref
+            .dd
+            .plus(-kt1 * e_theta1_d)
+            .scale(1.0 / c_theta_g.v)
+            .plus(w_theta_ref * s_theta.v * w_theta / c_theta_g.v);
+        let w_theta_ref_d = if finite_difference {
+            self.fd.theta.rate(w_theta_ref, self.fd.valid, self.dt)
+        } else {
+            w_theta_ref_d
+        };
+
+        // eq. (30) corrected, affine in (u2, u3) through omega_ref_dot.
+        let u2_form = w_theta_ref_d
+            .scale(jy / l)
+            .plus(-(jz - jx) / l * w_phi * w_psi - jp / l * wp * w_phi - kt2 * jy / l * e_theta2);
+        TiltChain {
+            position: [e_x1.v, e_x2.v],
+            angle: [e_theta1, e_theta2],
+            s_ref: s_theta_ref,
+            w_ref: w_theta_ref,
+            w_ref_d: w_theta_ref_d,
+            input: u2_form,
+        }
+    }
+
+    /// Lateral y via phi: the y errors of eqs. (32)-(33) with -y_ref_ddot (errata C8), the
+    /// reference s_phi_ref of eq. (34), the roll errors and omega_phi_ref of eqs. (35)-(37) and the
+    /// roll input u3 of eq. (38), affine in (u2, u3).
+    fn y_via_phi(
+        &mut self,
+        state: &VehicleState,
+        r: &ReferenceSample,
+        t: &TrackedReference,
+        att: &Attitude,
+        u1_j: Jet,
+        flags: &mut u32,
+    ) -> TiltChain {
+        let g = &self.gains;
+        let veh = &self.vehicle;
+        let (m, l) = (veh.mass, veh.arm_length);
+        let (jx, jy, jz, jp) = (veh.jx, veh.jy, veh.jz, veh.jp);
+        let (s_phi, c_phi, s_theta) = (att.s_phi, att.c_phi, att.s_theta);
+        let (s_psi, c_psi) = (att.s_psi, att.c_psi);
+        let (w_phi, w_theta, w_psi, wp) = (att.w_phi, att.w_theta, att.w_psi, att.wp);
+        let (c_phi_g, c_psi_g) = (att.c_phi_g, att.c_psi_g);
+        let y = state.position[1];
+        let vy = state.velocity[1];
+        let (yr, yr_d, yr_dd) = (t.position[1], t.velocity[1], t.acceleration[1]);
+
+        // Thrust acceleration of model (8) (as a jet: its first derivative is y''').
+        let a_y = (c_phi * s_theta * s_psi - s_phi * c_psi) * u1_j.scale(1.0 / m);
+        let (yr_ddd, yr_dddd) = self.reference_jerk_snap(r, t, 1, a_y);
 
         // Lateral y, eqs. (32)-(34) with -y_ref_ddot (errata C8).
         let (ky1, ky2) = (g.ky1, g.ky2);
@@ -399,22 +704,13 @@ impl Backstepping {
             -Jet::known(yr_dd, yr_ddd, yr_dddd) - e_y1.scale(ky1 * ky1) + e_y2.scale(ky1 + ky2);
         // eq. (34).
         let s_phi_ref = by.scale(m).over(c_psi_g * u1_j) + (s_psi * c_phi * s_theta).over(c_psi_g);
-
-        let s_theta_ref = self.limit_tilt(s_theta_ref, saturation::TILT_THETA, &mut flags);
-        let s_phi_ref = self.limit_tilt(s_phi_ref, saturation::TILT_PHI, &mut flags);
-        let (s_theta_ref, s_phi_ref) = self.derivatives(s_theta_ref, s_phi_ref);
-
-        // Pitch, eqs. (25)-(30) with the sign of (30)'s first term corrected (errata C7).
-        let (kt1, kt2) = (g.ktheta1, g.ktheta2);
-        let e_theta1 = s_theta.v - s_theta_ref.v;
-        let e_theta1_d = c_theta.v * w_theta - s_theta_ref.d;
-        let w_theta_ref = (s_theta_ref.d - kt1 * e_theta1) / c_theta_g.v;
-        let e_theta2 = w_theta - w_theta_ref;
-        let w_theta_ref_d = s_theta_ref
-            .dd
-            .plus(-kt1 * e_theta1_d)
-            .scale(1.0 / c_theta_g.v)
-            .plus(w_theta_ref * s_theta.v * w_theta / c_theta_g.v);
+        let s_phi_ref = self.limit_tilt(s_phi_ref, saturation::TILT_PHI, flags);
+        let finite_difference = g.derivative != DerivativeMode::Analytic;
+        let s_phi_ref = if finite_difference {
+            self.fd.phi.sine(s_phi_ref, self.fd.valid, self.dt)
+        } else {
+            s_phi_ref
+        };
 
         // Roll, eqs. (35)-(38).
         let (kp1, kp2) = (g.kphi1, g.kphi2);
@@ -427,50 +723,23 @@ impl Backstepping {
             .plus(-kp1 * e_phi1_d)
             .scale(1.0 / c_phi_g.v)
             .plus(w_phi_ref * s_phi.v * w_phi / c_phi_g.v);
+        let w_phi_ref_d = if finite_difference {
+            self.fd.phi.rate(w_phi_ref, self.fd.valid, self.dt)
+        } else {
+            w_phi_ref_d
+        };
 
-        let (w_theta_ref_d, w_phi_ref_d) =
-            self.rate_derivatives(w_theta_ref, w_phi_ref, w_theta_ref_d, w_phi_ref_d);
-
-        // eq. (30) corrected and eq. (38), affine in (u2, u3) through omega_ref_dot.
-        let u2_form = w_theta_ref_d
-            .scale(jy / l)
-            .plus(-(jz - jx) / l * w_phi * w_psi - jp / l * wp * w_phi - kt2 * jy / l * e_theta2);
+        // eq. (38), affine in (u2, u3) through omega_ref_dot.
         let u3_form = w_phi_ref_d
             .scale(jx / l)
             .plus(-(jy - jz) / l * w_theta * w_psi + jp / l * wp * w_theta - kp2 * jx / l * e_phi2);
-        let (u2, u3) = solve_inputs(u2_form, u3_form, &mut flags);
-        let mut u = [u1, u2, u3, u4];
-        if let Some(a) = &self.allocator {
-            u = a.allocate(u, &mut flags);
-        }
-        if self.integral {
-            self.integrate(state, r, flags);
-        }
-
-        // Evaluate the affine second derivatives at the chosen inputs for the diagnostics.
-        self.last = Errors {
-            z: [e_z1, e_z2],
-            x: [e_x1.v, e_x2.v],
-            theta: [e_theta1, e_theta2],
-            y: [e_y1.v, e_y2.v],
-            phi: [e_phi1, e_phi2],
-            psi: [e_psi1, e_psi2],
-            s_theta_ref: [s_theta_ref.v, s_theta_ref.d, s_theta_ref.dd.eval(u2, u3)],
-            s_phi_ref: [s_phi_ref.v, s_phi_ref.d, s_phi_ref.dd.eval(u2, u3)],
-            omega_theta_ref: [w_theta_ref, w_theta_ref_d.eval(u2, u3)],
-            omega_phi_ref: [w_phi_ref, w_phi_ref_d.eval(u2, u3)],
-            integral_shift: [ki[0] * self.xi[0], ki[1] * self.xi[1], ki[2] * self.xi[2]],
-        };
-        let lyapunov = [
-            self.v_z.value(e_z1, e_z2),
-            self.v_x.value(e_x1.v, e_x2.v) + self.v_theta.value(e_theta1, e_theta2),
-            self.v_y.value(e_y1.v, e_y2.v) + self.v_phi.value(e_phi1, e_phi2),
-            self.v_psi.value(e_psi1, e_psi2),
-        ];
-        ControlOutput {
-            u,
-            saturation: flags,
-            lyapunov,
+        TiltChain {
+            position: [e_y1.v, e_y2.v],
+            angle: [e_phi1, e_phi2],
+            s_ref: s_phi_ref,
+            w_ref: w_phi_ref,
+            w_ref_d: w_phi_ref_d,
+            input: u3_form,
         }
     }
 
@@ -511,53 +780,6 @@ impl Backstepping {
         } else {
             s
         }
-    }
-
-    /// Finite-difference variant: replaces the analytic first derivatives of s_ref.
-    fn derivatives(&mut self, s_theta: Jet, s_phi: Jet) -> (Jet, Jet) {
-        if self.gains.derivative == DerivativeMode::Analytic {
-            return (s_theta, s_phi);
-        }
-        let fd = self.fd;
-        let (d_theta, d_phi) = if fd.valid {
-            (
-                (s_theta.v - fd.s_theta) / self.dt,
-                (s_phi.v - fd.s_phi) / self.dt,
-            )
-        } else {
-            (0.0, 0.0)
-        };
-        self.fd.s_theta = s_theta.v;
-        self.fd.s_phi = s_phi.v;
-        (
-            Jet::known(s_theta.v, d_theta, 0.0),
-            Jet::known(s_phi.v, d_phi, 0.0),
-        )
-    }
-
-    /// Finite-difference variant: replaces omega_ref_dot by a backward difference.
-    fn rate_derivatives(
-        &mut self,
-        w_theta_ref: f64,
-        w_phi_ref: f64,
-        w_theta_ref_d: Affine,
-        w_phi_ref_d: Affine,
-    ) -> (Affine, Affine) {
-        if self.gains.derivative == DerivativeMode::Analytic {
-            return (w_theta_ref_d, w_phi_ref_d);
-        }
-        let out = if self.fd.valid {
-            (
-                Affine::constant((w_theta_ref - self.fd.omega_theta_ref) / self.dt),
-                Affine::constant((w_phi_ref - self.fd.omega_phi_ref) / self.dt),
-            )
-        } else {
-            (Affine::default(), Affine::default())
-        };
-        self.fd.omega_theta_ref = w_theta_ref;
-        self.fd.omega_phi_ref = w_phi_ref;
-        self.fd.valid = true;
-        out
     }
 }
 

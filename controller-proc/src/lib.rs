@@ -12,6 +12,7 @@ pub mod backstepping;
 pub mod jet;
 pub mod lyapunov;
 pub mod model;
+pub mod node;
 
 pub use allocation::{Allocator, RotorLimits};
 pub use backstepping::{rotor_relative_speed, Backstepping, ControllerError, Errors};

@@ -13,6 +13,7 @@
 //! Evaluating the reference ([`Slalom::sample`]) is deterministic and allocates nothing.
 
 pub mod clearance;
+pub mod node;
 pub mod photogrammetry;
 pub mod reference;
 pub mod takeoff;

@@ -271,7 +271,7 @@ impl Scene {
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, SceneError> {
         let mut scene: Scene = toml::from_str(text).map_err(|e| SceneError::Parse {
             origin: origin.to_string(),
-            message: describe_toml_error(text, &e),
+            message: shared_types::config::toml_error_text(text, &e),
         })?;
         scene.origin = origin.to_string();
         Ok(scene)
@@ -501,20 +501,6 @@ impl Scene {
             }
         }
         Ok(())
-    }
-}
-
-/// A toml error as "line L, column C: message" (the message names an unknown or missing key).
-fn describe_toml_error(text: &str, e: &toml::de::Error) -> String {
-    let message = e.message().to_string();
-    match e.span() {
-        Some(span) => {
-            let before = text.get(..span.start.min(text.len())).unwrap_or("");
-            let line = before.matches('\n').count() + 1;
-            let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
-            format!("line {line}, column {column}: {message}")
-        }
-        None => message,
     }
 }
 

@@ -29,6 +29,12 @@ pub fn euler_rate_matrix(euler: &[f64; 3]) -> Matrix3<f64> {
     Matrix3::new(1.0, sp * tt, cp * tt, 0.0, cp, -sp, 0.0, sp / ct, cp / ct)
 }
 
+/// eq. (5) applied: the Euler-angle rates alpha_dot = M(alpha) omega of body rates omega.
+pub fn euler_rates(euler: &[f64; 3], body_rates: &[f64; 3]) -> [f64; 3] {
+    let r = euler_rate_matrix(euler) * Vector3::from(*body_rates);
+    [r.x, r.y, r.z]
+}
+
 /// eq. (2): the skew matrix w~ with w~ a = w x a.
 pub fn skew(w: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::new(0.0, -w.z, w.y, w.z, 0.0, -w.x, -w.y, w.x, 0.0)
@@ -101,29 +107,7 @@ pub struct NewtonEuler {
     inertia: Vector3<f64>,
 }
 
-/// eq. (3): the mixer. Rotor forces -> (u1, u2, u3, u4) = (sum F_i, F3 - F1, F2 - F4,
-/// c (F1 - F2 + F3 - F4)); the torques are tau = (l u3, l u2, u4) (errata E6).
-pub fn forces_to_inputs(forces: &[f64; 4], yaw_moment_ratio: f64) -> [f64; 4] {
-    let [f1, f2, f3, f4] = *forces;
-    [
-        f1 + f2 + f3 + f4,
-        f3 - f1,
-        f2 - f4,
-        yaw_moment_ratio * (f1 - f2 + f3 - f4),
-    ]
-}
-
-/// Inverse of eq. (3): (u1, u2, u3, u4) -> rotor forces.
-pub fn inputs_to_forces(u: &[f64; 4], yaw_moment_ratio: f64) -> [f64; 4] {
-    let q = u[0] / 4.0;
-    let yaw = u[3] / (4.0 * yaw_moment_ratio);
-    [
-        q - u[1] / 2.0 + yaw,
-        q + u[2] / 2.0 - yaw,
-        q + u[1] / 2.0 + yaw,
-        q - u[2] / 2.0 - yaw,
-    ]
-}
+pub use shared_types::mixer::{forces_to_inputs, inputs_to_forces};
 
 impl NewtonEuler {
     pub fn new(vehicle: &VehicleParams, cfg: &PlantConfig) -> Self {
@@ -352,16 +336,6 @@ mod tests {
             },
         );
         assert_eq!(still.derivative(&x, &inp)[3], 0.0);
-    }
-
-    #[test]
-    fn mixer_of_eq3_inverts() {
-        let c = VehicleParams::default().yaw_moment_ratio();
-        let u = [12.0, 0.3, -0.4, 0.02];
-        let back = forces_to_inputs(&inputs_to_forces(&u, c), c);
-        for i in 0..4 {
-            assert!((back[i] - u[i]).abs() < 1e-14);
-        }
     }
 
     #[test]

@@ -174,8 +174,8 @@ impl SafeDescent {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::dynamics::euler_rates;
     use crate::plant::Plant;
-    use controller::model::euler_rates;
     use shared_types::config::PlantConfig;
 
     #[test]

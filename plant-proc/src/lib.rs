@@ -7,11 +7,9 @@
 pub mod deadline;
 pub mod dynamics;
 pub mod failsafe;
-pub mod figures;
-pub mod flightlog;
 pub mod metrics;
+pub mod node;
 pub mod plant;
-pub mod scenario;
 pub mod trajectory;
 pub mod wind;
 

@@ -211,6 +211,28 @@ impl Finite for ReferenceSample {
     }
 }
 
+/// Samples that carry a [`Header`] (all of them).
+pub trait Stamped {
+    fn header(&self) -> &Header;
+}
+
+macro_rules! stamped {
+    ($($t:ty),*) => {$(
+        impl Stamped for $t {
+            fn header(&self) -> &Header {
+                &self.header
+            }
+        }
+    )*};
+}
+stamped!(
+    VehicleState,
+    ActuatorCommand,
+    ReferenceSample,
+    ReferenceRequest,
+    CycleReport
+);
+
 // Layout assertions: a change here is a contract change and must bump CONTRACT_VERSION.
 const _: () = {
     use core::mem::{align_of, size_of};

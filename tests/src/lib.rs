@@ -141,7 +141,7 @@ pub fn in_process_csv(duration: f64) -> Vec<u8> {
     let mut scenario = shared_types::config::Scenario::paper();
     scenario.run.duration = duration;
     let mut out = Vec::new();
-    plant::scenario::run_to_csv(&scenario, &mut out).expect("in-process run");
+    sim::run_to_csv(&scenario, &mut out).expect("in-process run");
     out
 }
 
@@ -191,10 +191,7 @@ pub fn signal(pid: u32, sig: &str) {
 /// (`VmRSS`) and what it is made of, `RssAnon` (heap and stacks), `RssFile` (binary and
 /// libraries) and `RssShmem` (shared-memory segments).
 pub fn rss_kib_of(pid: u32) -> Option<[u64; 4]> {
-    shared_types::rt::realtime::status_kib(
-        Some(pid),
-        ["VmRSS:", "RssAnon:", "RssFile:", "RssShmem:"],
-    )
+    runtime::realtime::status_kib(Some(pid), ["VmRSS:", "RssAnon:", "RssFile:", "RssShmem:"])
 }
 
 /// A small deterministic generator for test choices (splitmix64).

@@ -270,12 +270,11 @@ fn a_nan_state_is_rejected_counted_and_the_flight_goes_on() {
 }
 
 #[test]
-fn a_50_ms_plant_stall_is_survived_and_the_controllers_registry_scan_grows_no_heap() {
-    // 50 ms without a state: the controller's 20 ms timeout asks iceoryx2's registry whether the
-    // plant is alive (a scan of ~27 700 allocations), finds it alive and flies on. Its malloc
-    // arena, at full size since the scan before the loop, does not grow. (Without that scan this
-    // fails whenever the plant's first state came within 20 ms, about one run in two measured:
-    // then the stall's scan is the first, and it grew the arena by 184 KiB.)
+fn a_50_ms_plant_stall_is_survived_and_costs_the_controllers_loop_no_allocation() {
+    // 50 ms without a state: the controller's 20 ms timeout asks its plant watchdog (a thread of
+    // its own that scans iceoryx2's registry, ~27 700 allocations a scan) whether the plant is
+    // alive, with one atomic load; it is, and the flight goes on. The loop thread allocates
+    // nothing of its own.
     let (out, o) = run_with(
         "stall-state",
         "[faults.state]\nstall_at = 2500\nstall_ms = 50\n",
@@ -287,14 +286,21 @@ fn a_50_ms_plant_stall_is_survived_and_the_controllers_registry_scan_grows_no_he
         0,
         "a stall loses no state: {ctrl}"
     );
-    assert!(
-        num(&ctrl, "/liveness_check_allocations") > 0,
-        "the stall made the controller check on the plant: {ctrl}"
-    );
+    // One allocation per iceoryx2 loan, nothing of ours.
     assert_eq!(
-        num(&ctrl, "/heap/arena_bytes"),
-        num(&ctrl, "/heap/arena_steady_start_bytes"),
-        "the scan in the loop reused the arena: {ctrl}"
+        num(&ctrl, "/steady_allocations"),
+        num(&ctrl, "/steady_loans"),
+        "{ctrl}"
+    );
+    // The scans run on the watchdog's thread (its malloc arena may settle by a few KiB); the
+    // process's memory stays within the soak's bound.
+    let (rss, start) = (
+        num(&ctrl, "/rss_bytes"),
+        num(&ctrl, "/rss_steady_start_bytes"),
+    );
+    assert!(
+        rss <= start + start / 100,
+        "RSS grew from {start} to {rss}: {ctrl}"
     );
     let plant = report(&out, "plant");
     assert!(plant["failure"].is_null(), "{plant}");

@@ -20,9 +20,9 @@ use bench::{mid_flight, MID_FLIGHT_SECONDS};
 use clap::Parser;
 use controller::ControlLaw;
 use iceoryx2::prelude::*;
-use shared_types::rt::clock::monotonic_ns;
-use shared_types::rt::ipc::{self, Wake};
-use shared_types::rt::realtime::{self, RtSettings};
+use runtime::clock::monotonic_ns;
+use runtime::ipc::{self, Wake};
+use runtime::realtime::{self, RtSettings};
 use shared_types::{ActuatorCommand, VehicleState};
 use std::error::Error;
 

@@ -1,0 +1,195 @@
+//! The plant's recorder thread: fed by the 1 kHz loop through a lock-free single-producer ring
+//! (no allocation, no lock, no I/O on the loop), it writes `trajectory.csv` and, on a terminal,
+//! a live status line. In real time a full ring drops records and counts them (nothing is lost
+//! silently); in lockstep the loop waits for room instead ([`CsvWriter::push_waiting`]).
+//!
+//! Rows reach the file whole: each row is formatted apart and handed to the buffered writer in
+//! one piece, so every write(2) of the file ends on a row boundary and a killed plant leaves a
+//! file of complete rows (but for a kill inside a write(2) itself, which the launch script's
+//! summary repairs and reports).
+
+use plant::metrics::Metrics;
+use plant::trajectory::{Row, CSV_HEADER};
+use runtime::histogram::Latency;
+use std::fs::File;
+use std::io::{BufWriter, IsTerminal, Write};
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+/// What the loop hands over each cycle.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct CycleRecord {
+    pub row: Row,
+    /// State publish -> command received at the plant, ns (0: no command this cycle).
+    pub round_trip_ns: u64,
+}
+
+/// Counters the loop shares with the status line (relaxed atomics, written once per cycle).
+#[derive(Debug, Default)]
+pub struct Live {
+    /// Misses not caused by our code (host stall, controller woke late or was descheduled).
+    pub host_stalls: AtomicU64,
+    pub loop_misses: AtomicU64,
+}
+
+/// [`CsvWriter::push_waiting`] wakes the writer thread once per this many records.
+pub const WAKE_EVERY: u64 = 1024;
+
+/// The CSV writer took no record within the timeout.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("the trajectory.csv writer thread took no row for the whole timeout (is the disk full or stuck?)")]
+pub struct TimedOut;
+
+/// Handle of the recorder thread.
+pub struct CsvWriter {
+    producer: rtrb::Producer<CycleRecord>,
+    dropped: u64,
+    pushed: u64,
+    waits: u64,
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<std::io::Result<(u64, Metrics)>>>,
+}
+
+impl CsvWriter {
+    /// Starts the thread; `capacity` records of buffer (4 s at 1 kHz for 4096; the thread drains it every 20 ms).
+    pub fn start(
+        csv: &Path,
+        capacity: usize,
+        total_ticks: u64,
+        mut metrics: Metrics,
+        live: Arc<Live>,
+        status_line: Option<bool>,
+    ) -> std::io::Result<Self> {
+        let (mut producer, mut consumer) = rtrb::RingBuffer::<CycleRecord>::new(capacity);
+        // Writes every slot once before the loop starts, so that no page of the ring faults in
+        // on the loop (under mlockall(MCL_ONFAULT) an allocation is resident only once written).
+        while producer.push(CycleRecord::default()).is_ok() {}
+        while consumer.pop().is_ok() {}
+        let file = File::create(csv)?;
+        let stop = Arc::new(AtomicBool::new(false));
+        let stop_thread = stop.clone();
+        let thread = std::thread::Builder::new()
+            .name("recorder".into())
+            .stack_size(runtime::realtime::AUX_THREAD_STACK)
+            .spawn(move || {
+            // 20 ms of rows between drains is about 6 KB.
+            let mut out = BufWriter::with_capacity(64 * 1024, file);
+            let mut line: Vec<u8> = Vec::with_capacity(512);
+            writeln!(out, "{CSV_HEADER}")?;
+            let tty = status_line.unwrap_or_else(|| std::io::stderr().is_terminal());
+            let mut rtt = Latency::new("status_round_trip");
+            let mut written = 0u64;
+            let mut last_status = std::time::Instant::now();
+            loop {
+                let done = stop_thread.load(Ordering::Acquire);
+                while let Ok(rec) = consumer.pop() {
+                    line.clear();
+                    rec.row.write_csv(&mut line)?;
+                    // One piece: the buffer is flushed before a row that does not fit in it.
+                    out.write_all(&line)?;
+                    metrics.add(&rec.row);
+                    if rec.round_trip_ns > 0 {
+                        rtt.record(rec.round_trip_ns);
+                    }
+                    written += 1;
+                }
+                if tty && last_status.elapsed() >= Duration::from_secs(1) {
+                    last_status = std::time::Instant::now();
+                    let mut err = std::io::stderr().lock();
+                    let _ = write!(
+                        err,
+                        "\r[plant] cycle {written}/{total_ticks}  misses: host/scheduler {}  loop {}  round trip p99 {:.1} us   ",
+                        live.host_stalls.load(Ordering::Relaxed),
+                        live.loop_misses.load(Ordering::Relaxed),
+                        rtt.quantile_us(0.99)
+                    );
+                    let _ = err.flush();
+                }
+                if done {
+                    break;
+                }
+                // The loop unparks the thread when it waits for room (lockstep).
+                std::thread::park_timeout(Duration::from_millis(20));
+            }
+            if tty {
+                eprintln!();
+            }
+            out.flush()?;
+            Ok((written, metrics.finish()))
+        })?;
+        Ok(Self {
+            producer,
+            dropped: 0,
+            pushed: 0,
+            waits: 0,
+            stop,
+            thread: Some(thread),
+        })
+    }
+
+    /// Hands a record over (never blocks; a full ring counts a drop).
+    #[inline]
+    pub fn push(&mut self, rec: CycleRecord) {
+        if self.producer.push(rec).is_err() {
+            self.dropped += 1;
+        }
+    }
+
+    /// Hands a record over, waiting while the ring is full (lockstep: no deadline, nothing may
+    /// be dropped). Wakes the writer thread every [`WAKE_EVERY`] records and while it waits.
+    /// `Err(TimedOut)` when the writer took nothing for `timeout`.
+    pub fn push_waiting(
+        &mut self,
+        mut rec: CycleRecord,
+        timeout: Duration,
+    ) -> Result<(), TimedOut> {
+        self.pushed += 1;
+        if self.pushed.is_multiple_of(WAKE_EVERY) {
+            self.wake_writer();
+        }
+        let mut since: Option<std::time::Instant> = None;
+        loop {
+            match self.producer.push(rec) {
+                Ok(()) => return Ok(()),
+                Err(rtrb::PushError::Full(r)) => rec = r,
+            }
+            let start = *since.get_or_insert_with(std::time::Instant::now);
+            if start.elapsed() > timeout {
+                self.dropped += 1;
+                return Err(TimedOut);
+            }
+            self.waits += 1;
+            self.wake_writer();
+            std::thread::sleep(Duration::from_micros(50));
+        }
+    }
+
+    fn wake_writer(&self) {
+        if let Some(t) = &self.thread {
+            t.thread().unpark();
+        }
+    }
+
+    /// How many times [`CsvWriter::push_waiting`] found the ring full and waited.
+    pub fn waits(&self) -> u64 {
+        self.waits
+    }
+
+    /// Records dropped because the ring was full.
+    pub fn dropped(&self) -> u64 {
+        self.dropped
+    }
+
+    /// Stops the thread after it wrote everything; returns the rows written and their metrics.
+    pub fn finish(mut self) -> std::io::Result<(u64, Metrics)> {
+        self.stop.store(true, Ordering::Release);
+        match self.thread.take().map(|t| t.join()) {
+            Some(Ok(r)) => r,
+            Some(Err(_)) => Err(std::io::Error::other("the recorder thread panicked")),
+            None => Err(std::io::Error::other("the recorder thread is gone")),
+        }
+    }
+}

@@ -1,0 +1,134 @@
+//! `plant.json`: what the plant's run did, for `quadsim-summary` and the tests.
+
+use crate::run_loop::Run;
+use plant::metrics::Metrics;
+use plant::node::{LatePolicy, PlantNode};
+use runtime::alloc::live_heap_bytes;
+use runtime::realtime::{self, MemoryLock};
+use serde_json::json;
+
+/// What the CSV writer thread counted.
+pub struct CsvRows {
+    pub dropped: u64,
+    pub waits: u64,
+}
+
+/// Everything the report is made of.
+pub struct Inputs<'a> {
+    pub node: &'a PlantNode,
+    pub run: &'a Run,
+    pub rows: u64,
+    pub csv: CsvRows,
+    pub metrics: Metrics,
+    pub steal_start: Option<Vec<(String, u64)>>,
+    pub warnings: Vec<String>,
+    pub cli_late_policy: LatePolicy,
+    pub stall_threshold_us: u64,
+    pub mlock: MemoryLock,
+}
+
+/// "completed", "interrupted" or "failed".
+pub fn outcome(run: &Run) -> &'static str {
+    match (&run.failure, run.interrupted) {
+        (Some(_), _) => "failed",
+        (None, true) => "interrupted",
+        (None, false) => "completed",
+    }
+}
+
+/// The fields of `plant.json` (the memory fields are added by `process::write_report`).
+pub fn fields(i: &Inputs<'_>) -> serde_json::Value {
+    let node = i.node;
+    let run = i.run;
+    let counts = *node.counts();
+    let k = node.tick();
+    let (slips, slipped_ns) = node.slips();
+    let supervisor = node.supervisor();
+    let steady = run.steady;
+    json!({
+        "outcome": outcome(run),
+        "failure": run.failure.as_ref().map(|f| f.to_string()),
+        "mode": if node.settings().lockstep { "lockstep" } else { "real-time" },
+        "ticks_planned": node.ticks(),
+        "ticks": k,
+        "rows_written": i.rows,
+        "records_dropped": i.csv.dropped,
+        "csv_writer_waits": i.csv.waits,
+        "fault_dropped_states": node.fault_dropped_states(),
+        "wall_time_s": run.wall_s,
+        "steps_per_second": k as f64 / run.wall_s,
+        "stall_threshold_us": i.stall_threshold_us,
+        "late_policy": i.cli_late_policy,
+        "slips": slips,
+        "slipped_ms": slipped_ns as f64 * 1e-6,
+        "deadlines": counts,
+        // Time the hypervisor ran something else on our vCPUs during the run (/proc/stat, in
+        // USER_HZ ticks: 10 ms resolution), per CPU: the host's share of the misses.
+        "steal_ms": steal_since(i.steal_start.as_deref()),
+        "misses": counts.misses(),
+        "steady_allocations": steady.map(|s| s.allocations),
+        // One zero-copy loan per published sample (iceoryx2 0.10 allocates one small object per loan).
+        "steady_loans": steady.map(|s| s.loans),
+        "steady_cycles": steady.map(|s| s.cycles),
+        "steady_page_faults": steady.map(|s| json!({ "minor": s.minor_faults, "major": s.major_faults })),
+        "memory_lock": format!("{:?}", i.mlock),
+        "heap": {
+            "live_steady_start_bytes": steady.map(|s| s.heap_live_start),
+            "live_bytes": live_heap_bytes(),
+        },
+        "max_touchdown_speed": node.plant().max_touchdown_speed(),
+        "failsafe": {
+            "trips": supervisor.trips(),
+            "hand_backs": supervisor.hand_backs(),
+            "cycles": node.failsafe_cycles(),
+            "in_failsafe_at_end": supervisor.in_failsafe(),
+            "transitions": node.transitions(),
+            "policy": {
+                "trip_after": node.settings().failsafe.trip_after,
+                "hand_back_after": node.settings().failsafe.hand_back_after,
+            },
+        },
+        "rt_warnings": i.warnings,
+        "metrics": i.metrics,
+        "histograms": {
+            "plant_wake_jitter": run.histograms.wake.summary(),
+            "round_trip": run.histograms.round_trip.summary(),
+            "deadline_slack": run.histograms.slack.summary(),
+        },
+    })
+}
+
+/// Steal time per CPU since `start`, ms.
+fn steal_since(
+    start: Option<&[(String, u64)]>,
+) -> Option<serde_json::Map<String, serde_json::Value>> {
+    realtime::steal_ms().map(|end| {
+        end.iter()
+            .map(|(cpu, ms)| {
+                let before = start
+                    .and_then(|s| s.iter().find(|(c, _)| c == cpu).map(|(_, m)| *m))
+                    .unwrap_or(0);
+                (cpu.clone(), json!(ms.saturating_sub(before)))
+            })
+            .collect()
+    })
+}
+
+/// The closing line on stderr.
+pub fn line(node: &PlantNode, run: &Run) -> String {
+    let c = node.counts();
+    format!(
+        "{}: {} ticks in {:.2} s, misses {} (host stall {}, controller woke late {}, descheduled {}, loop {}, unanswered {}, controller absent {}), {} late commands",
+        outcome(run),
+        node.tick(),
+        run.wall_s,
+        c.misses(),
+        c.host_stalls,
+        c.controller_late_wakes,
+        c.controller_descheduled,
+        c.loop_misses,
+        c.unanswered,
+        c.controller_absent,
+        c.late_commands
+    )
+}

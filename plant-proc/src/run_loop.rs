@@ -1,0 +1,271 @@
+//! The plant's loop: the [`PlantNode`] driven by CLOCK_MONOTONIC and iceoryx2. What happens in
+//! a tick is the node's; here is only when (absolute deadlines, waiting on the command event,
+//! lockstep's wait for every command) and through which ports.
+
+use crate::csv_writer::{CsvWriter, CycleRecord, Live, TimedOut};
+use plant::node::PlantNode;
+use plant::PlantError;
+use runtime::clock::{monotonic_ns, sleep_until};
+use runtime::histogram::Latency;
+use runtime::inbox::VersionMismatch;
+use runtime::ipc::{self, IpcError, Sender, Svc, Wake};
+use runtime::liveness::Watchdog;
+use runtime::steady::{Mark, Steady};
+use shared_types::{ActuatorCommand, CycleReport, VehicleState, FLAG_END_OF_RUN};
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+/// Steady state starts after this many ticks (allocation accounting).
+const WARMUP: u64 = 1000;
+
+/// The plant's ports.
+pub struct Ports<'n> {
+    pub states: Sender<'n, VehicleState>,
+    pub cycles: Sender<'n, CycleReport>,
+    pub commands: iceoryx2::port::subscriber::Subscriber<Svc, ActuatorCommand, ()>,
+    pub command_event: iceoryx2::port::listener::Listener<Svc>,
+}
+
+/// How the loop waits.
+pub struct Options {
+    pub lockstep: bool,
+    /// Busy-poll for the command this long before blocking, ns.
+    pub poll_ns: u64,
+    /// Lockstep: no command for this long and the controller is gone.
+    pub command_timeout: Duration,
+    /// Contract version stamped on the states.
+    pub version: u32,
+}
+
+/// Why the loop stopped before the last tick.
+#[derive(Debug, thiserror::Error)]
+pub enum LoopError {
+    #[error("the controller stopped answering: no command for state {tick} within {} s", .timeout.as_secs_f64())]
+    ControllerSilent { tick: u64, timeout: Duration },
+    #[error("tick {tick}: {source} ({} s)", ipc::LOSSLESS_TIMEOUT.as_secs())]
+    CsvWriter { tick: u64, source: TimedOut },
+    #[error("tick {tick}: {what}: {source}")]
+    Delivery {
+        tick: u64,
+        what: &'static str,
+        source: IpcError,
+    },
+    #[error("receiving commands: {0:?}")]
+    Receive(iceoryx2::port::ReceiveError),
+    #[error(transparent)]
+    Contract(#[from] VersionMismatch),
+    #[error(transparent)]
+    Plant(#[from] PlantError),
+}
+
+/// The loop's histograms.
+pub struct Histograms {
+    pub wake: Latency,
+    pub round_trip: Latency,
+    pub slack: Latency,
+}
+
+impl Histograms {
+    pub fn all(&self) -> [&Latency; 3] {
+        [&self.wake, &self.round_trip, &self.slack]
+    }
+}
+
+/// What the loop did.
+pub struct Run {
+    pub failure: Option<LoopError>,
+    pub interrupted: bool,
+    pub wall_s: f64,
+    pub histograms: Histograms,
+    pub steady: Option<Steady>,
+}
+
+/// Runs every tick of `node`, then the grace period for commands still in flight.
+pub fn run(
+    node: &mut PlantNode,
+    ports: &mut Ports<'_>,
+    csv: &mut CsvWriter,
+    live: &Live,
+    watchdog: &Watchdog,
+    options: &Options,
+) -> Run {
+    let mut h = Histograms {
+        wake: Latency::new("plant_wake_jitter"),
+        round_trip: Latency::new("round_trip"),
+        slack: Latency::new("deadline_slack"),
+    };
+    let t0 = monotonic_ns() + 2 * node.period_ns();
+    node.start(t0);
+    if !options.lockstep {
+        sleep_until(t0);
+    }
+    let wall_start = monotonic_ns();
+    let mut mark: Option<Mark> = None;
+    let mut interrupted = false;
+    let failure = (|| -> Result<(), LoopError> {
+        publish_state(node, ports, options.version)?;
+        while !node.done() {
+            if !wait_for_answer(node, ports, options, &mut h)? {
+                interrupted = true;
+                return Ok(());
+            }
+            let deadline = node.deadline();
+            if !options.lockstep {
+                sleep_until(deadline);
+            }
+            let settled = node.settle(monotonic_ns(), watchdog.gone())?;
+            let k = settled.report.header.seq;
+            if let Some(l) = settled.lateness_ns {
+                h.wake.record(l);
+            }
+            if let Some(s) = settled.slack_ns {
+                h.slack.record(s);
+            }
+            let record = CycleRecord {
+                row: settled.row,
+                round_trip_ns: settled.round_trip_ns.unwrap_or(0),
+            };
+            if options.lockstep {
+                // No deadline in lockstep: the loop waits for the CSV writer, so no row is lost.
+                csv.push_waiting(record, ipc::LOSSLESS_TIMEOUT)
+                    .map_err(|source| LoopError::CsvWriter { tick: k, source })?;
+            } else {
+                csv.push(record);
+            }
+            let counts = node.counts();
+            live.host_stalls
+                .store(counts.not_our_code(), Ordering::Relaxed);
+            live.loop_misses
+                .store(counts.loop_misses, Ordering::Relaxed);
+            // For recorders: what happened to state k (no wake-up event: recorders poll).
+            let mut report = settled.report;
+            report.header.publish_time_ns = monotonic_ns();
+            // A failed delivery (lockstep: a stuck subscriber) ends the run with its report.
+            ports
+                .cycles
+                .publish(report)
+                .map_err(|source| LoopError::Delivery {
+                    tick: k,
+                    what: "cycle report",
+                    source,
+                })?;
+            node.step()?;
+            publish_state(node, ports, options.version)?;
+            if node.tick() == WARMUP {
+                mark = Some(Mark::take(loans(ports), node.tick()));
+            }
+        }
+        Ok(())
+    })()
+    .err();
+    let wall_s = (monotonic_ns() - wall_start) as f64 * 1e-9;
+    let steady = mark.map(|m| m.since(loans(ports), node.tick()));
+    finish(node, ports, options);
+    Run {
+        failure,
+        interrupted,
+        wall_s,
+        histograms: h,
+        steady,
+    }
+}
+
+fn loans(ports: &Ports<'_>) -> u64 {
+    ports.states.sent + ports.cycles.sent
+}
+
+/// Publishes the node's current state (unless fault injection drops it).
+fn publish_state(
+    node: &mut PlantNode,
+    ports: &mut Ports<'_>,
+    version: u32,
+) -> Result<(), LoopError> {
+    if let Some(state) = node.outgoing_state(monotonic_ns(), version) {
+        ports
+            .states
+            .send(state)
+            .map_err(|source| LoopError::Delivery {
+                tick: state.header.seq,
+                what: "state",
+                source,
+            })?;
+    }
+    Ok(())
+}
+
+/// Takes commands until the current state has its answer, its deadline passes (real time) or
+/// the controller is silent too long (lockstep). `Ok(false)`: termination requested.
+fn wait_for_answer(
+    node: &mut PlantNode,
+    ports: &mut Ports<'_>,
+    options: &Options,
+    h: &mut Histograms,
+) -> Result<bool, LoopError> {
+    let deadline = node.deadline();
+    let fd = ipc::listener_fd(&ports.command_event);
+    loop {
+        let t = monotonic_ns();
+        while let Some(c) = ports.commands.receive().map_err(LoopError::Receive)? {
+            let had = node.answered();
+            node.on_command(&c, t)?;
+            if !had && node.answered() {
+                h.round_trip.record(node.round_trip_ns());
+            }
+        }
+        if ipc::termination_requested() {
+            return Ok(false);
+        }
+        if node.answered() {
+            return Ok(true);
+        }
+        let now = monotonic_ns();
+        let spin = if options.lockstep {
+            options.poll_ns
+        } else {
+            options.poll_ns.min(deadline.saturating_sub(now))
+        };
+        if ipc::spin_for_samples(&ports.commands, spin) {
+            continue;
+        }
+        let timeout = if options.lockstep {
+            if now - node.state_publish_ns() > options.command_timeout.as_nanos() as u64 {
+                return Err(LoopError::ControllerSilent {
+                    tick: node.tick(),
+                    timeout: options.command_timeout,
+                });
+            }
+            100_000_000
+        } else {
+            if now >= deadline {
+                return Ok(true);
+            }
+            deadline - now
+        };
+        // Events are drained only after a wake-up: when commands are found by polling, notify
+        // and receive make no syscall at all.
+        if ipc::wait_readable(fd, Some(timeout)) == Wake::Ready {
+            ipc::drain(&ports.command_event);
+        }
+    }
+}
+
+/// After the loop: tells a run stopped early that it is over, then settles the commands still
+/// in flight (a short grace period) and closes the accounting.
+fn finish(node: &mut PlantNode, ports: &mut Ports<'_>, options: &Options) {
+    if !node.done() {
+        // Stopped early: tell the controller (and through it the planner) the run is over.
+        let state = node.end_of_run_state(monotonic_ns(), options.version);
+        debug_assert_ne!(state.header.flags & FLAG_END_OF_RUN, 0);
+        let _ = ports.states.send(state);
+    }
+    let fd = ipc::listener_fd(&ports.command_event);
+    let grace_end = monotonic_ns() + 2 * node.period_ns();
+    while monotonic_ns() < grace_end {
+        ipc::wait_readable(fd, Some(grace_end.saturating_sub(monotonic_ns())));
+        ipc::drain(&ports.command_event);
+        while let Ok(Some(c)) = ports.commands.receive() {
+            node.on_command_after_end(&c);
+        }
+    }
+    node.close();
+}

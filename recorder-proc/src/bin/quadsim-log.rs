@@ -1,0 +1,183 @@
+//! `quadsim-log`: tools for a run's flight log (`flight.mcap`) — figures, CSV export, a check.
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand};
+use recorder::figures::{render_all, FigureData, LatencyCurve};
+use recorder::flightlog::read::{read_flight, Flight};
+use recorder::flightlog::topics;
+use runtime::histogram::Latency;
+use std::io::{BufWriter, Write};
+use std::path::PathBuf;
+
+/// Reads a quadsim flight log (MCAP), finished or cut short by a killed recorder.
+#[derive(Parser, Debug)]
+#[command(version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Draws the paper's Figs. 5, 7, 8, the tracking errors and the latency percentiles as PNGs.
+    Plot {
+        /// The flight log.
+        #[arg(long, value_name = "FILE")]
+        mcap: PathBuf,
+        /// Output folder (created if missing).
+        #[arg(long, value_name = "DIR")]
+        out: PathBuf,
+    },
+    /// Writes the trajectory in the trajectory.csv columns.
+    Export {
+        #[arg(long, value_name = "FILE")]
+        mcap: PathBuf,
+        /// Output CSV file ('-' for standard output).
+        #[arg(long, value_name = "FILE")]
+        csv: PathBuf,
+    },
+    /// Prints the message counts, gaps, whether the file was finished, and each per-cycle
+    /// topic's completeness (messages present vs expected from their sequence numbers).
+    Check {
+        #[arg(long, value_name = "FILE")]
+        mcap: PathBuf,
+    },
+}
+
+fn main() {
+    if let Err(e) = run() {
+        eprintln!(
+            "quadsim-log: error: {}",
+            runtime::cli::error_text(e.as_ref())
+        );
+        std::process::exit(1);
+    }
+}
+
+fn read(path: &std::path::Path) -> Result<Flight> {
+    let flight = read_flight(path).with_context(|| format!("reading {}", path.display()))?;
+    if flight.truncated {
+        eprintln!(
+            "quadsim-log: {} has no summary (its writer was stopped hard); read {} rows up to: {}",
+            path.display(),
+            flight.rows.len(),
+            flight
+                .read_error
+                .as_deref()
+                .unwrap_or("the end of the flushed data")
+        );
+    }
+    Ok(flight)
+}
+
+/// Percentile curve (HdrHistogram iteration, 5 ticks per half distance) of values in us.
+fn curve(name: &str, values_us: &[f64]) -> Option<LatencyCurve> {
+    if values_us.is_empty() {
+        return None;
+    }
+    let mut h = Latency::new("curve");
+    for v in values_us {
+        h.record((v * 1000.0).max(0.0) as u64);
+    }
+    let points = h
+        .histogram()
+        .iter_quantiles(5)
+        .map(|it| {
+            (
+                it.quantile_iterated_to(),
+                it.value_iterated_to() as f64 / 1000.0,
+            )
+        })
+        .filter(|(q, _)| *q < 1.0)
+        .collect();
+    Some(LatencyCurve {
+        name: name.to_string(),
+        points,
+    })
+}
+
+fn run() -> Result<()> {
+    match Cli::parse().command {
+        Command::Plot { mcap, out } => {
+            let flight = read(&mcap)?;
+            if flight.rows.is_empty() {
+                bail!("{} holds no complete cycle to plot", mcap.display());
+            }
+            let latencies: Vec<_> = [
+                curve("round trip", &flight.round_trip_us),
+                curve("plant wake jitter", &flight.wake_jitter_us),
+                curve("deadline slack", &flight.deadline_slack_us),
+            ]
+            .into_iter()
+            .flatten()
+            .collect();
+            let title = mcap.display().to_string();
+            let data = FigureData {
+                rows: &flight.rows,
+                trees: &flight.trees,
+                path: &flight.path,
+                latencies: &latencies,
+                title: &title,
+            };
+            let files = render_all(&out, &data)?;
+            for f in files {
+                println!("{}", f.display());
+            }
+        }
+        Command::Export { mcap, csv } => {
+            let flight = read(&mcap)?;
+            let mut w: Box<dyn Write> = if csv.as_os_str() == "-" {
+                Box::new(BufWriter::new(std::io::stdout().lock()))
+            } else {
+                let f = std::fs::File::create(&csv)
+                    .with_context(|| format!("cannot create {}", csv.display()))?;
+                Box::new(BufWriter::new(f))
+            };
+            writeln!(w, "{}", plant::trajectory::CSV_HEADER)?;
+            for r in &flight.rows {
+                r.write_csv(&mut w)?;
+            }
+            w.flush()?;
+        }
+        Command::Check { mcap } => {
+            let flight = read(&mcap)?;
+            for (topic, n) in &flight.counts {
+                println!("{topic:<26} {n}");
+            }
+            println!(
+                "rows {}; gaps {}; finished {}",
+                flight.rows.len(),
+                flight.gaps.len(),
+                !flight.truncated
+            );
+            for g in &flight.gaps {
+                println!(
+                    "gap in {}: {} missing ({}..{})",
+                    g.topic, g.missing, g.expected_seq, g.received_seq
+                );
+            }
+            // Completeness of the per-cycle topics, from their consecutive sequence numbers:
+            // expected = highest - lowest + 1, present = messages in the file.
+            for topic in [
+                topics::STATE,
+                topics::TF,
+                topics::COMMAND,
+                topics::REFERENCE,
+                topics::CYCLE,
+            ] {
+                let present = flight.counts.get(topic).copied().unwrap_or(0);
+                match flight.sequences.get(topic) {
+                    Some(&(lo, hi)) => {
+                        let expected = hi - lo + 1;
+                        println!(
+                            "completeness {topic}: {present} of {expected} (seq {lo}..={hi}), {} missing",
+                            expected.saturating_sub(present)
+                        );
+                    }
+                    None => println!("completeness {topic}: no messages"),
+                }
+            }
+        }
+    }
+    Ok(())
+}

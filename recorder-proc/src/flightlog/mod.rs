@@ -1,0 +1,811 @@
+//! The flight log: one MCAP file per run that Foxglove opens with no plugin.
+//!
+//! Every message is JSON with an embedded `jsonschema` schema (the quadsim schemas in
+//! `recorder-proc/schemas/quadsim/`, Foxglove's well-known `FrameTransform` and `SceneUpdate` in
+//! `recorder-proc/schemas/foxglove/`, vendored, MIT). Log time is the simulation time. The same
+//! writer serves the in-process run and the recorder process, so every run leaves the same kind
+//! of file. Chunks are lz4-compressed; [`FlightLog::flush`] closes the open chunk so that a
+//! writer killed afterwards leaves a file whose flushed part a streaming reader still reads.
+//!
+//! Nothing here is on a 1 kHz path: the recorder process drains iceoryx2 buffers into it.
+
+use mcap::records::MessageHeader;
+use mcap::{Compression, WriteOptions, Writer};
+use planner::Planner;
+use serde::Serialize;
+use serde_json::json;
+use shared_types::{
+    saturation, ActuatorCommand, CycleReport, Finite, ReferenceSample, VehicleState, NO_DURATION,
+    OUTCOME_ON_TIME,
+};
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufWriter, Seek, Write};
+use std::path::Path;
+
+pub mod read;
+
+/// Errors of the flight log.
+#[derive(Debug, thiserror::Error)]
+pub enum LogError {
+    #[error("flight log {path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("flight log: {0}")]
+    Mcap(#[from] mcap::McapError),
+    #[error("flight log: encoding a message: {0}")]
+    Json(#[from] serde_json::Error),
+}
+
+/// Topic names.
+pub mod topics {
+    pub const STATE: &str = "/quadsim/state";
+    pub const REFERENCE: &str = "/quadsim/reference";
+    pub const COMMAND: &str = "/quadsim/command";
+    pub const TRACKING_ERROR: &str = "/quadsim/tracking_error";
+    pub const CYCLE: &str = "/quadsim/cycle";
+    pub const GAP: &str = "/quadsim/gap";
+    pub const SCENE: &str = "/quadsim/scene";
+    pub const RUN: &str = "/quadsim/run";
+    pub const TF: &str = "/tf";
+    pub const TREES: &str = "/scene/trees";
+    pub const PATH: &str = "/scene/path";
+}
+
+/// The schemas, embedded at build time.
+mod schemas {
+    pub const VEHICLE_STATE: &str = include_str!("../../schemas/quadsim/VehicleState.json");
+    pub const REFERENCE: &str = include_str!("../../schemas/quadsim/ReferenceSample.json");
+    pub const COMMAND: &str = include_str!("../../schemas/quadsim/ActuatorCommand.json");
+    pub const TRACKING_ERROR: &str = include_str!("../../schemas/quadsim/TrackingError.json");
+    pub const CYCLE: &str = include_str!("../../schemas/quadsim/Cycle.json");
+    pub const GAP: &str = include_str!("../../schemas/quadsim/Gap.json");
+    pub const SCENE: &str = include_str!("../../schemas/quadsim/Scene.json");
+    pub const RUN: &str = include_str!("../../schemas/quadsim/RunInfo.json");
+    pub const FRAME_TRANSFORM: &str = include_str!("../../schemas/foxglove/FrameTransform.json");
+    pub const SCENE_UPDATE: &str = include_str!("../../schemas/foxglove/SceneUpdate.json");
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Channels {
+    state: u16,
+    reference: u16,
+    command: u16,
+    error: u16,
+    cycle: u16,
+    gap: u16,
+    scene: u16,
+    run: u16,
+    tf: u16,
+    trees: u16,
+    path: u16,
+}
+
+/// Ring of recent states, to pair each command with its state for the tracking error.
+const STATE_RING: usize = 4096;
+
+/// Message counts per topic.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct Counts {
+    pub states: u64,
+    pub references: u64,
+    pub commands: u64,
+    pub tracking_errors: u64,
+    pub cycles: u64,
+    pub gaps: u64,
+    /// Samples lost, summed over the gaps.
+    pub missing: u64,
+    /// [`Counts::missing`] by topic: states, commands, references, cycle reports.
+    pub missing_states: u64,
+    pub missing_commands: u64,
+    pub missing_references: u64,
+    pub missing_cycles: u64,
+    /// Samples not logged because they held a non-finite number (their receivers reject them too).
+    pub rejected: u64,
+}
+
+/// The MCAP writer of a run.
+pub struct FlightLog<W: Write + Seek> {
+    writer: Writer<W>,
+    ch: Channels,
+    buf: Vec<u8>,
+    states: Vec<Option<(u64, [f64; 3], f64)>>,
+    counts: Counts,
+}
+
+/// Points per second of simulated time in the logged reference path.
+pub const PATH_POINTS_PER_S: f64 = 20.0;
+/// Most points in one `/scene/path` message (one minute of the path).
+pub const PATH_SEGMENT: usize = 1200;
+
+/// The per-cycle messages, serialized straight from borrowed fields (no `serde_json::Value`
+/// tree per message: the recorder writes six of them per tick, and in lockstep it sets the pace).
+mod msg {
+    use serde::Serialize;
+
+    #[derive(Serialize)]
+    pub struct Xyz {
+        pub x: f64,
+        pub y: f64,
+        pub z: f64,
+    }
+
+    impl From<&[f64; 3]> for Xyz {
+        fn from(v: &[f64; 3]) -> Self {
+            Self {
+                x: v[0],
+                y: v[1],
+                z: v[2],
+            }
+        }
+    }
+
+    #[derive(Serialize)]
+    pub struct Euler {
+        pub phi: f64,
+        pub theta: f64,
+        pub psi: f64,
+    }
+
+    #[derive(Serialize)]
+    pub struct Rates {
+        pub p: f64,
+        pub q: f64,
+        pub r: f64,
+    }
+
+    #[derive(Serialize)]
+    pub struct State<'a> {
+        pub seq: u64,
+        pub t: f64,
+        pub position: Xyz,
+        pub velocity: Xyz,
+        pub euler: Euler,
+        pub body_rates: Rates,
+        pub rotor_speeds: &'a [f64; 4],
+    }
+
+    #[derive(Serialize)]
+    pub struct Stamp {
+        pub sec: u64,
+        pub nsec: u64,
+    }
+
+    #[derive(Serialize)]
+    pub struct Quaternion {
+        pub x: f64,
+        pub y: f64,
+        pub z: f64,
+        pub w: f64,
+    }
+
+    #[derive(Serialize)]
+    pub struct FrameTransform {
+        pub timestamp: Stamp,
+        pub parent_frame_id: &'static str,
+        pub child_frame_id: &'static str,
+        pub translation: Xyz,
+        pub rotation: Quaternion,
+    }
+
+    #[derive(Serialize)]
+    pub struct Reference {
+        pub seq: u64,
+        pub t: f64,
+        pub position: Xyz,
+        pub velocity: Xyz,
+        pub acceleration: Xyz,
+        pub jerk: Xyz,
+        pub snap: Xyz,
+        pub psi: f64,
+        pub psi_dot: f64,
+        pub psi_ddot: f64,
+    }
+
+    /// Four values keyed x, y, z, psi: the Lyapunov values of the four subsystems, or a
+    /// reference (position and yaw).
+    #[derive(Serialize)]
+    pub struct XyzPsi {
+        pub z: f64,
+        pub x: f64,
+        pub y: f64,
+        pub psi: f64,
+    }
+
+    #[derive(Serialize)]
+    pub struct Command {
+        pub seq: u64,
+        pub t: f64,
+        pub u1: f64,
+        pub u2: f64,
+        pub u3: f64,
+        pub u4: f64,
+        pub saturation: u32,
+        pub saturation_flags: Vec<&'static str>,
+        pub lyapunov: XyzPsi,
+        pub reference: XyzPsi,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        pub applied: Option<bool>,
+    }
+
+    #[derive(Serialize)]
+    pub struct TrackingError {
+        pub seq: u64,
+        pub t: f64,
+        pub x: f64,
+        pub y: f64,
+        pub z: f64,
+        pub psi: f64,
+    }
+
+    #[derive(Serialize)]
+    pub struct Cycle {
+        pub seq: u64,
+        pub t: f64,
+        pub outcome: &'static str,
+        pub host_stalls: u64,
+        pub loop_misses: u64,
+        pub slips: u64,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        pub round_trip_us: Option<f64>,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        pub wake_jitter_us: Option<f64>,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        pub deadline_slack_us: Option<f64>,
+    }
+}
+
+/// Microseconds of a duration in ns, None for [`NO_DURATION`] (absent values are omitted:
+/// Foxglove's schema parser takes no nullable types).
+fn opt_us(ns: u64) -> Option<f64> {
+    (ns != NO_DURATION).then_some(ns as f64 * 1e-3)
+}
+
+/// A point of a foxglove line primitive.
+#[derive(Debug, Clone, Copy, Serialize)]
+struct Point {
+    x: f64,
+    y: f64,
+    z: f64,
+}
+
+fn stamp(ns: u64) -> serde_json::Value {
+    json!({"sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000})
+}
+
+fn secs(ns: u64) -> f64 {
+    ns as f64 * 1e-9
+}
+
+/// Quaternion (x, y, z, w) of the ZYX Euler angles (phi, theta, psi): q = q_z(psi) q_y(theta) q_x(phi).
+pub fn quaternion(euler: &[f64; 3]) -> [f64; 4] {
+    let (sp, cp) = (euler[0] / 2.0).sin_cos();
+    let (st, ct) = (euler[1] / 2.0).sin_cos();
+    let (ss, cs) = (euler[2] / 2.0).sin_cos();
+    [
+        sp * ct * cs - cp * st * ss,
+        cp * st * cs + sp * ct * ss,
+        cp * ct * ss - sp * st * cs,
+        cp * ct * cs + sp * st * ss,
+    ]
+}
+
+/// Names of the saturation bits, in bit order.
+pub fn saturation_names(bits: u32) -> Vec<&'static str> {
+    [
+        (saturation::THRUST_MIN, "thrust_min"),
+        (saturation::TILT_THETA, "tilt_theta"),
+        (saturation::TILT_PHI, "tilt_phi"),
+        (saturation::COSINE_GUARD, "cosine_guard"),
+        (saturation::ROTOR_LIMIT, "rotor_limit"),
+        (saturation::FAILSAFE, "failsafe"),
+    ]
+    .into_iter()
+    .filter(|(b, _)| bits & b != 0)
+    .map(|(_, n)| n)
+    .collect()
+}
+
+impl FlightLog<BufWriter<File>> {
+    /// Creates `path` (truncating it).
+    pub fn create(path: &Path, run: &serde_json::Value) -> Result<Self, LogError> {
+        let file = File::create(path).map_err(|source| LogError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::new(BufWriter::with_capacity(1 << 16, file), run)
+    }
+}
+
+impl<W: Write + Seek> FlightLog<W> {
+    /// Starts a log; `run` is the free-form run description of the `/quadsim/run` message.
+    pub fn new(w: W, run: &serde_json::Value) -> Result<Self, LogError> {
+        let options = WriteOptions::new()
+            .compression(Some(Compression::Zstd))
+            .compression_threads(0)
+            .compression_level(1)
+            .chunk_size(Some(256 * 1024))
+            .profile("")
+            .library(concat!("quadsim ", env!("CARGO_PKG_VERSION")));
+        let mut writer = options.create(w)?;
+        let meta = BTreeMap::new();
+        let mut channel = |topic: &str, name: &str, schema: &str| -> Result<u16, LogError> {
+            let id = writer.add_schema(name, "jsonschema", schema.as_bytes())?;
+            Ok(writer.add_channel(id, topic, "json", &meta)?)
+        };
+        let ch = Channels {
+            state: channel(
+                topics::STATE,
+                "quadsim.VehicleState",
+                schemas::VEHICLE_STATE,
+            )?,
+            reference: channel(
+                topics::REFERENCE,
+                "quadsim.ReferenceSample",
+                schemas::REFERENCE,
+            )?,
+            command: channel(topics::COMMAND, "quadsim.ActuatorCommand", schemas::COMMAND)?,
+            error: channel(
+                topics::TRACKING_ERROR,
+                "quadsim.TrackingError",
+                schemas::TRACKING_ERROR,
+            )?,
+            cycle: channel(topics::CYCLE, "quadsim.Cycle", schemas::CYCLE)?,
+            gap: channel(topics::GAP, "quadsim.Gap", schemas::GAP)?,
+            scene: channel(topics::SCENE, "quadsim.Scene", schemas::SCENE)?,
+            run: channel(topics::RUN, "quadsim.RunInfo", schemas::RUN)?,
+            tf: channel(
+                topics::TF,
+                "foxglove.FrameTransform",
+                schemas::FRAME_TRANSFORM,
+            )?,
+            trees: channel(topics::TREES, "foxglove.SceneUpdate", schemas::SCENE_UPDATE)?,
+            path: channel(topics::PATH, "foxglove.SceneUpdate", schemas::SCENE_UPDATE)?,
+        };
+        let mut log = Self {
+            writer,
+            ch,
+            buf: Vec::with_capacity(4096),
+            states: vec![None; STATE_RING],
+            counts: Counts::default(),
+        };
+        log.put(ch.run, 0, 0, run)?;
+        Ok(log)
+    }
+
+    pub fn counts(&self) -> &Counts {
+        &self.counts
+    }
+
+    fn put<T: Serialize>(
+        &mut self,
+        channel: u16,
+        seq: u64,
+        log_time: u64,
+        msg: &T,
+    ) -> Result<(), LogError> {
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, msg)?;
+        let header = MessageHeader {
+            channel_id: channel,
+            sequence: seq as u32,
+            log_time,
+            publish_time: log_time,
+        };
+        self.writer.write_to_known_channel(&header, &self.buf)?;
+        Ok(())
+    }
+
+    /// The photogrammetric scene: `/quadsim/scene`, the trees as cylinders and the reference path
+    /// as a line (Foxglove SceneUpdate), at log time 0.
+    pub fn write_scene(&mut self, planner: &Planner, duration: f64) -> Result<(), LogError> {
+        self.write_scene_window(planner, duration, None)
+    }
+
+    /// [`FlightLog::write_scene`] for one segment of a long run: the reference path's messages
+    /// that overlap `window` (seconds of simulated time) only, so that a segment's scene stays
+    /// small however long the run.
+    pub fn write_scene_window(
+        &mut self,
+        planner: &Planner,
+        duration: f64,
+        window: Option<(f64, f64)>,
+    ) -> Result<(), LogError> {
+        let g = planner.geometry();
+        let s = planner.slalom();
+        let m = |v: &planner::Measured| json!({"value": v.value, "sigma": v.sigma});
+        let trees: Vec<_> = g
+            .trees
+            .iter()
+            .map(|t| {
+                json!({"index": t.index, "centre": {"x": t.centre[0], "y": t.centre[1]},
+                       "size": {"x": t.size[0], "y": t.size[1]}})
+            })
+            .collect();
+        let scene = json!({
+            "w_f": m(&g.w_f), "w_s1": m(&g.w_s1), "w_s2": m(&g.w_s2), "t_t": m(&g.t_t),
+            "f_ref": m(&g.frequency()),
+            "amplitude": s.amplitude(), "speed": s.speed(), "altitude": s.altitude(),
+            "trees": trees,
+        });
+        self.put(self.ch.scene, 0, 0, &scene)?;
+
+        let identity = json!({"position": {"x": 0.0, "y": 0.0, "z": 0.0},
+                              "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}});
+        let entity = |id: &str,
+                      cylinders: Vec<serde_json::Value>,
+                      lines: Vec<serde_json::Value>| {
+            json!({
+                "timestamp": stamp(0), "frame_id": "world", "id": id,
+                "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": false, "metadata": [],
+                "arrows": [], "cubes": [], "spheres": [], "cylinders": cylinders, "lines": lines,
+                "triangles": [], "texts": [], "models": [],
+            })
+        };
+        // Trees are taller than the flight altitude: 3 m cylinders standing on the ground.
+        let height = 3.0;
+        let cylinders: Vec<_> = g
+            .trees
+            .iter()
+            .map(|t| {
+                json!({
+                    "pose": {"position": {"x": t.centre[0], "y": t.centre[1], "z": height / 2.0},
+                             "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+                    "size": {"x": t.size[0], "y": t.size[1], "z": height},
+                    "bottom_scale": 1.0, "top_scale": 1.0,
+                    "color": {"r": 0.13, "g": 0.55, "b": 0.13, "a": 0.9},
+                })
+            })
+            .collect();
+        let trees = json!({"deletions": [], "entities": [entity("trees", cylinders, vec![])]});
+        self.put(self.ch.trees, 0, 0, &trees)?;
+
+        // The reference path at PATH_POINTS_PER_S, in messages of at most PATH_SEGMENT points
+        // (entities reference_path/0, /1, ...; each segment starts where the previous ended), so
+        // that a long run's path never becomes one message as large as the run.
+        let n = (duration * PATH_POINTS_PER_S).ceil().max(2.0) as usize;
+        let mut first = 0usize;
+        let mut segment = 0usize;
+        while first < n {
+            let last = (first + PATH_SEGMENT).min(n);
+            let (from, to) = (
+                duration * first as f64 / n as f64,
+                duration * last as f64 / n as f64,
+            );
+            if window.is_some_and(|(a, b)| to < a || from > b) {
+                first = last;
+                segment += 1;
+                continue;
+            }
+            let points: Vec<Point> = (first..=last)
+                .map(|i| {
+                    let p = planner.at_time(duration * i as f64 / n as f64).position;
+                    Point {
+                        x: p[0],
+                        y: p[1],
+                        z: p[2],
+                    }
+                })
+                .collect();
+            let line = json!({
+                "type": 0, "pose": identity, "thickness": 0.03, "scale_invariant": false,
+                "points": points, "color": {"r": 0.9, "g": 0.6, "b": 0.1, "a": 1.0},
+                "colors": [], "indices": [],
+            });
+            let id = format!("reference_path/{segment}");
+            let path = json!({"deletions": [], "entities": [entity(&id, vec![], vec![line])]});
+            self.put(self.ch.path, segment as u64, 0, &path)?;
+            first = last;
+            segment += 1;
+        }
+        Ok(())
+    }
+
+    /// A state sample, and the world -> body transform.
+    pub fn write_state(&mut self, s: &VehicleState) -> Result<(), LogError> {
+        if !s.is_finite() {
+            self.counts.rejected += 1;
+            return Ok(());
+        }
+        let t = s.header.sim_time_ns;
+        let state = msg::State {
+            seq: s.header.seq,
+            t: secs(t),
+            position: (&s.position).into(),
+            velocity: (&s.velocity).into(),
+            euler: msg::Euler {
+                phi: s.euler[0],
+                theta: s.euler[1],
+                psi: s.euler[2],
+            },
+            body_rates: msg::Rates {
+                p: s.body_rates[0],
+                q: s.body_rates[1],
+                r: s.body_rates[2],
+            },
+            rotor_speeds: &s.rotor_speeds,
+        };
+        self.put(self.ch.state, s.header.seq, t, &state)?;
+        let q = quaternion(&s.euler);
+        let tf = msg::FrameTransform {
+            timestamp: msg::Stamp {
+                sec: t / 1_000_000_000,
+                nsec: t % 1_000_000_000,
+            },
+            parent_frame_id: "world",
+            child_frame_id: "body",
+            translation: (&s.position).into(),
+            rotation: msg::Quaternion {
+                x: q[0],
+                y: q[1],
+                z: q[2],
+                w: q[3],
+            },
+        };
+        self.put(self.ch.tf, s.header.seq, t, &tf)?;
+        self.states[(s.header.seq as usize) % STATE_RING] =
+            Some((s.header.seq, s.position, s.euler[2]));
+        self.counts.states += 1;
+        Ok(())
+    }
+
+    /// A reference sample (logged at its own simulation time).
+    pub fn write_reference(&mut self, r: &ReferenceSample) -> Result<(), LogError> {
+        if !r.is_finite() {
+            self.counts.rejected += 1;
+            return Ok(());
+        }
+        let reference = msg::Reference {
+            seq: r.header.seq,
+            t: secs(r.header.sim_time_ns),
+            position: (&r.position).into(),
+            velocity: (&r.velocity).into(),
+            acceleration: (&r.acceleration).into(),
+            jerk: (&r.jerk).into(),
+            snap: (&r.snap).into(),
+            psi: r.psi[0],
+            psi_dot: r.psi[1],
+            psi_ddot: r.psi[2],
+        };
+        self.put(
+            self.ch.reference,
+            r.header.seq,
+            r.header.sim_time_ns,
+            &reference,
+        )?;
+        self.counts.references += 1;
+        Ok(())
+    }
+
+    /// A command; `applied`: whether the plant applied it on time (None: not known). Also the
+    /// tracking error of its state, when that state was logged.
+    pub fn write_command(
+        &mut self,
+        c: &ActuatorCommand,
+        applied: Option<bool>,
+    ) -> Result<(), LogError> {
+        if !c.is_finite() {
+            self.counts.rejected += 1;
+            return Ok(());
+        }
+        let t = c.header.sim_time_ns;
+        let command = msg::Command {
+            seq: c.state_seq,
+            t: secs(t),
+            u1: c.u[0],
+            u2: c.u[1],
+            u3: c.u[2],
+            u4: c.u[3],
+            saturation: c.saturation,
+            saturation_flags: saturation_names(c.saturation),
+            lyapunov: msg::XyzPsi {
+                z: c.lyapunov[0],
+                x: c.lyapunov[1],
+                y: c.lyapunov[2],
+                psi: c.lyapunov[3],
+            },
+            reference: msg::XyzPsi {
+                x: c.reference[0],
+                y: c.reference[1],
+                z: c.reference[2],
+                psi: c.reference[3],
+            },
+            applied,
+        };
+        // The MCAP sequence is the command's own (consecutive) number, so that a reader finds a
+        // lost command from the file alone; the message's `seq` is the state it answers.
+        self.put(self.ch.command, c.header.seq, t, &command)?;
+        self.counts.commands += 1;
+        if let Some((seq, p, psi)) = self.states[(c.state_seq as usize) % STATE_RING] {
+            if seq == c.state_seq {
+                let e = msg::TrackingError {
+                    seq,
+                    t: secs(t),
+                    x: p[0] - c.reference[0],
+                    y: p[1] - c.reference[1],
+                    z: p[2] - c.reference[2],
+                    psi: psi - c.reference[3],
+                };
+                self.put(self.ch.error, seq, t, &e)?;
+                self.counts.tracking_errors += 1;
+            }
+        }
+        Ok(())
+    }
+
+    /// A cycle report of the plant.
+    pub fn write_cycle(&mut self, c: &CycleReport) -> Result<(), LogError> {
+        if !c.is_finite() {
+            self.counts.rejected += 1;
+            return Ok(());
+        }
+        let cycle = msg::Cycle {
+            seq: c.header.seq,
+            t: secs(c.header.sim_time_ns),
+            outcome: if c.outcome == OUTCOME_ON_TIME {
+                "on_time"
+            } else {
+                "held"
+            },
+            host_stalls: c.host_stalls,
+            loop_misses: c.loop_misses,
+            slips: c.slips,
+            round_trip_us: opt_us(c.round_trip_ns),
+            wake_jitter_us: opt_us(c.wake_jitter_ns),
+            deadline_slack_us: opt_us(c.deadline_slack_ns),
+        };
+        self.put(self.ch.cycle, c.header.seq, c.header.sim_time_ns, &cycle)?;
+        self.counts.cycles += 1;
+        Ok(())
+    }
+
+    /// A gap in a topic's sequence numbers: samples `expected..received` never arrived.
+    pub fn write_gap(
+        &mut self,
+        topic: &str,
+        t_ns: u64,
+        expected: u64,
+        received: u64,
+    ) -> Result<(), LogError> {
+        let missing = received.saturating_sub(expected);
+        let msg = json!({"topic": topic, "t": secs(t_ns), "expected_seq": expected,
+                         "received_seq": received, "missing": missing});
+        self.put(self.ch.gap, self.counts.gaps, t_ns, &msg)?;
+        self.counts.gaps += 1;
+        self.counts.missing += missing;
+        match topic {
+            topics::STATE => self.counts.missing_states += missing,
+            topics::COMMAND => self.counts.missing_commands += missing,
+            topics::REFERENCE => self.counts.missing_references += missing,
+            topics::CYCLE => self.counts.missing_cycles += missing,
+            _ => {}
+        }
+        Ok(())
+    }
+
+    /// Ends this file (summary and footer) and goes on in `w`, a new complete MCAP with the same
+    /// channels and the run description `run`: one segment of a long run. The counts go on, and
+    /// so does the ring of states that pairs commands with their tracking error.
+    pub fn next_segment<W2: Write + Seek>(
+        mut self,
+        w: W2,
+        run: &serde_json::Value,
+    ) -> Result<FlightLog<W2>, LogError> {
+        self.writer.finish()?;
+        let mut next = FlightLog::new(w, run)?;
+        next.states = std::mem::take(&mut self.states);
+        next.counts = self.counts;
+        Ok(next)
+    }
+
+    /// Closes the open chunk and flushes it to the file: what is written so far survives a kill.
+    pub fn flush(&mut self) -> Result<(), LogError> {
+        self.writer.flush()?;
+        Ok(())
+    }
+
+    /// Writes the summary and footer.
+    pub fn finish(mut self) -> Result<Counts, LogError> {
+        self.writer.finish()?;
+        Ok(self.counts)
+    }
+}
+
+/// File of segment `index` of the log `first` (`flight.mcap`): the first segment is `first`
+/// itself, then `flight.001.mcap`, `flight.002.mcap`, ... in order.
+pub fn segment_path(first: &Path, index: usize) -> std::path::PathBuf {
+    if index == 0 {
+        return first.to_path_buf();
+    }
+    let stem = first
+        .file_stem()
+        .map_or_else(|| "flight".into(), |s| s.to_string_lossy().to_string());
+    first.with_file_name(format!("{stem}.{index:03}.mcap"))
+}
+
+/// The segment files of the log `first` that exist, in order.
+pub fn segments(first: &Path) -> Vec<std::path::PathBuf> {
+    let mut files = vec![first.to_path_buf()];
+    for i in 1.. {
+        let p = segment_path(first, i);
+        if !p.exists() {
+            break;
+        }
+        files.push(p);
+    }
+    files
+}
+
+/// Gap detection of one topic: expects consecutive sequence numbers.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct SeqCheck {
+    next: Option<u64>,
+}
+
+impl SeqCheck {
+    /// The newest sequence number seen.
+    pub fn last(&self) -> Option<u64> {
+        self.next.map(|n| n - 1)
+    }
+
+    /// Returns `Some(expected)` when `seq` skips samples (a gap `expected..seq`).
+    pub fn check(&mut self, seq: u64) -> Option<u64> {
+        let gap = match self.next {
+            Some(e) if seq > e => Some(e),
+            _ => None,
+        };
+        if self.next.is_none_or(|e| seq >= e) {
+            self.next = Some(seq + 1);
+        }
+        gap
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quaternion_matches_the_rotation_matrix() {
+        let e = [0.3, -0.5, 2.0];
+        let [x, y, z, w] = quaternion(&e);
+        let r = plant::dynamics::rotation(&e);
+        // R(0,0) = 1 - 2(y^2 + z^2), R(1,0) = 2(xy + wz), R(2,1) = 2(yz + wx).
+        assert!((r[(0, 0)] - (1.0 - 2.0 * (y * y + z * z))).abs() < 1e-12);
+        assert!((r[(1, 0)] - 2.0 * (x * y + w * z)).abs() < 1e-12);
+        assert!((r[(2, 1)] - 2.0 * (y * z + w * x)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_long_path_is_split_and_reads_back_whole() {
+        let scenario = shared_types::config::Scenario::paper();
+        let planner = Planner::from_scenario(&scenario).unwrap();
+        // 150 s: 3000 intervals in segments of 1200, 1200 and 600.
+        let duration = 150.0;
+        let file = std::env::temp_dir().join(format!("quadsim-path-{}.mcap", std::process::id()));
+        let mut log = FlightLog::create(&file, &json!({})).unwrap();
+        log.write_scene(&planner, duration).unwrap();
+        log.finish().unwrap();
+        let flight = read::read_flight(&file).unwrap();
+        let _ = std::fs::remove_file(&file);
+        assert_eq!(flight.counts[topics::PATH], 3);
+        let n = (duration * PATH_POINTS_PER_S) as usize;
+        assert_eq!(flight.path.len(), n + 1);
+        for (i, p) in flight.path.iter().enumerate() {
+            let r = planner.at_time(duration * i as f64 / n as f64).position;
+            assert_eq!(*p, [r[0], r[1]], "point {i}");
+        }
+    }
+
+    #[test]
+    fn sequence_gaps_are_found() {
+        let mut c = SeqCheck::default();
+        assert_eq!(c.check(0), None);
+        assert_eq!(c.check(1), None);
+        assert_eq!(c.check(5), Some(2));
+        assert_eq!(c.check(6), None);
+        assert_eq!(c.check(6), None, "a repeat is not a gap");
+    }
+}

@@ -1,0 +1,10 @@
+//! The flight recorder's library: what the fourth process writes and what the tools read.
+//!
+//! * [`flightlog`]: the MCAP flight log (writer, schemas, segments) and [`flightlog::read`].
+//! * [`pairing`]: the recorder's node: commands paired with the plant's cycle reports, lost
+//!   commands counted (no IPC, no clock).
+//! * [`figures`]: the paper's figures and the latency plots, from a log or a run.
+
+pub mod figures;
+pub mod flightlog;
+pub mod pairing;

@@ -1,0 +1,134 @@
+//! `quadsim-recorder`: writes every state, command, reference and cycle report of a run to one
+//! MCAP file, in its own process, off the 1 kHz path.
+//!
+//! It subscribes with buffers large enough for a stall of the host (1 s of states and cycle
+//! reports, 2048 references, 256 commands), drains them every `--poll-ms`, checks every topic's
+//! sequence numbers and records any gap as a `/quadsim/gap` message. Chunks are flushed at least
+//! every `--flush-ms`; SIGINT/SIGTERM finish the file properly. A recorder killed with SIGKILL
+//! leaves the flushed chunks readable by a streaming reader (`tests/validate_mcap.py
+//! --allow-unfinished`, or `quadsim-log export` which reads sequentially).
+
+use anyhow::{bail, Context, Result};
+use clap::Parser;
+use planner::Planner;
+use runtime::cli::CommonArgs;
+use runtime::{ipc, process};
+use shared_types::{services, CONTRACT_VERSION};
+
+mod run_loop;
+
+/// The flight recorder of quadsim (one MCAP file per run).
+#[derive(Parser, Debug)]
+#[command(version, about, long_about = None)]
+struct Cli {
+    #[command(flatten)]
+    common: CommonArgs,
+    /// File name of the log inside --out.
+    #[arg(long, value_name = "NAME", default_value = "flight.mcap")]
+    mcap: String,
+    /// Drain the subscriptions every this many milliseconds.
+    #[arg(long, value_name = "MS", default_value_t = 10)]
+    poll_ms: u64,
+    /// Close and flush the open chunk at least every this many milliseconds.
+    #[arg(long, value_name = "MS", default_value_t = 500)]
+    flush_ms: u64,
+    /// Length of one log segment, seconds of simulated time (0: one file). A long run's log is a
+    /// series of complete MCAP files, flight.mcap, flight.001.mcap, ..., each with its own
+    /// summary and index, so that the recorder's memory stays flat for any run length and a
+    /// crash loses at most the open segment's index. `quadsim-log` reads them as one.
+    #[arg(long, value_name = "SECONDS", default_value_t = 600.0)]
+    segment_seconds: f64,
+    /// Seconds without any new sample, after the first, before the run is taken as over.
+    #[arg(long, value_name = "SECONDS", default_value_t = 10.0)]
+    idle_timeout: f64,
+}
+
+fn main() {
+    process::main("quadsim-recorder", run);
+}
+
+fn run() -> Result<()> {
+    let cli = Cli::parse();
+    let scenario = cli.common.scenario()?;
+    let planner = Planner::from_scenario(&scenario).context("planning the scene for the log")?;
+    std::fs::create_dir_all(&cli.common.out)
+        .with_context(|| format!("cannot create output folder {}", cli.common.out.display()))?;
+
+    let cfg = ipc::config(&cli.common.prefix, cli.common.delivery())?;
+    let node = ipc::node(&cfg, "recorder")?;
+    let ports = run_loop::Ports {
+        states: ipc::subscriber(&node, services::STATE, ipc::STATE_BUFFER, ipc::STATE_BUFFER)?,
+        commands: ipc::subscriber(
+            &node,
+            services::COMMAND,
+            ipc::COMMAND_BUFFER,
+            ipc::COMMAND_BUFFER,
+        )?,
+        references: ipc::subscriber(
+            &node,
+            services::REFERENCE,
+            ipc::REFERENCE_BUFFER,
+            ipc::REFERENCE_BUFFER,
+        )?,
+        cycles: ipc::subscriber(&node, services::CYCLE, ipc::CYCLE_BUFFER, ipc::CYCLE_BUFFER)?,
+    };
+
+    let path = cli.common.out.join(&cli.mcap);
+    let run_info = serde_json::json!({
+        "mode": "recorded",
+        "prefix": cli.common.prefix,
+        "scenario": serde_json::to_value(&scenario)?,
+        "contract_version": CONTRACT_VERSION,
+        "segment": 0,
+        "segment_seconds": cli.segment_seconds,
+    });
+    if !(cli.segment_seconds >= 0.0 && cli.segment_seconds.is_finite()) {
+        bail!(
+            "--segment-seconds {} is invalid: give a number of seconds >= 0 (0: one file)",
+            cli.segment_seconds
+        );
+    }
+    let mut segments = run_loop::Segments::new(
+        &planner,
+        path.clone(),
+        run_info,
+        scenario.run.duration,
+        cli.segment_seconds,
+    );
+    let log = segments.create()?;
+    process::go_live("quadsim-recorder", &cli.common)?;
+    let options = run_loop::Options {
+        // Lockstep: the loop waits for this recorder when one of its buffers is full, so it
+        // drains them every 200 us (a 256-command buffer lasts about 1 ms at lockstep speed).
+        poll_ns: if cli.common.lockstep {
+            200_000
+        } else {
+            cli.poll_ms.max(1) * 1_000_000
+        },
+        flush_ns: cli.flush_ms * 1_000_000,
+        idle_ns: (cli.idle_timeout * 1e9) as u64,
+    };
+    let run = run_loop::run(&ports, log, &mut segments, &options)?;
+    let outcome = run.outcome;
+    let counts = run
+        .log
+        .finish()
+        .with_context(|| format!("finishing {}", path.display()))?;
+    let summary = serde_json::json!({
+        "outcome": outcome,
+        "file": path.display().to_string(),
+        "segments": segments.files,
+        "segment_seconds": cli.segment_seconds,
+        "messages": counts,
+        // On-time cycles whose applied command is not in the log (recorder::pairing).
+        "unlogged_commands": run.pairing.unlogged_commands(),
+        "last_sim_time_s": run.last_sim_time_ns as f64 * 1e-9,
+    });
+    process::write_report(&cli.common.out, "recorder", summary, &[])?;
+    eprintln!(
+        "quadsim-recorder: {outcome}: {} states, {} commands, {} references, {} gaps ({} samples missing) in {}",
+        counts.states, counts.commands, counts.references, counts.gaps, counts.missing,
+        path.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,227 @@
+//! The recorder's loop: drains the run's subscriptions every poll period into the flight log,
+//! checks every topic's sequence numbers (a gap is logged as `/quadsim/gap`), pairs commands with
+//! the plant's cycle reports ([`Pairing`]), rolls the log over into segments, and flushes.
+
+use anyhow::{Context, Result};
+use planner::Planner;
+use recorder::flightlog::{segment_path, topics, FlightLog, SeqCheck};
+use recorder::pairing::Pairing;
+use runtime::clock::{monotonic_ns, sleep_until};
+use runtime::ipc::{self, Svc};
+use shared_types::{ActuatorCommand, CycleReport, ReferenceSample, VehicleState, FLAG_END_OF_RUN};
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::PathBuf;
+
+type Subscriber<T> = iceoryx2::port::subscriber::Subscriber<Svc, T, ()>;
+/// The log file of a segment.
+pub type Log = FlightLog<BufWriter<File>>;
+
+/// The recorder's subscriptions.
+pub struct Ports {
+    pub states: Subscriber<VehicleState>,
+    pub commands: Subscriber<ActuatorCommand>,
+    pub references: Subscriber<ReferenceSample>,
+    pub cycles: Subscriber<CycleReport>,
+}
+
+/// How often the loop looks, flushes, and gives up.
+pub struct Options {
+    pub poll_ns: u64,
+    pub flush_ns: u64,
+    pub idle_ns: u64,
+}
+
+/// The segments of a long run's log: flight.mcap, flight.001.mcap, ..., each a complete file
+/// with its run info and the scene window of its time span.
+pub struct Segments<'a> {
+    pub planner: &'a Planner,
+    pub path: PathBuf,
+    pub run_info: serde_json::Value,
+    pub duration: f64,
+    pub seconds: f64,
+    segment: u64,
+    /// Every file written, in order.
+    pub files: Vec<String>,
+}
+
+impl<'a> Segments<'a> {
+    pub fn new(
+        planner: &'a Planner,
+        path: PathBuf,
+        run_info: serde_json::Value,
+        duration: f64,
+        seconds: f64,
+    ) -> Self {
+        let files = vec![path.display().to_string()];
+        Self {
+            planner,
+            path,
+            run_info,
+            duration,
+            seconds,
+            segment: 0,
+            files,
+        }
+    }
+
+    fn segment_ns(&self) -> u64 {
+        (self.seconds * 1e9) as u64
+    }
+
+    /// The scene window (start, end) of segment `i`, s (None: one file).
+    pub fn window(&self, i: u64) -> Option<(f64, f64)> {
+        (self.segment_ns() > 0).then(|| {
+            let a = (i * self.segment_ns()) as f64 * 1e-9;
+            (a, a + self.seconds)
+        })
+    }
+
+    /// The first segment's file, with its scene window.
+    pub fn create(&self) -> Result<Log> {
+        let mut log = FlightLog::create(&self.path, &self.run_info)?;
+        log.write_scene_window(self.planner, self.duration, self.window(0))?;
+        log.flush()?;
+        Ok(log)
+    }
+
+    /// The log to write a state of simulated time `t_ns` to: `log` itself, or the next
+    /// segment's file once `t_ns` is past the current segment's end.
+    fn roll(&mut self, log: Log, t_ns: u64) -> Result<Log> {
+        let ns = self.segment_ns();
+        if ns == 0 || t_ns < (self.segment + 1) * ns {
+            return Ok(log);
+        }
+        self.segment = t_ns / ns;
+        let next = segment_path(&self.path, self.segment as usize);
+        let file =
+            File::create(&next).with_context(|| format!("cannot create {}", next.display()))?;
+        let mut info = self.run_info.clone();
+        info["segment"] = serde_json::json!(self.segment);
+        let mut log = log.next_segment(BufWriter::with_capacity(1 << 16, file), &info)?;
+        log.write_scene_window(self.planner, self.duration, self.window(self.segment))?;
+        self.files.push(next.display().to_string());
+        Ok(log)
+    }
+}
+
+/// What the loop did.
+pub struct Run {
+    pub outcome: &'static str,
+    pub last_sim_time_ns: u64,
+    pub pairing: Pairing,
+    /// The open segment, to finish.
+    pub log: Log,
+}
+
+/// Records until the end of the run, the plant's silence, or a termination request.
+pub fn run(
+    ports: &Ports,
+    mut log: Log,
+    segments: &mut Segments<'_>,
+    options: &Options,
+) -> Result<Run> {
+    let mut seq_state = SeqCheck::default();
+    let mut seq_command = SeqCheck::default();
+    let mut seq_reference = SeqCheck::default();
+    let mut seq_cycle = SeqCheck::default();
+    let mut pairing = Pairing::new();
+    let mut last_t = 0u64;
+    let mut end = false;
+    let mut last_flush = monotonic_ns();
+    let mut last_sample = None::<u64>;
+    let (idle_ns, poll_ns) = (options.idle_ns, options.poll_ns);
+    let mut next_wake = monotonic_ns();
+    let outcome = loop {
+        let mut any = false;
+        while let Some(c) = ports.cycles.receive().context("receiving cycle reports")? {
+            any = true;
+            if let Some(expected) = seq_cycle.check(c.header.seq) {
+                log.write_gap(topics::CYCLE, c.header.sim_time_ns, expected, c.header.seq)?;
+            }
+            pairing.on_cycle(&c);
+            log.write_cycle(&c)?;
+        }
+        while let Some(c) = ports.commands.receive().context("receiving commands")? {
+            any = true;
+            if let Some(expected) = seq_command.check(c.header.seq) {
+                log.write_gap(
+                    topics::COMMAND,
+                    c.header.sim_time_ns,
+                    expected,
+                    c.header.seq,
+                )?;
+            }
+            pairing.on_command(&c);
+        }
+        // States after cycle reports and commands: state k is published before its command and
+        // its report, so every state a received command or report refers to is logged before
+        // the command is (its tracking error needs it). In the other order a recorder preempted
+        // between two drains logs a command without its tracking error (docs/REALTIME.md).
+        while let Some(s) = ports.states.receive().context("receiving states")? {
+            any = true;
+            last_t = s.header.sim_time_ns;
+            // The next segment starts with the first state past this one's end.
+            if s.header.flags & FLAG_END_OF_RUN == 0 {
+                log = segments.roll(log, last_t)?;
+            }
+            if let Some(expected) = seq_state.check(s.header.seq) {
+                log.write_gap(topics::STATE, last_t, expected, s.header.seq)?;
+            }
+            log.write_state(&s)?;
+            if s.header.flags & FLAG_END_OF_RUN != 0 {
+                end = true;
+            }
+        }
+        // A command is logged once the plant's report says whether it was applied (the report
+        // of state k comes at the next tick); after a while without one, as unknown.
+        pairing.ready(|c, applied| log.write_command(c, applied))?;
+        while let Some(r) = ports.references.receive().context("receiving references")? {
+            any = true;
+            if let Some(expected) = seq_reference.check(r.header.seq) {
+                log.write_gap(
+                    topics::REFERENCE,
+                    r.header.sim_time_ns,
+                    expected,
+                    r.header.seq,
+                )?;
+            }
+            log.write_reference(&r)?;
+        }
+        let now = monotonic_ns();
+        if any {
+            last_sample = Some(now);
+        }
+        if end {
+            break "end of run";
+        }
+        if ipc::termination_requested() {
+            break "interrupted";
+        }
+        if last_sample.is_some_and(|t| now - t > idle_ns) {
+            break "no samples (the plant is gone)";
+        }
+        if now - last_flush >= options.flush_ns {
+            log.flush()?;
+            last_flush = now;
+        }
+        next_wake = (next_wake + poll_ns).max(now);
+        sleep_until(next_wake);
+    };
+    // Commands and cycle reports of the last tick may still be on their way.
+    sleep_until(monotonic_ns() + 20_000_000);
+    while let Some(c) = ports.cycles.receive().context("receiving cycle reports")? {
+        pairing.on_cycle(&c);
+        log.write_cycle(&c)?;
+    }
+    while let Some(c) = ports.commands.receive().context("receiving commands")? {
+        pairing.on_command(&c);
+    }
+    pairing.finish(|c, applied| log.write_command(c, applied))?;
+    Ok(Run {
+        outcome,
+        last_sim_time_ns: last_t,
+        pairing,
+        log,
+    })
+}

@@ -1,0 +1,89 @@
+//! `quadsim-sim`: the paper's scenario in one process, no IPC, deterministic.
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use recorder::flightlog::FlightLog;
+use shared_types::config::Scenario;
+use sim::run_recorded;
+use std::fs;
+use std::io::{BufWriter, Write};
+use std::path::PathBuf;
+
+/// Runs a scenario in process (plant, controller and planner in one thread) and writes
+/// trajectory.csv and summary.json into the output folder.
+#[derive(Parser, Debug)]
+#[command(version, about, long_about = None)]
+struct Cli {
+    /// Scenario file (TOML); the paper's scenario when omitted.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Output folder (created if missing).
+    #[arg(long, value_name = "DIR", default_value = "runs/in-process")]
+    out: PathBuf,
+    /// Overrides run.duration, seconds.
+    #[arg(long, value_name = "SECONDS")]
+    duration: Option<f64>,
+}
+
+fn main() {
+    if let Err(e) = run() {
+        eprintln!(
+            "quadsim-sim: error: {}",
+            runtime::cli::error_text(e.as_ref())
+        );
+        std::process::exit(1);
+    }
+}
+
+fn run() -> Result<()> {
+    let cli = Cli::parse();
+    let mut scenario = Scenario::load_or_paper(cli.config.as_deref())?;
+    if let Some(d) = cli.duration {
+        scenario.run.duration = d;
+        scenario.run.validate().context("--duration")?;
+    }
+    fs::create_dir_all(&cli.out)
+        .with_context(|| format!("cannot create output folder {}", cli.out.display()))?;
+    let csv_path = cli.out.join("trajectory.csv");
+    let file = fs::File::create(&csv_path)
+        .with_context(|| format!("cannot create {}", csv_path.display()))?;
+    let mut out = BufWriter::new(file);
+    let mcap_path = cli.out.join("flight.mcap");
+    let run_info = serde_json::json!({
+        "mode": "in-process",
+        "prefix": "",
+        "scenario": serde_json::to_value(&scenario)?,
+        "contract_version": shared_types::CONTRACT_VERSION,
+        "segment": 0,
+        "segment_seconds": 0,
+    });
+    let mut log = FlightLog::create(&mcap_path, &run_info)?;
+    let started = std::time::Instant::now();
+    let metrics = run_recorded(&scenario, &mut out, Some(&mut log))?;
+    out.flush()
+        .with_context(|| format!("cannot write {}", csv_path.display()))?;
+    log.finish()
+        .with_context(|| format!("cannot finish {}", mcap_path.display()))?;
+    let elapsed = started.elapsed().as_secs_f64();
+    let summary = serde_json::json!({
+        "mode": "in-process",
+        "ticks": metrics.rows,
+        "wall_time_s": elapsed,
+        "steps_per_second": metrics.rows as f64 / elapsed,
+        "metrics": metrics,
+    });
+    let summary_path = cli.out.join("summary.json");
+    fs::write(
+        &summary_path,
+        serde_json::to_string_pretty(&summary)? + "\n",
+    )
+    .with_context(|| format!("cannot write {}", summary_path.display()))?;
+    print!("{}", plant::metrics::report(&metrics));
+    println!(
+        "wrote {}, {} and {}",
+        csv_path.display(),
+        mcap_path.display(),
+        summary_path.display()
+    );
+    Ok(())
+}
