@@ -2,7 +2,8 @@
 //!
 //! One tick k, in this order, whoever runs it (`plant-proc` over iceoryx2, `sim::ClosedLoop` in
 //! one thread, the tests below on a fake clock):
-//! 1. [`PlantNode::outgoing_state`]: state k for the controller (sensor noise, fault injection),
+//! 1. [`PlantNode::outgoing_state`] (or [`PlantNode::prepare_state`], the send, then
+//!    [`PlantNode::state_sent`]): state k for the controller (sensor noise, fault injection),
 //!    its publication booked for the deadline accounting;
 //! 2. [`PlantNode::on_command`], for every command that arrives before the deadline
 //!    [`PlantNode::deadline`];
@@ -213,25 +214,29 @@ impl PlantNode {
     }
 
     /// State k as the controller sees it (with the sensor noise of `[plant.state_noise]`),
-    /// stamped `version` and `now_ns`, and booked as published at `now_ns`. `None`: dropped by
-    /// fault injection (counted, not a loss of the log).
+    /// stamped `version` and `now_ns`, and booked as published at `now_ns`
+    /// ([`PlantNode::prepare_state`] then [`PlantNode::state_sent`]). `None`: dropped by fault
+    /// injection (counted, not a loss of the log).
     pub fn outgoing_state(&mut self, now_ns: u64, version: u32) -> Option<VehicleState> {
+        let state = self.prepare_state(version).map(|mut s| {
+            s.header.publish_time_ns = now_ns;
+            s
+        });
+        self.state_sent(now_ns);
+        state
+    }
+
+    /// State k, stamped `version` but not yet with its publish time (a caller with a clock
+    /// stamps it right before sending, then calls [`PlantNode::state_sent`]). `None`: dropped by
+    /// fault injection (counted, not a loss of the log).
+    pub fn prepare_state(&mut self, version: u32) -> Option<VehicleState> {
         let k = self.tick();
         self.truth = self.plant.sample();
         let mut state = self.plant.measured_sample();
         self.sim_time_ns = state.header.sim_time_ns;
         state.header.flags = self.flags();
         state.header.version = version;
-        state.header.publish_time_ns = now_ns;
-        let action = self.state_faults.before_publish(k);
-        self.state_publish_ns = now_ns;
-        self.answer = None;
-        self.round_trip_ns = 0;
-        self.book.state_published(k, self.nominal_ns, now_ns);
-        if k > 0 {
-            self.book.expire(k, false);
-        }
-        match action {
+        match self.state_faults.before_publish(k) {
             Action::Drop => {
                 self.fault_dropped_states += 1;
                 None
@@ -241,6 +246,18 @@ impl PlantNode {
                 ..state
             }),
             Action::Publish => Some(state),
+        }
+    }
+
+    /// State k left at `publish_ns` (or was dropped then): booked for the deadline accounting.
+    pub fn state_sent(&mut self, publish_ns: u64) {
+        let k = self.tick();
+        self.state_publish_ns = publish_ns;
+        self.answer = None;
+        self.round_trip_ns = 0;
+        self.book.state_published(k, self.nominal_ns, publish_ns);
+        if k > 0 {
+            self.book.expire(k, false);
         }
     }
 

@@ -174,13 +174,17 @@ fn loans(ports: &Ports<'_>) -> u64 {
     ports.states.sent + ports.cycles.sent
 }
 
-/// Publishes the node's current state (unless fault injection drops it).
+/// Publishes the node's current state (unless fault injection drops it), stamped right before
+/// the send.
 fn publish_state(
     node: &mut PlantNode,
     ports: &mut Ports<'_>,
     version: u32,
 ) -> Result<(), LoopError> {
-    if let Some(state) = node.outgoing_state(monotonic_ns(), version) {
+    let state = node.prepare_state(version);
+    let t = monotonic_ns();
+    if let Some(mut state) = state {
+        state.header.publish_time_ns = t;
         ports
             .states
             .send(state)
@@ -190,6 +194,7 @@ fn publish_state(
                 source,
             })?;
     }
+    node.state_sent(t);
     Ok(())
 }
 
