@@ -178,6 +178,24 @@ struct TiltChain {
     input: Affine,
 }
 
+/// Which tilt axis a step is for (its finite-difference memory).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum TiltAxis {
+    Theta,
+    Phi,
+}
+
+/// One tilt angle's state along model (8): sine and cosine (jets), Euler-angle rate, the
+/// guarded cosine (divisor), and its first gain.
+#[derive(Debug, Clone, Copy)]
+struct Tilt {
+    s: Jet,
+    c: Jet,
+    w: f64,
+    c_g: Jet,
+    k1: f64,
+}
+
 /// The paper's backstepping controller, designed on model (8).
 #[derive(Debug, Clone)]
 pub struct Backstepping {
@@ -585,6 +603,40 @@ impl Backstepping {
         )
     }
 
+    /// The tilt angle's own step, one form for pitch (eqs. (25)-(29)) and roll (eqs. (35)-(37)):
+    /// e_1 = sin(angle) - s_ref, omega_ref = (s_ref' - k_1 e_1) / cos(angle), e_2 = omega -
+    /// omega_ref, and omega_ref' (affine in (u2, u3)); in the finite-difference variant s_ref'
+    /// and omega_ref' are backward differences. Returns (s_ref as used, (e_1, e_2), omega_ref,
+    /// omega_ref').
+    fn angle_chain(&mut self, axis: TiltAxis, s_ref: Jet, a: Tilt) -> (Jet, [f64; 2], f64, Affine) {
+        let finite_difference = self.gains.derivative != DerivativeMode::Analytic;
+        let (valid, dt) = (self.fd.valid, self.dt);
+        let memory = match axis {
+            TiltAxis::Theta => &mut self.fd.theta,
+            TiltAxis::Phi => &mut self.fd.phi,
+        };
+        let s_ref = if finite_difference {
+            memory.sine(s_ref, valid, dt)
+        } else {
+            s_ref
+        };
+        let e1 = a.s.v - s_ref.v;
+        let e1_d = a.c.v * a.w - s_ref.d;
+        let w_ref = (s_ref.d - a.k1 * e1) / a.c_g.v;
+        let e2 = a.w - w_ref;
+        let w_ref_d = s_ref
+            .dd
+            .plus(-a.k1 * e1_d)
+            .scale(1.0 / a.c_g.v)
+            .plus(w_ref * a.s.v * a.w / a.c_g.v);
+        let w_ref_d = if finite_difference {
+            memory.rate(w_ref, valid, dt)
+        } else {
+            w_ref_d
+        };
+        (s_ref, [e1, e2], w_ref, w_ref_d)
+    }
+
     /// Longitudinal x via theta: the x errors of eqs. (19)-(23), the reference s_theta_ref of
     /// eq. (24), the pitch errors and omega_theta_ref of eqs. (25)-(29) and the pitch input u2 of
     /// eq. (30) (errata C7), affine in (u2, u3).
@@ -626,29 +678,17 @@ impl Backstepping {
         let s_theta_ref =
             bx.scale(m).over(c_phi_g * c_psi_g * u1_j) - (s_phi * s_psi).over(c_phi_g * c_psi_g);
         let s_theta_ref = self.limit_tilt(s_theta_ref, saturation::TILT_THETA, flags);
-        let finite_difference = g.derivative != DerivativeMode::Analytic;
-        let s_theta_ref = if finite_difference {
-            self.fd.theta.sine(s_theta_ref, self.fd.valid, self.dt)
-        } else {
-            s_theta_ref
-        };
-
         // Pitch, eqs. (25)-(30) with the sign of (30)'s first term corrected (errata C7).
         let (kt1, kt2) = (g.ktheta1, g.ktheta2);
-        let e_theta1 = s_theta.v - s_theta_ref.v;
-        let e_theta1_d = c_theta.v * w_theta - s_theta_ref.d;
-        let w_theta_ref = (s_theta_ref.d - kt1 * e_theta1) / c_theta_g.v;
-        let e_theta2 = w_theta - w_theta_ref;
-        let w_theta_ref_d = s_theta_ref
-            .dd
-            .plus(-kt1 * e_theta1_d)
-            .scale(1.0 / c_theta_g.v)
-            .plus(w_theta_ref * s_theta.v * w_theta / c_theta_g.v);
-        let w_theta_ref_d = if finite_difference {
-            self.fd.theta.rate(w_theta_ref, self.fd.valid, self.dt)
-        } else {
-            w_theta_ref_d
+        let tilt = Tilt {
+            s: s_theta,
+            c: c_theta,
+            w: w_theta,
+            c_g: c_theta_g,
+            k1: kt1,
         };
+        let (s_theta_ref, [e_theta1, e_theta2], w_theta_ref, w_theta_ref_d) =
+            self.angle_chain(TiltAxis::Theta, s_theta_ref, tilt);
 
         // eq. (30) corrected, affine in (u2, u3) through omega_ref_dot.
         let u2_form = w_theta_ref_d
@@ -705,29 +745,17 @@ impl Backstepping {
         // eq. (34).
         let s_phi_ref = by.scale(m).over(c_psi_g * u1_j) + (s_psi * c_phi * s_theta).over(c_psi_g);
         let s_phi_ref = self.limit_tilt(s_phi_ref, saturation::TILT_PHI, flags);
-        let finite_difference = g.derivative != DerivativeMode::Analytic;
-        let s_phi_ref = if finite_difference {
-            self.fd.phi.sine(s_phi_ref, self.fd.valid, self.dt)
-        } else {
-            s_phi_ref
-        };
-
         // Roll, eqs. (35)-(38).
         let (kp1, kp2) = (g.kphi1, g.kphi2);
-        let e_phi1 = s_phi.v - s_phi_ref.v;
-        let e_phi1_d = c_phi.v * w_phi - s_phi_ref.d;
-        let w_phi_ref = (s_phi_ref.d - kp1 * e_phi1) / c_phi_g.v;
-        let e_phi2 = w_phi - w_phi_ref;
-        let w_phi_ref_d = s_phi_ref
-            .dd
-            .plus(-kp1 * e_phi1_d)
-            .scale(1.0 / c_phi_g.v)
-            .plus(w_phi_ref * s_phi.v * w_phi / c_phi_g.v);
-        let w_phi_ref_d = if finite_difference {
-            self.fd.phi.rate(w_phi_ref, self.fd.valid, self.dt)
-        } else {
-            w_phi_ref_d
+        let tilt = Tilt {
+            s: s_phi,
+            c: c_phi,
+            w: w_phi,
+            c_g: c_phi_g,
+            k1: kp1,
         };
+        let (s_phi_ref, [e_phi1, e_phi2], w_phi_ref, w_phi_ref_d) =
+            self.angle_chain(TiltAxis::Phi, s_phi_ref, tilt);
 
         // eq. (38), affine in (u2, u3) through omega_ref_dot.
         let u3_form = w_phi_ref_d
