@@ -3,8 +3,10 @@
 //! * [`flightlog`]: the MCAP flight log (writer, schemas, segments) and [`flightlog::read`].
 //! * [`pairing`]: the recorder's node: commands paired with the plant's cycle reports, lost
 //!   commands counted (no IPC, no clock).
+//! * [`summary`]: the run summary (`summary.json`, what the logs lost, the one-screen text).
 //! * [`figures`]: the paper's figures and the latency plots, from a log or a run.
 
 pub mod figures;
 pub mod flightlog;
 pub mod pairing;
+pub mod summary;
