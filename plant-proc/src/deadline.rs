@@ -107,6 +107,8 @@ pub struct DeadlineBook {
     publish_ns: [u64; RING],
     published_late: [bool; RING],
     pending: [Pending; RING],
+    /// How many of `pending` are active (most ticks: none, and the scans are skipped).
+    active: usize,
     counts: Counts,
 }
 
@@ -118,6 +120,7 @@ impl DeadlineBook {
             publish_ns: [0; RING],
             published_late: [false; RING],
             pending: [Pending::default(); RING],
+            active: 0,
             counts: Counts::default(),
         }
     }
@@ -178,6 +181,9 @@ impl DeadlineBook {
             self.counts.host_stalls += 1;
             return Some(MissKind::HostStall);
         }
+        if !self.pending[i].active {
+            self.active += 1;
+        }
         self.pending[i] = Pending {
             tick: k,
             active: true,
@@ -188,6 +194,9 @@ impl DeadlineBook {
     /// A command answering state `seq` arrived, with its evidence. Resolves the pending misses
     /// up to `seq`.
     pub fn command_arrived(&mut self, seq: u64, evidence: Evidence, current: u64) {
+        if self.active == 0 {
+            return;
+        }
         let wall = evidence
             .publish_ns
             .saturating_sub(evidence.state_received_ns);
@@ -199,6 +208,7 @@ impl DeadlineBook {
                 continue;
             }
             self.pending[i].active = false;
+            self.active -= 1;
             // Late for *that* state: a controller that skipped state p (it took a later one)
             // did not take p in time either.
             let controller_late = (current.saturating_sub(p.tick) < RING as u64)
@@ -229,9 +239,13 @@ impl DeadlineBook {
     /// Misses with no answer for [`RESOLVE_TICKS`] are counted as unanswered; `flush`
     /// resolves all.
     pub fn expire(&mut self, current: u64, flush: bool) {
+        if self.active == 0 {
+            return;
+        }
         for p in self.pending.iter_mut().filter(|p| p.active) {
             if flush || current.saturating_sub(p.tick) >= RESOLVE_TICKS {
                 p.active = false;
+                self.active -= 1;
                 self.counts.unanswered += 1;
             }
         }
@@ -239,7 +253,11 @@ impl DeadlineBook {
 
     /// Misses not yet attributed.
     pub fn unresolved(&self) -> u64 {
-        self.pending.iter().filter(|p| p.active).count() as u64
+        debug_assert_eq!(
+            self.active,
+            self.pending.iter().filter(|p| p.active).count()
+        );
+        self.active as u64
     }
 }
 
