@@ -120,6 +120,7 @@ fn run() -> Result<()> {
         )?,
     };
     let options = run_loop::Options {
+        prefix: cli.common.prefix.clone(),
         poll_ns: cli.poll_us * 1000,
         wait_for_plant: cli.wait_for_plant,
         plant_timeout: Duration::from_secs_f64(cli.plant_timeout),

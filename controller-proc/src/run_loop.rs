@@ -41,8 +41,8 @@ pub struct Ports<'n> {
 /// Why the loop stopped with an error.
 #[derive(Debug, thiserror::Error)]
 pub enum LoopError {
-    #[error("no state from the plant for {} s; is plant-proc running with the same --prefix?", .0.as_secs_f64())]
-    PlantSilent(Duration),
+    #[error("no state from the plant for {} s; is plant-proc running with --prefix {prefix}?", .timeout.as_secs_f64())]
+    PlantSilent { timeout: Duration, prefix: String },
     #[error("the planner stopped publishing (no reference for tick {tick} within {} s)", PLANNER_TIMEOUT.as_secs())]
     PlannerSilent { tick: u64 },
     #[error("receiving: {0:?}")]
@@ -121,6 +121,8 @@ pub struct Watch {
 
 /// How the loop waits.
 pub struct Options {
+    /// The run's prefix (named in errors).
+    pub prefix: String,
     pub poll_ns: u64,
     pub wait_for_plant: bool,
     pub plant_timeout: Duration,
@@ -219,7 +221,10 @@ fn answer_all<L: ControlLaw>(
             if t_wake - last_state_ns > options.plant_timeout.as_nanos() as u64
                 && !options.wait_for_plant
             {
-                return Err(LoopError::PlantSilent(options.plant_timeout));
+                return Err(LoopError::PlantSilent {
+                    timeout: options.plant_timeout,
+                    prefix: options.prefix.clone(),
+                });
             }
             continue;
         }
