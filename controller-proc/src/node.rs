@@ -316,10 +316,6 @@ impl<L: ControlLaw> ControllerNode<L> {
         &self.law
     }
 
-    pub fn law_mut(&mut self) -> &mut L {
-        &mut self.law
-    }
-
     /// The law, for a caller that keeps it (benchmarks).
     pub fn into_law(self) -> L {
         self.law

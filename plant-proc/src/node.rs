@@ -477,11 +477,6 @@ impl PlantNode {
         &self.plant
     }
 
-    /// The plant itself (tests and benchmarks reset or inspect it between ticks).
-    pub fn plant_mut(&mut self) -> &mut Plant {
-        &mut self.plant
-    }
-
     pub fn settings(&self) -> &Settings {
         &self.settings
     }

@@ -178,17 +178,8 @@ impl ClosedLoop {
         self.plant.plant()
     }
 
-    /// The plant (benchmarks reset it between batches).
-    pub fn plant_mut(&mut self) -> &mut Plant {
-        self.plant.plant_mut()
-    }
-
     pub fn controller(&self) -> &Backstepping {
         self.controller.law()
-    }
-
-    pub fn controller_mut(&mut self) -> &mut Backstepping {
-        self.controller.law_mut()
     }
 
     pub fn planner(&self) -> &Planner {
@@ -200,13 +191,6 @@ impl ClosedLoop {
         let plant = self.plant.plant().clone();
         (plant, self.controller.into_law(), self.planner)
     }
-}
-
-/// The metrics of a run of `scenario`, measuring the closest approach to its scene's trees (the
-/// plant process's CSV writer starts from the same).
-pub fn metrics_for(scenario: &Scenario) -> Result<Metrics, SimError> {
-    let planner = Planner::from_scenario(scenario)?;
-    Ok(Metrics::new(scenario).with_trees(&planner.geometry().trees))
 }
 
 /// Runs `scenario` in process and writes `trajectory.csv` rows to `out`.
