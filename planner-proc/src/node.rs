@@ -203,21 +203,25 @@ mod tests {
 
     #[test]
     fn fault_injection_drops_and_poisons() {
+        // drop_every = 2 drops the 2nd, 4th, 6th sample (ticks 1, 3, 5); tick 2 is poisoned.
         let mut s = Scenario::paper();
         s.faults.reference.drop_every = 2;
-        s.faults.reference.nan_at = Some(3);
+        s.faults.reference.nan_at = Some(2);
         let mut n = PlannerNode::new(&s).unwrap();
         n.on_request(&request(0, 6)).unwrap();
-        let mut dropped = 0;
-        let mut poisoned = 0;
+        let mut dropped = Vec::new();
+        let mut poisoned = Vec::new();
+        let mut k = 0;
         while let Some(x) = n.next(CONTRACT_VERSION) {
             match x.unwrap() {
-                Next::Dropped => dropped += 1,
-                Next::Publish(s) if !s.is_finite() => poisoned += 1,
+                Next::Dropped => dropped.push(k),
+                Next::Publish(s) if !s.is_finite() => poisoned.push(s.header.seq),
                 Next::Publish(_) => {}
             }
+            k += 1;
         }
-        assert!(dropped >= 2, "{dropped}");
-        assert!(poisoned <= 1);
+        assert_eq!(dropped, vec![1, 3, 5]);
+        assert_eq!(poisoned, vec![2]);
+        assert_eq!(n.published(), 3);
     }
 }

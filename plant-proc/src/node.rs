@@ -700,14 +700,12 @@ mod tests {
             n.settle(n.deadline(), false).unwrap();
             n.step().unwrap();
         }
-        let last = n.outgoing_state(n.deadline() - MS, CONTRACT_VERSION);
-        assert!(n.fault_dropped_states() >= 1, "{published}");
-        if let Some(last) = last {
-            assert_ne!(last.header.flags & FLAG_END_OF_RUN, 0);
-        }
-        assert_ne!(
-            n.end_of_run_state(0, CONTRACT_VERSION).header.flags & FLAG_END_OF_RUN,
-            0
-        );
+        // Three ticks: states 0 and 2 published, state 1 (the 2nd) dropped.
+        assert_eq!((published, n.fault_dropped_states()), (2, 1));
+        // The final state (tick 3, the 4th) is dropped too; the end-of-run state says so.
+        assert_eq!(n.outgoing_state(n.deadline() - MS, CONTRACT_VERSION), None);
+        assert_eq!(n.fault_dropped_states(), 2);
+        let end = n.end_of_run_state(0, CONTRACT_VERSION);
+        assert_ne!(end.header.flags & FLAG_END_OF_RUN, 0);
     }
 }
