@@ -1,5 +1,5 @@
 //! Soak: N minutes at 1 kHz through the launch script, once plainly and once under
-//! `stress-ng --cpu 2`: zero lost samples, zero process failures, RSS growth <= 1 %.
+//! `stress-ng --cpu 2`: zero lost samples, zero process failures, RSS growth without shared memory <= 1 %.
 //!
 //! QUADSIM_SOAK_MINUTES sets N (default 3; 0 skips both); a 1 h soak is
 //! `QUADSIM_SOAK_MINUTES=60 cargo test --release -p tests --test soak -- --nocapture`.
@@ -123,8 +123,12 @@ fn soak(name: &str, stress: bool) {
             "{who}: live heap {start} -> {end} bytes after the warm-up"
         );
     }
-    // RSS growth <= 1 % from the end of the first third (all shared-memory chunks touched) on,
-    // for every process, the recorder included (its log is segmented).
+    // RSS growth <= 1 % from the end of the first third on, for every process, the recorder
+    // included (its log is segmented). Shared memory is left out of the ratio: it is iceoryx2's
+    // fixed-size mapping, whose pages a process touches the first time the publisher hands it a
+    // chunk it had not used before (under load more chunks are in flight, so the recorder's
+    // shmem rose 240 -> 360 KiB in a 3 min run on CI); it cannot grow past the mapping, so it
+    // is bounded instead of ratioed.
     for (i, s) in samples.iter().enumerate() {
         let t0 = seconds as f64 / 3.0;
         let from = s.iter().find(|(t, _)| *t >= t0).copied();
@@ -135,15 +139,23 @@ fn soak(name: &str, stress: bool) {
             let breakdown = format!(
                 "anon {a_anon} -> {b_anon} KiB, file {a_file} -> {b_file} KiB, shmem {a_shm} -> {b_shm} KiB"
             );
-            let growth = b as f64 / a as f64 - 1.0;
+            let private_from = a_anon + a_file;
+            let private_to = b_anon + b_file;
+            let growth = private_to as f64 / private_from as f64 - 1.0;
             assert!(
                 growth <= 0.01,
-                "{}: RSS {a} -> {b} KiB (+{:.2} %; {breakdown})",
+                "{}: RSS without shmem {private_from} -> {private_to} KiB (+{:.2} %; {breakdown})",
                 names[i],
                 growth * 100.0
             );
+            // Every service's pool together is well under 4 MiB per process at N = 1.
+            assert!(
+                b_shm <= 4 * 1024,
+                "{}: shmem {b_shm} KiB, more than the services map ({breakdown})",
+                names[i]
+            );
             eprintln!(
-                "{}: RSS {:.1} MiB -> {:.1} MiB ({:+.3} %; {breakdown})",
+                "{}: RSS {:.1} MiB -> {:.1} MiB (without shmem {:+.3} %; {breakdown})",
                 names[i],
                 a as f64 / 1024.0,
                 b as f64 / 1024.0,
