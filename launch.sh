@@ -18,6 +18,8 @@ Options:
                        as fast as the loop allows; bit-identical to quadsim-sim)
   --duration SECONDS   simulated duration (default: the scenario's run.duration, 40 s)
   --config FILE        scenario file (TOML); default: the paper's scenario
+  --vehicles N         fly a fleet of N vehicles (overrides the scenario's [fleet] vehicles;
+                       default 1): every sample carries all N, one entry per vehicle
   --out DIR            output folder (default: runs/<date>-<time>-<mode>)
   --prefix PREFIX      iceoryx2 prefix of the run (default: quadsim_); a prefix in use by a
                        running launch is refused
@@ -51,13 +53,14 @@ Exit status:
 EOF
 }
 
-lockstep=0 duration="" config="" out="" prefix="" rt=auto build=1 poll_us="" record=1 restarts=3 mlock=on-fault allow_log_loss=0 log_segment=""
+lockstep=0 duration="" vehicles="" config="" out="" prefix="" rt=auto build=1 poll_us="" record=1 restarts=3 mlock=on-fault allow_log_loss=0 log_segment=""
 plant_core="" controller_core="" planner_core=""
 need_value() { [ $# -ge 2 ] && [ -n "$2" ] || { echo "launch.sh: $1 needs a value (try --help)" >&2; exit 2; }; }
 while [ $# -gt 0 ]; do
   case "$1" in
     --lockstep) lockstep=1 ;;
     --duration) need_value "$@"; duration=$2; shift ;;
+    --vehicles) need_value "$@"; vehicles=$2; shift ;;
     --config) need_value "$@"; config=$2; shift ;;
     --out) need_value "$@"; out=$2; shift ;;
     --prefix) need_value "$@"; prefix=$2; shift ;;
@@ -81,6 +84,10 @@ done
 
 if [ -n "$duration" ] && ! [[ $duration =~ ^[0-9]+([.][0-9]+)?$ ]]; then
   echo "launch.sh: --duration '$duration' is not a number of seconds (e.g. 40 or 12.5)" >&2
+  exit 2
+fi
+if [ -n "$vehicles" ] && ! [[ $vehicles =~ ^[0-9]+$ ]]; then
+  echo "launch.sh: --vehicles '$vehicles' is not a whole number of vehicles (1 to 4096)" >&2
   exit 2
 fi
 if [ -n "$config" ] && [ ! -f "$config" ]; then
@@ -146,6 +153,7 @@ fi
 common=(--prefix "$prefix" --out "$out")
 [ -n "$config" ] && common+=(--config "$config")
 [ -n "$duration" ] && common+=(--duration "$duration")
+[ -n "$vehicles" ] && common+=(--vehicles "$vehicles")
 # Every process of a lockstep run knows it: the services it creates never overflow (nothing lost).
 [ "$lockstep" = 1 ] && common+=(--lockstep)
 plant_rt=() controller_rt=()

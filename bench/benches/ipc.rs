@@ -124,8 +124,8 @@ fn run_delay_ns(pid: &str) -> u64 {
 /// The bench's end of one configuration: its ports, the peer process and the histogram.
 struct Link<P: Ping, Q: Pong> {
     label: String,
-    pings: Publisher<Svc, P, ()>,
-    pongs: Subscriber<Svc, Q, ()>,
+    pings: Publisher<Svc, [P], ()>,
+    pongs: Subscriber<Svc, [Q], ()>,
     notifier: Option<Notifier<Svc>>,
     listener: Option<Listener<Svc>>,
     fd: Option<i32>,
@@ -151,13 +151,14 @@ impl<P: Ping, Q: Pong> Link<P, Q> {
         let cfg = ipc::config(prefix, ipc::Delivery::Latest).expect("bench prefix");
         let node = ipc::node(&cfg, "bench").expect("bench node");
         let names = pingpong::names(mode);
-        let pings =
-            ipc::publisher::<P>(&node, names.ping, pingpong::PING_BUFFER).expect("ping publisher");
+        let pings = ipc::publisher::<P>(&node, names.ping, pingpong::PING_BUFFER, 1, 1)
+            .expect("ping publisher");
         let pongs = ipc::subscriber::<Q>(
             &node,
             names.pong,
             pingpong::PONG_BUFFER,
             pingpong::PONG_BUFFER,
+            1,
         )
         .expect("pong subscriber");
         let (notifier, listener) = match wake {
@@ -169,7 +170,7 @@ impl<P: Ping, Q: Pong> Link<P, Q> {
         };
         let fd = listener.as_ref().map(ipc::listener_fd);
         let (stray, _) =
-            ipc::peers::<P>(&node, names.ping, pingpong::PING_BUFFER).expect("ping service");
+            ipc::peers::<P>(&node, names.ping, pingpong::PING_BUFFER, 1).expect("ping service");
         assert_eq!(
             stray, 0,
             "{label}: another process already answers on {prefix}"
@@ -201,9 +202,9 @@ impl<P: Ping, Q: Pong> Link<P, Q> {
         let start = Instant::now();
         loop {
             link.check_peer_alive();
-            let (ping_subs, _) = ipc::peers::<P>(&link._node, names.ping, pingpong::PING_BUFFER)
+            let (ping_subs, _) = ipc::peers::<P>(&link._node, names.ping, pingpong::PING_BUFFER, 1)
                 .expect("ping service");
-            let (_, pong_pubs) = ipc::peers::<Q>(&link._node, names.pong, pingpong::PONG_BUFFER)
+            let (_, pong_pubs) = ipc::peers::<Q>(&link._node, names.pong, pingpong::PONG_BUFFER, 1)
                 .expect("pong service");
             if ping_subs >= 1 && pong_pubs >= 1 {
                 break;
@@ -246,7 +247,7 @@ impl<P: Ping, Q: Pong> Link<P, Q> {
         let seq = self.seq;
         let mut ping = self.template;
         ping.stamp(seq);
-        ipc::publish(&self.pings, ping).expect("publishing a ping");
+        ipc::publish(&self.pings, &[ping]).expect("publishing a ping");
         if let Some(n) = &self.notifier {
             let _ = n.notify();
         }
@@ -268,7 +269,7 @@ impl<P: Ping, Q: Pong> Link<P, Q> {
                 _ => ipc::spin_for_samples(&self.pongs, 1_000_000_000),
             };
             while let Some(pong) = self.pongs.receive().expect("receiving a pong") {
-                if pong.answers() == seq {
+                if pong.payload().first().is_some_and(|p| p.answers() == seq) {
                     return;
                 }
             }
@@ -308,7 +309,7 @@ impl<P: Ping, Q: Pong> Link<P, Q> {
         let mut ping = self.template;
         ping.stamp(self.seq + 1);
         ping.set_flags(FLAG_END_OF_RUN);
-        let _ = ipc::publish(&self.pings, ping);
+        let _ = ipc::publish(&self.pings, &[ping]);
         if let Some(n) = &self.notifier {
             let _ = n.notify();
         }

@@ -38,6 +38,19 @@ pub fn from_scenario(scenario: &Scenario) -> Result<Backstepping, ControllerErro
     )
 }
 
+/// The controller node of `scenario`'s fleet: one [`from_scenario`] law per vehicle, each with
+/// its own scenario (the fleet's sweep applied) and its reference offset of the layout.
+pub fn fleet_from_scenario(
+    scenario: &Scenario,
+) -> Result<node::ControllerNode<Backstepping>, ControllerError> {
+    let laws = scenario
+        .vehicle_specs()?
+        .iter()
+        .map(|v| Ok((from_scenario(&v.scenario)?, v.offset)))
+        .collect::<Result<Vec<_>, ControllerError>>()?;
+    Ok(node::ControllerNode::fleet(laws, scenario))
+}
+
 /// What a control law produces each step.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ControlOutput {

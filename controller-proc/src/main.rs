@@ -9,7 +9,6 @@ mod run_loop;
 
 use anyhow::{bail, Context, Result};
 use clap::Parser;
-use controller::node::ControllerNode;
 use runtime::alloc::CountingAlloc;
 use runtime::cli::CommonArgs;
 use runtime::ipc::{self, Sender};
@@ -48,8 +47,9 @@ fn main() {
 fn run() -> Result<()> {
     let cli = Cli::parse();
     let scenario = cli.common.scenario()?;
-    let law = controller::from_scenario(&scenario).context("building the controller")?;
-    let mut node = ControllerNode::new(law, &scenario);
+    let mut node = controller::fleet_from_scenario(&scenario).context("building the controller")?;
+    let vehicles = node.vehicles();
+    let buffers = ipc::Buffers::for_fleet(vehicles);
     let lead = scenario.planner.lead_ticks as usize;
 
     let cfg = ipc::config(&cli.common.prefix, cli.common.delivery())?;
@@ -58,30 +58,37 @@ fn run() -> Result<()> {
         states: ipc::subscriber::<VehicleState>(
             &ipc_node,
             services::STATE,
-            ipc::STATE_BUFFER,
-            ipc::STATE_BUFFER,
+            buffers.state,
+            buffers.state,
+            vehicles,
         )?,
         state_event: ipc::listener(&ipc_node, services::STATE_EVENT)?,
         commands: Sender::<ActuatorCommand>::new(
             &ipc_node,
             services::COMMAND,
-            ipc::COMMAND_BUFFER,
+            buffers.command,
+            vehicles,
+            vehicles as usize,
             Some(services::COMMAND_EVENT),
         )?,
         references: ipc::subscriber::<ReferenceSample>(
             &ipc_node,
             services::REFERENCE,
-            ipc::REFERENCE_BUFFER,
-            (2 * lead + 64).min(ipc::REFERENCE_BUFFER),
+            buffers.reference,
+            (2 * lead + 64).min(buffers.reference),
+            vehicles,
         )?,
         reference_event: ipc::listener(&ipc_node, services::REFERENCE_EVENT)?,
         requests: Sender::<ReferenceRequest>::new(
             &ipc_node,
             services::REFERENCE_REQUEST,
-            ipc::REQUEST_BUFFER,
+            buffers.request,
+            vehicles,
+            1,
             Some(services::REFERENCE_REQUEST_EVENT),
         )?,
         version: cli.common.version(),
+        vehicles,
     };
 
     // Start-up: the planner must be there and fill the first window.

@@ -1,20 +1,23 @@
 //! The controller's tick as a plain struct: no IPC, no clock (every time is an argument).
 //!
-//! For each state it takes, in this order, whoever runs it (`controller-proc` over iceoryx2,
-//! `sim::ClosedLoop` in one thread, the tests below):
-//! 1. [`ControllerNode::take_state`] for every state received (contract check, gaps and skips
-//!    counted; the newest one is answered);
+//! A node controls a fleet of N vehicles (N = 1 by default): one law per vehicle, one shared
+//! reference (each vehicle adds its own offset of the fleet's layout). For each state sample
+//! (the fleet's N entries) it takes, in this order, whoever runs it (`controller-proc` over
+//! iceoryx2, `sim::ClosedLoop` in one thread, the tests below):
+//! 1. [`ControllerNode::take_state`] for every state sample received (contract check, gaps and
+//!    skips counted; the newest one is answered, read in place where it arrived);
 //! 2. [`ControllerNode::reference_request`]: a request when the reference of this tick is
 //!    neither here nor asked for (a controller that joined in flight, or fell behind);
 //! 3. [`ControllerNode::on_reference`] for every reference received (the ring);
-//! 4. [`ControllerNode::answer`]: the command for the state: the law for the reference of its
-//!    own tick, or a hover where the reference is missing (at the last reference position, or
-//!    where the vehicle is when none came yet); then, off the critical path, the request that
-//!    keeps the planner ahead.
+//! 4. [`ControllerNode::answer`]: the command of every vehicle for the state: its law for the
+//!    reference of the state's own tick, or a hover where the reference is missing (at the
+//!    last reference position, or where the vehicle is when none came yet); a vehicle whose
+//!    state entry is not finite gets a NaN command, which the plant refuses for that vehicle
+//!    alone; then, off the critical path, the request that keeps the planner ahead.
 
 use crate::ControlLaw;
 use runtime::fault_injection::{Action, Injector};
-use runtime::inbox::{check_version, Inbox, VersionMismatch};
+use runtime::inbox::{check_contract, Inbox, Refusal};
 use shared_types::config::Scenario;
 use shared_types::{
     ActuatorCommand, Finite, Header, ReferenceRequest, ReferenceSample, VehicleState,
@@ -58,15 +61,20 @@ impl References {
     }
 }
 
-/// The newest state, sorted.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// What the newest state sample asks for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Taken {
-    /// Answer it.
-    Answer(VehicleState),
+    /// Answer it (with [`ControllerNode::answer`] on the sample itself).
+    Answer {
+        seq: u64,
+        sim_time_ns: u64,
+        publish_time_ns: u64,
+        flags: u32,
+    },
     /// The plant says the run is over.
     EndOfRun,
-    /// A number in it is not finite: counted, not answered.
-    Rejected(VehicleState),
+    /// Not a sample of this fleet (entries missing or out of order): counted, not answered.
+    Rejected { publish_time_ns: u64 },
 }
 
 /// A window of references to ask the planner for: ticks `from..horizon`.
@@ -77,11 +85,18 @@ pub struct Window {
 }
 
 impl Window {
-    /// The wire request for this window.
-    pub fn request(&self, version: u32, flags: u32, now_ns: u64) -> ReferenceRequest {
+    /// The wire request for this window, from a fleet of `vehicles`.
+    pub fn request(
+        &self,
+        version: u32,
+        vehicles: u32,
+        flags: u32,
+        now_ns: u64,
+    ) -> ReferenceRequest {
         let mut header = Header::new(0, 0);
         header.flags = flags;
         header.version = version;
+        header.vehicles = vehicles;
         header.publish_time_ns = now_ns;
         ReferenceRequest {
             header,
@@ -91,63 +106,98 @@ impl Window {
     }
 }
 
-/// The command for one state, and what to do with it.
+/// What to do with the commands of one state sample ([`ControllerNode::commands`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Answer {
-    pub command: ActuatorCommand,
-    /// The reference the command was computed for (the hover point when it was missing).
-    pub reference: ReferenceSample,
-    /// False: fault injection drops it (not a loss).
+    /// False: fault injection drops the sample (not a loss).
     pub publish: bool,
-    /// The reference of the state's tick was missing: the command hovers.
+    /// The reference of the state's tick was missing: every vehicle hovers.
     pub held_reference: bool,
     /// Ask the planner for this window next (off the critical path).
     pub then_request: Option<Window>,
 }
 
-/// Counters of the controller's run.
+/// Counters of the controller's run. A state or command sample carries the whole fleet.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 pub struct Counts {
     pub states_received: u64,
     pub state_gaps: u64,
     pub states_skipped: u64,
+    /// State samples refused whole (not this fleet's layout).
     pub states_rejected: u64,
+    /// Vehicle entries of answered samples that were not finite (answered with NaN).
+    pub vehicle_states_rejected: u64,
     pub commands_computed: u64,
     pub commands_sent: u64,
     pub fault_dropped_commands: u64,
     pub fault_poisoned_commands: u64,
     pub held_references: u64,
     pub rejected_references: u64,
+    /// Vehicle commands with a saturation flag.
     pub saturated_commands: u64,
 }
 
-/// The controller process's logic around a [`ControlLaw`].
+/// One vehicle of the fleet: its law and its place in the layout.
+#[derive(Clone)]
+struct Member<L> {
+    law: L,
+    /// Offset of its reference from the shared one, m.
+    offset: [f64; 3],
+}
+
+/// The controller process's logic around one [`ControlLaw`] per vehicle.
 #[derive(Clone)]
 pub struct ControllerNode<L: ControlLaw> {
-    law: L,
+    members: Vec<Member<L>>,
+    vehicles: u32,
     lead: u64,
     refs: References,
     references: Inbox,
-    pending: Option<VehicleState>,
+    pending: Option<Taken>,
     expected: Option<u64>,
     counts: Counts,
     last_ref: ReferenceSample,
     /// This controller has tracked a valid reference (one that joins in flight hovers where
-    /// the vehicle is until its first reference arrives).
+    /// the vehicles are until its first reference arrives).
     tracking: bool,
     requested: u64,
     asked_from: Option<u64>,
     faults: Injector,
+    commands: Vec<ActuatorCommand>,
+    used: Vec<ReferenceSample>,
+}
+
+/// `base` moved by `offset` (a zero offset leaves every bit, the sign of zero included).
+fn shifted(base: [f64; 3], offset: &[f64; 3]) -> [f64; 3] {
+    let mut p = base;
+    for (p, o) in p.iter_mut().zip(offset) {
+        if *o != 0.0 {
+            *p += o;
+        }
+    }
+    p
 }
 
 impl<L: ControlLaw> ControllerNode<L> {
-    /// A node around `law` for `scenario` (its planner lead and `[faults.command]`).
+    /// A node for one vehicle around `law` for `scenario` (its planner lead and
+    /// `[faults.command]`).
     pub fn new(law: L, scenario: &Scenario) -> Self {
+        Self::fleet(vec![(law, [0.0; 3])], scenario)
+    }
+
+    /// A node for a fleet: one (law, reference offset) per vehicle, in index order.
+    pub fn fleet(laws: Vec<(L, [f64; 3])>, scenario: &Scenario) -> Self {
+        let n = laws.len();
+        let vehicles = n as u32;
         Self {
-            law,
+            members: laws
+                .into_iter()
+                .map(|(law, offset)| Member { law, offset })
+                .collect(),
+            vehicles,
             lead: u64::from(scenario.planner.lead_ticks),
             refs: References::new(),
-            references: Inbox::new("the planner", "controller"),
+            references: Inbox::new("the planner", "controller", vehicles),
             pending: None,
             expected: None,
             counts: Counts::default(),
@@ -156,7 +206,14 @@ impl<L: ControlLaw> ControllerNode<L> {
             requested: 0,
             asked_from: None,
             faults: Injector::new(&scenario.faults.command),
+            commands: vec![ActuatorCommand::default(); n],
+            used: vec![ReferenceSample::default(); n],
         }
+    }
+
+    /// Fleet size N.
+    pub fn vehicles(&self) -> u32 {
+        self.vehicles
     }
 
     /// The first request of a run: ticks 0..lead.
@@ -169,7 +226,7 @@ impl<L: ControlLaw> ControllerNode<L> {
     }
 
     /// A reference from the planner (refused when it is not finite, counted).
-    pub fn on_reference(&mut self, r: &ReferenceSample) -> Result<(), VersionMismatch> {
+    pub fn on_reference(&mut self, r: &ReferenceSample) -> Result<(), Refusal> {
         if self.references.admit(r)? {
             self.refs.insert(r);
         }
@@ -187,35 +244,51 @@ impl<L: ControlLaw> ControllerNode<L> {
         self.refs.get(k).is_some()
     }
 
-    /// A state from the plant: the newest one taken is answered; the ones it replaces are
-    /// skipped, holes in the sequence are gaps.
-    pub fn take_state(&mut self, s: &VehicleState) -> Result<(), VersionMismatch> {
-        check_version(s, "the plant", "controller")?;
+    /// A state sample from the plant (one entry per vehicle): the newest one taken is
+    /// answered; the ones it replaces are skipped, holes in the sequence are gaps. A peer of
+    /// another contract or fleet size is an error.
+    pub fn take_state(&mut self, batch: &[VehicleState]) -> Result<(), Refusal> {
+        for s in batch {
+            check_contract(s, self.vehicles, "the plant", "controller")?;
+        }
         self.counts.states_received += 1;
+        let whole = batch.len() == self.members.len()
+            && batch.iter().enumerate().all(|(i, s)| {
+                s.header.vehicle as usize == i && s.header.seq == batch[0].header.seq
+            });
+        let Some(first) = batch.first().filter(|_| whole) else {
+            self.counts.states_rejected += 1;
+            self.pending = Some(Taken::Rejected {
+                publish_time_ns: batch.first().map_or(0, |s| s.header.publish_time_ns),
+            });
+            return Ok(());
+        };
+        let h = first.header;
         if let Some(e) = self.expected {
-            if s.header.seq > e {
-                self.counts.state_gaps += s.header.seq - e;
+            if h.seq > e {
+                self.counts.state_gaps += h.seq - e;
             }
         }
-        self.expected = Some(s.header.seq + 1);
-        if self.pending.is_some() {
+        self.expected = Some(h.seq + 1);
+        if matches!(self.pending, Some(Taken::Answer { .. })) {
             self.counts.states_skipped += 1;
         }
-        self.pending = Some(*s);
+        self.pending = Some(if h.flags & FLAG_END_OF_RUN != 0 {
+            Taken::EndOfRun
+        } else {
+            Taken::Answer {
+                seq: h.seq,
+                sim_time_ns: h.sim_time_ns,
+                publish_time_ns: h.publish_time_ns,
+                flags: h.flags,
+            }
+        });
         Ok(())
     }
 
-    /// The newest state taken since the last call, and what to do with it.
+    /// What the newest state sample taken since the last call asks for.
     pub fn next_state(&mut self) -> Option<Taken> {
-        let s = self.pending.take()?;
-        Some(if s.header.flags & FLAG_END_OF_RUN != 0 {
-            Taken::EndOfRun
-        } else if s.is_finite() {
-            Taken::Answer(s)
-        } else {
-            self.counts.states_rejected += 1;
-            Taken::Rejected(s)
-        })
+        self.pending.take()
     }
 
     /// Before answering state `k`: the request to make now when its reference is neither
@@ -234,47 +307,86 @@ impl<L: ControlLaw> ControllerNode<L> {
         }
     }
 
-    /// The answer to `state`.
-    pub fn answer(&mut self, state: &VehicleState) -> Answer {
-        let k = state.header.seq;
-        let mut held_reference = false;
-        let reference = match self.refs.get(k) {
+    /// The commands for `batch` (the sample [`ControllerNode::take_state`] took last, one
+    /// entry per vehicle), in [`ControllerNode::commands`]; their references in
+    /// [`ControllerNode::references`].
+    pub fn answer(&mut self, batch: &[VehicleState]) -> Answer {
+        let Some(first) = batch.first() else {
+            return Answer {
+                publish: false,
+                held_reference: false,
+                then_request: None,
+            };
+        };
+        let h = first.header;
+        let k = h.seq;
+        let shared = match self.refs.get(k) {
             // A reference counts only for its own tick: same sequence number, same time.
-            Some(r) if r.header.sim_time_ns == state.header.sim_time_ns => {
+            Some(r) if r.header.sim_time_ns == h.sim_time_ns => {
                 self.last_ref = *r;
                 self.tracking = true;
-                self.last_ref
+                Some(*r)
             }
             _ => {
-                // Stale or missing reference: hover, no extrapolation: at the last reference
-                // position, or where the vehicle is when this controller has none yet.
-                held_reference = true;
                 self.counts.held_references += 1;
-                let (position, psi) = if self.tracking {
-                    (self.last_ref.position, self.last_ref.psi[0])
-                } else {
-                    (state.position, state.euler[2])
-                };
-                ReferenceSample {
-                    header: state.header,
-                    position,
-                    psi: [psi, 0.0, 0.0],
-                    ..ReferenceSample::default()
-                }
+                None
             }
         };
-        let out = self.law.compute(state, &reference);
-        let mut command = out.to_command(state, &reference);
         let action = self.faults.before_publish(k);
-        // The command's own sequence number, over the commands published (consecutive, so
-        // recorders find a lost one; a command dropped by fault injection is not lost).
-        command.header.seq = self.counts.commands_computed - self.faults.dropped;
-        command.header.flags = state.header.flags & FLAG_LOCKSTEP;
-        if out.saturation != 0 {
-            self.counts.saturated_commands += 1;
-        }
-        if action == Action::Poison {
-            command.u[0] = f64::NAN;
+        // The command sample's own sequence number, over the samples published (consecutive,
+        // so recorders find a lost one; a sample dropped by fault injection is not lost).
+        let seq = self.counts.commands_computed - self.faults.dropped;
+        for (i, (state, member)) in batch.iter().zip(self.members.iter_mut()).enumerate() {
+            let reference = match &shared {
+                Some(r) => {
+                    let mut r = *r;
+                    r.position = shifted(r.position, &member.offset);
+                    r
+                }
+                None => {
+                    // Stale or missing reference: hover, no extrapolation: at the last reference
+                    // position, or where the vehicle is when this controller has none yet.
+                    let (position, psi) = if self.tracking {
+                        (
+                            shifted(self.last_ref.position, &member.offset),
+                            self.last_ref.psi[0],
+                        )
+                    } else {
+                        (state.position, state.euler[2])
+                    };
+                    ReferenceSample {
+                        header: state.header,
+                        position,
+                        psi: [psi, 0.0, 0.0],
+                        ..ReferenceSample::default()
+                    }
+                }
+            };
+            let mut command = if state.is_finite() {
+                let out = member.law.compute(state, &reference);
+                if out.saturation != 0 {
+                    self.counts.saturated_commands += 1;
+                }
+                out.to_command(state, &reference)
+            } else {
+                // The plant refuses it for this vehicle alone (its failsafe decides).
+                self.counts.vehicle_states_rejected += 1;
+                ActuatorCommand {
+                    header: Header::new(k, h.sim_time_ns),
+                    state_seq: k,
+                    u: [f64::NAN; 4],
+                    ..ActuatorCommand::default()
+                }
+            };
+            command.header.seq = seq;
+            command.header.flags = h.flags & FLAG_LOCKSTEP;
+            command.header.vehicle = i as u32;
+            command.header.vehicles = self.vehicles;
+            if action == Action::Poison && self.faults.poisons_vehicle(i as u32) {
+                command.u[0] = f64::NAN;
+            }
+            self.commands[i] = command;
+            self.used[i] = reference;
         }
         self.counts.commands_computed += 1;
         self.counts.fault_dropped_commands = self.faults.dropped;
@@ -290,12 +402,27 @@ impl<L: ControlLaw> ControllerNode<L> {
             }
         });
         Answer {
-            command,
-            reference,
             publish: action != Action::Drop,
-            held_reference,
+            held_reference: shared.is_none(),
             then_request,
         }
+    }
+
+    /// The commands of the last [`ControllerNode::answer`], one per vehicle (the caller stamps
+    /// the receive, compute and publish times of the sample).
+    pub fn commands(&self) -> &[ActuatorCommand] {
+        &self.commands
+    }
+
+    /// The same, to stamp.
+    pub fn commands_mut(&mut self) -> &mut [ActuatorCommand] {
+        &mut self.commands
+    }
+
+    /// The references of the last [`ControllerNode::answer`], one per vehicle (the hover point
+    /// where the reference was missing).
+    pub fn references(&self) -> &[ReferenceSample] {
+        &self.used
     }
 
     /// Has tracked a reference (a hover then holds its last position).
@@ -303,7 +430,7 @@ impl<L: ControlLaw> ControllerNode<L> {
         self.tracking
     }
 
-    /// The last reference tracked.
+    /// The last reference tracked (the shared one, without a vehicle's offset).
     pub fn last_reference(&self) -> &ReferenceSample {
         &self.last_ref
     }
@@ -312,13 +439,18 @@ impl<L: ControlLaw> ControllerNode<L> {
         &self.counts
     }
 
+    /// The law of vehicle 0.
     pub fn law(&self) -> &L {
-        &self.law
+        &self.members[0].law
     }
 
-    /// The law, for a caller that keeps it (benchmarks).
+    /// The law of vehicle 0, for a caller that keeps it (benchmarks).
     pub fn into_law(self) -> L {
-        self.law
+        self.members
+            .into_iter()
+            .next()
+            .map(|m| m.law)
+            .expect("a node has at least one vehicle")
     }
 }
 
@@ -329,6 +461,7 @@ mod tests {
     use shared_types::CONTRACT_VERSION;
 
     /// A law that answers u1 = the reference's x, so a test sees which reference was used.
+    #[derive(Clone)]
     struct Echo;
     impl ControlLaw for Echo {
         fn compute(&mut self, _s: &VehicleState, r: &ReferenceSample) -> ControlOutput {
@@ -346,33 +479,48 @@ mod tests {
         s
     }
 
-    fn state(k: u64) -> VehicleState {
+    fn state_of(k: u64, vehicle: u32, vehicles: u32) -> VehicleState {
         let mut s = VehicleState {
             header: Header::new(k, k * 1_000_000),
             position: [0.5, -0.25, 0.0],
             ..Default::default()
         };
         s.header.version = CONTRACT_VERSION;
+        s.header.vehicle = vehicle;
+        s.header.vehicles = vehicles;
         s.euler[2] = 0.125;
         s
     }
 
-    fn reference(k: u64, x: f64) -> ReferenceSample {
+    fn state(k: u64) -> VehicleState {
+        state_of(k, 0, 1)
+    }
+
+    fn reference_of(k: u64, x: f64, vehicles: u32) -> ReferenceSample {
         let mut r = ReferenceSample {
             header: Header::new(k, k * 1_000_000),
             position: [x, 0.0, 1.0],
             ..Default::default()
         };
         r.header.version = CONTRACT_VERSION;
+        r.header.vehicles = vehicles;
         r
     }
 
-    fn fly(n: &mut ControllerNode<Echo>, k: u64) -> Answer {
-        n.take_state(&state(k)).unwrap();
-        let Some(Taken::Answer(s)) = n.next_state() else {
+    fn reference(k: u64, x: f64) -> ReferenceSample {
+        reference_of(k, x, 1)
+    }
+
+    /// Takes state `k` of a one-vehicle fleet and answers it: the answer and the command.
+    fn fly(n: &mut ControllerNode<Echo>, k: u64) -> (Answer, ActuatorCommand) {
+        let batch = [state(k)];
+        n.take_state(&batch).unwrap();
+        let Some(Taken::Answer { seq, .. }) = n.next_state() else {
             panic!("state {k} not answered")
         };
-        n.answer(&s)
+        assert_eq!(seq, k);
+        let a = n.answer(&batch);
+        (a, n.commands()[0])
     }
 
     #[test]
@@ -389,13 +537,14 @@ mod tests {
             n.on_reference(&reference(k, k as f64)).unwrap();
         }
         assert_eq!(n.reference_request(0), None);
-        let a = fly(&mut n, 7);
-        assert_eq!(a.command.u[0], 7.0);
-        assert_eq!(a.command.state_seq, 7);
+        let (a, c) = fly(&mut n, 7);
+        assert_eq!(c.u[0], 7.0);
+        assert_eq!(c.state_seq, 7);
+        assert_eq!((c.header.vehicle, c.header.vehicles), (0, 1));
         assert!(!a.held_reference && a.publish);
         assert_eq!(a.then_request, None);
         // Past half the lead: the next window is asked for, once.
-        let a = fly(&mut n, 51);
+        let (a, _) = fly(&mut n, 51);
         assert_eq!(
             a.then_request,
             Some(Window {
@@ -403,7 +552,7 @@ mod tests {
                 horizon: 151
             })
         );
-        assert_eq!(fly(&mut n, 52).then_request, None);
+        assert_eq!(fly(&mut n, 52).0.then_request, None);
     }
 
     #[test]
@@ -418,15 +567,15 @@ mod tests {
             })
         );
         assert_eq!(n.reference_request(501), None, "asked already");
-        let a = fly(&mut n, 500);
+        let (a, c) = fly(&mut n, 500);
         assert!(a.held_reference);
-        assert_eq!(a.command.u, [0.5, -0.25, 0.0, 0.125]);
+        assert_eq!(c.u, [0.5, -0.25, 0.0, 0.125]);
         n.on_reference(&reference(501, 3.0)).unwrap();
-        assert_eq!(fly(&mut n, 501).command.u[0], 3.0);
+        assert_eq!(fly(&mut n, 501).1.u[0], 3.0);
         // A gap in the references (the planner stalled): hold the last reference position.
-        let a = fly(&mut n, 502);
+        let (a, c) = fly(&mut n, 502);
         assert!(a.held_reference);
-        assert_eq!(a.command.u, [3.0, 0.0, 1.0, 0.0]);
+        assert_eq!(c.u, [3.0, 0.0, 1.0, 0.0]);
         assert_eq!(n.counts().held_references, 2);
     }
 
@@ -436,7 +585,7 @@ mod tests {
         let mut r = reference(3, 9.0);
         r.header.sim_time_ns += 1;
         n.on_reference(&r).unwrap();
-        assert!(fly(&mut n, 3).held_reference);
+        assert!(fly(&mut n, 3).0.held_reference);
     }
 
     #[test]
@@ -447,36 +596,50 @@ mod tests {
         n.on_reference(&r).unwrap();
         assert!(!n.has_reference(0));
         assert_eq!(n.counts().rejected_references, 1);
+        // A non-finite state entry is answered with a NaN command, which the plant refuses for
+        // that vehicle alone.
         let mut s = state(0);
         s.velocity[0] = f64::NAN;
-        n.take_state(&s).unwrap();
-        assert!(matches!(n.next_state(), Some(Taken::Rejected(_))));
+        n.take_state(&[s]).unwrap();
+        assert!(matches!(n.next_state(), Some(Taken::Answer { .. })));
+        n.answer(&[s]);
+        assert!(n.commands()[0].u.iter().all(|u| u.is_nan()));
+        assert_eq!(n.counts().vehicle_states_rejected, 1);
+        // A sample without its vehicles in order is refused whole.
+        n.take_state(&[]).unwrap();
+        assert!(matches!(n.next_state(), Some(Taken::Rejected { .. })));
         assert_eq!(n.counts().states_rejected, 1);
         let mut end = state(1);
         end.header.flags |= FLAG_END_OF_RUN;
-        n.take_state(&end).unwrap();
+        n.take_state(&[end]).unwrap();
         assert_eq!(n.next_state(), Some(Taken::EndOfRun));
     }
 
     #[test]
-    fn another_contract_version_is_an_error_naming_both() {
+    fn another_contract_version_or_fleet_size_is_an_error_naming_both() {
         let mut n = ControllerNode::new(Echo, &scenario());
         let mut s = state(0);
         s.header.version = 7;
-        let e = n.take_state(&s).unwrap_err();
+        let e = n.take_state(&[s]).unwrap_err();
         assert!(e.to_string().contains("v7"), "{e}");
         let mut r = reference(0, 1.0);
         r.header.version = 8;
-        assert_eq!(n.on_reference(&r).unwrap_err().theirs, 8);
+        assert!(matches!(
+            n.on_reference(&r).unwrap_err(),
+            Refusal::Version(v) if v.theirs == 8
+        ));
+        let s = state_of(0, 0, 16);
+        let e = n.take_state(&[s]).unwrap_err().to_string();
+        assert!(e.contains("16 vehicles") && e.contains("for 1"), "{e}");
     }
 
     #[test]
     fn gaps_and_skips_are_counted_and_the_newest_state_is_answered() {
         let mut n = ControllerNode::new(Echo, &scenario());
-        n.take_state(&state(0)).unwrap();
-        n.take_state(&state(1)).unwrap();
-        n.take_state(&state(4)).unwrap();
-        assert!(matches!(n.next_state(), Some(Taken::Answer(s)) if s.header.seq == 4));
+        n.take_state(&[state(0)]).unwrap();
+        n.take_state(&[state(1)]).unwrap();
+        n.take_state(&[state(4)]).unwrap();
+        assert!(matches!(n.next_state(), Some(Taken::Answer { seq: 4, .. })));
         assert_eq!(n.counts().states_skipped, 2);
         assert_eq!(n.counts().state_gaps, 2);
     }
@@ -488,9 +651,9 @@ mod tests {
         let mut n = ControllerNode::new(Echo, &s);
         let mut seqs = Vec::new();
         for k in 0..9 {
-            let a = fly(&mut n, k);
+            let (a, c) = fly(&mut n, k);
             if a.publish {
-                seqs.push(a.command.header.seq);
+                seqs.push(c.header.seq);
             }
         }
         assert_eq!(seqs, (0..seqs.len() as u64).collect::<Vec<_>>());
@@ -498,5 +661,45 @@ mod tests {
             n.counts().commands_sent + n.counts().fault_dropped_commands,
             9
         );
+    }
+
+    #[test]
+    fn each_vehicle_flies_the_shared_reference_at_its_offset_and_a_poisoned_one_alone() {
+        let mut s = scenario();
+        s.faults.command.nan_at = Some(2);
+        s.faults.command.vehicles = vec![1];
+        let offsets = [[0.0; 3], [0.0, 2.0, 0.0], [0.0, 0.0, -1.5]];
+        let mut n = ControllerNode::fleet(offsets.iter().map(|o| (Echo, *o)).collect(), &s);
+        for k in 0..10 {
+            n.on_reference(&reference_of(k, 10.0 + k as f64, 3))
+                .unwrap();
+        }
+        for k in 0..3 {
+            let batch: Vec<_> = (0..3).map(|i| state_of(k, i, 3)).collect();
+            n.take_state(&batch).unwrap();
+            assert!(matches!(n.next_state(), Some(Taken::Answer { .. })));
+            assert!(!n.answer(&batch).held_reference);
+            let x = 10.0 + k as f64;
+            let c = n.commands();
+            assert_eq!(c[0].u[..3], [x, 0.0, 1.0]);
+            assert_eq!(c[2].u[..3], [x, 0.0, -0.5]);
+            assert_eq!(n.references()[1].position, [x, 2.0, 1.0]);
+            if k == 2 {
+                assert!(c[1].u[0].is_nan(), "vehicle 1 poisoned at tick 2");
+            } else {
+                assert_eq!(c[1].u[..3], [x, 2.0, 1.0]);
+            }
+            for (i, c) in c.iter().enumerate() {
+                assert_eq!(
+                    (c.header.vehicle, c.header.vehicles, c.state_seq),
+                    (i as u32, 3, k)
+                );
+            }
+        }
+        // Entries out of order are not this fleet's sample.
+        let mut batch: Vec<_> = (0..3).map(|i| state_of(3, i, 3)).collect();
+        batch.swap(0, 1);
+        n.take_state(&batch).unwrap();
+        assert!(matches!(n.next_state(), Some(Taken::Rejected { .. })));
     }
 }

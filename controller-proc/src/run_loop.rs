@@ -7,7 +7,7 @@ use controller::ControlLaw;
 use runtime::alloc::malloc_arena;
 use runtime::clock::{monotonic_ns, thread_cpu_ns};
 use runtime::histogram::Latency;
-use runtime::inbox::VersionMismatch;
+use runtime::inbox::Refusal;
 use runtime::ipc::{self, IpcError, Sender, Svc, Wake};
 use runtime::liveness::Watchdog;
 use runtime::realtime::{self, MemoryLock};
@@ -23,7 +23,7 @@ const WARMUP: u64 = 1000;
 /// Lockstep: the planner must publish the reference a state needs within this time.
 const PLANNER_TIMEOUT: Duration = Duration::from_secs(5);
 
-type Subscriber<T> = iceoryx2::port::subscriber::Subscriber<Svc, T, ()>;
+type Subscriber<T> = iceoryx2::port::subscriber::Subscriber<Svc, [T], ()>;
 type Listener = iceoryx2::port::listener::Listener<Svc>;
 
 /// The controller's ports.
@@ -36,6 +36,8 @@ pub struct Ports<'n> {
     pub requests: Sender<'n, ReferenceRequest>,
     /// Contract version stamped on what this controller publishes.
     pub version: u32,
+    /// Fleet size N stamped on what this controller publishes.
+    pub vehicles: u32,
 }
 
 /// Why the loop stopped with an error.
@@ -48,7 +50,7 @@ pub enum LoopError {
     #[error("receiving: {0:?}")]
     Receive(iceoryx2::port::ReceiveError),
     #[error(transparent)]
-    Contract(#[from] VersionMismatch),
+    Contract(#[from] Refusal),
     #[error(transparent)]
     Ipc(#[from] IpcError),
 }
@@ -62,8 +64,8 @@ impl From<iceoryx2::port::ReceiveError> for LoopError {
 impl Ports<'_> {
     /// Asks the planner for `window`.
     pub fn request(&mut self, window: Window, flags: u32) -> Result<(), IpcError> {
-        let r = window.request(self.version, flags, monotonic_ns());
-        self.requests.send(r)
+        let r = window.request(self.version, self.vehicles, flags, monotonic_ns());
+        self.requests.send(&[r])
     }
 
     /// Tells the planner the run is over.
@@ -82,8 +84,10 @@ impl Ports<'_> {
         &mut self,
         node: &mut ControllerNode<L>,
     ) -> Result<(), LoopError> {
-        while let Some(r) = self.references.receive()? {
-            node.on_reference(&r)?;
+        while let Some(sample) = self.references.receive()? {
+            for r in sample.payload() {
+                node.on_reference(r)?;
+            }
         }
         Ok(())
     }
@@ -231,27 +235,36 @@ fn answer_all<L: ControlLaw>(
         if woke == Wake::Ready && !polled {
             ipc::drain(&ports.state_event);
         }
+        // The newest state sample is answered where it arrived (zero copy); older ones go
+        // back to the plant as soon as a newer one is here.
+        let mut newest = None;
         while let Some(s) = ports.states.receive()? {
-            node.take_state(&s)?;
+            node.take_state(s.payload())?;
+            newest = Some(s);
         }
-        let state = match node.next_state() {
+        let (k, flags, publish_time_ns) = match node.next_state() {
             None => continue,
             Some(Taken::EndOfRun) => return Ok(End::RunOver),
-            Some(Taken::Rejected(s)) => {
+            Some(Taken::Rejected { publish_time_ns }) => {
                 last_state_ns = t_wake;
-                wake.record(t_wake.saturating_sub(s.header.publish_time_ns));
+                wake.record(t_wake.saturating_sub(publish_time_ns));
                 continue;
             }
-            Some(Taken::Answer(s)) => s,
+            Some(Taken::Answer {
+                seq,
+                flags,
+                publish_time_ns,
+                ..
+            }) => (seq, flags, publish_time_ns),
         };
+        let Some(batch) = newest else { continue };
         // The evidence for the plant's miss attribution: this thread's CPU time over the
         // compute (a syscall each end; not in lockstep, which has no deadline and where two
         // syscalls a step cost a third of the step rate).
-        let lockstep = state.header.flags & FLAG_LOCKSTEP != 0;
+        let lockstep = flags & FLAG_LOCKSTEP != 0;
         let cpu_wake = if lockstep { 0 } else { thread_cpu_ns() };
         last_state_ns = t_wake;
-        wake.record(t_wake.saturating_sub(state.header.publish_time_ns));
-        let k = state.header.seq;
+        wake.record(t_wake.saturating_sub(publish_time_ns));
         ports.take_references(node)?;
         if let Some(w) = node.reference_request(k) {
             ports.request(w, 0)?;
@@ -264,19 +277,22 @@ fn answer_all<L: ControlLaw>(
             // Lockstep is exact: wait for the planner rather than hold a reference.
             return Err(LoopError::PlannerSilent { tick: k });
         }
-        let answer = node.answer(&state);
-        let mut command = answer.command;
-        command.state_received_ns = t_wake;
-        command.header.version = ports.version;
-        command.compute_cpu_ns = if lockstep {
+        let answer = node.answer(batch.payload());
+        drop(batch);
+        let compute_cpu_ns = if lockstep {
             0
         } else {
             thread_cpu_ns().saturating_sub(cpu_wake)
         };
         let t_pub = monotonic_ns();
-        command.header.publish_time_ns = t_pub;
+        for command in node.commands_mut() {
+            command.state_received_ns = t_wake;
+            command.header.version = ports.version;
+            command.compute_cpu_ns = compute_cpu_ns;
+            command.header.publish_time_ns = t_pub;
+        }
         if answer.publish {
-            ports.commands.send(command)?;
+            ports.commands.send(node.commands())?;
         }
         compute.record(t_pub - t_wake);
         if answer.held_reference

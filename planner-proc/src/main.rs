@@ -62,17 +62,22 @@ fn run() -> Result<()> {
         }
     }
     let ipc_node = ipc::node(&cfg, "planner")?;
+    let vehicles = scenario.fleet.vehicles;
+    let buffers = ipc::Buffers::for_fleet(vehicles);
     let mut references = Sender::<ReferenceSample>::new(
         &ipc_node,
         services::REFERENCE,
-        ipc::REFERENCE_BUFFER,
+        buffers.reference,
+        vehicles,
+        1,
         Some(services::REFERENCE_EVENT),
     )?;
     let requests = ipc::subscriber::<ReferenceRequest>(
         &ipc_node,
         services::REFERENCE_REQUEST,
-        ipc::REQUEST_BUFFER,
-        ipc::REQUEST_BUFFER,
+        buffers.request,
+        buffers.request,
+        vehicles,
     )?;
     let request_event = ipc::listener(&ipc_node, services::REFERENCE_REQUEST_EVENT)?;
     let fd = ipc::listener_fd(&request_event);
@@ -104,18 +109,20 @@ fn run() -> Result<()> {
         }
         ipc::drain(&request_event);
         let mut end = false;
-        while let Some(req) = requests
+        while let Some(sample) = requests
             .receive()
             .map_err(|e| anyhow::anyhow!("receiving requests: {e:?}"))?
         {
             idle_since = monotonic_ns();
-            end |= node.on_request(&req)?;
+            for req in sample.payload() {
+                end |= node.on_request(req)?;
+            }
         }
         let mut any = false;
         while let Some(next) = node.next(version) {
             if let Next::Publish(mut sample) = next? {
                 sample.header.publish_time_ns = monotonic_ns();
-                references.publish(sample)?;
+                references.publish(&[sample])?;
             }
             any = true;
         }

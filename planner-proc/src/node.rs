@@ -7,7 +7,7 @@
 
 use crate::{Planner, PlannerError};
 use runtime::fault_injection::{Action, Injector};
-use runtime::inbox::{check_version, VersionMismatch};
+use runtime::inbox::{check_contract, Refusal};
 use shared_types::config::Scenario;
 use shared_types::{Finite, ReferenceRequest, ReferenceSample, FLAG_END_OF_RUN};
 
@@ -37,6 +37,8 @@ pub struct PlannerNode {
     faults: Injector,
     requests: u64,
     published: u64,
+    /// Fleet size N (the vehicles share the reference; each adds its own offset).
+    vehicles: u32,
 }
 
 impl PlannerNode {
@@ -58,12 +60,13 @@ impl PlannerNode {
             faults: Injector::new(&scenario.faults.reference),
             requests: 0,
             published: 0,
+            vehicles: scenario.fleet.vehicles,
         }
     }
 
     /// A request from the controller. `Ok(true)`: the run is over.
-    pub fn on_request(&mut self, req: &ReferenceRequest) -> Result<bool, VersionMismatch> {
-        check_version(req, "a controller", "planner")?;
+    pub fn on_request(&mut self, req: &ReferenceRequest) -> Result<bool, Refusal> {
+        check_contract(req, self.vehicles, "a controller", "planner")?;
         self.requests += 1;
         if req.header.flags & FLAG_END_OF_RUN != 0 {
             return Ok(true);
@@ -93,6 +96,7 @@ impl PlannerNode {
             return Some(Err(NotFinite { tick: k }));
         }
         sample.header.version = version;
+        sample.header.vehicles = self.vehicles;
         Some(Ok(match self.faults.before_publish(k) {
             Action::Drop => Next::Dropped,
             Action::Poison => {
@@ -198,7 +202,10 @@ mod tests {
         assert!(n.on_request(&end).unwrap());
         let mut old = request(0, 10);
         old.header.version = 1;
-        assert_eq!(n.on_request(&old).unwrap_err().theirs, 1);
+        assert!(matches!(
+            n.on_request(&old).unwrap_err(),
+            Refusal::Version(v) if v.theirs == 1
+        ));
     }
 
     #[test]

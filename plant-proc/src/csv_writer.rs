@@ -9,7 +9,8 @@
 //! summary repairs and reports).
 
 use plant::metrics::Metrics;
-use plant::trajectory::{Row, CSV_HEADER};
+use plant::separation::Separation;
+use plant::trajectory::{csv_header, Row};
 use runtime::histogram::Latency;
 use std::fs::File;
 use std::io::{BufWriter, IsTerminal, Write};
@@ -23,6 +24,8 @@ use std::time::Duration;
 #[derive(Debug, Clone, Copy, Default)]
 pub struct CycleRecord {
     pub row: Row,
+    /// The vehicle of the row (a fleet's rows of one tick come in index order).
+    pub vehicle: u32,
     /// State publish -> command received at the plant, ns (0: no command this cycle).
     pub round_trip_ns: u64,
 }
@@ -50,19 +53,31 @@ pub struct CsvWriter {
     pushed: u64,
     waits: u64,
     stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<std::io::Result<(u64, Metrics)>>>,
+    thread: Option<JoinHandle<std::io::Result<Written>>>,
+}
+
+/// What the thread wrote and measured.
+pub struct Written {
+    pub rows: u64,
+    /// Each vehicle's metrics, in index order.
+    pub metrics: Vec<Metrics>,
+    pub separation: Separation,
 }
 
 impl CsvWriter {
-    /// Starts the thread; `capacity` records of buffer (4 s at 1 kHz for 4096; the thread drains it every 20 ms).
+    /// Starts the thread; `capacity` records of buffer (4 s at 1 kHz for 4096 records of one
+    /// vehicle; the thread drains it every 20 ms). `metrics`: one per vehicle; `separation`
+    /// sees every complete tick of the fleet.
     pub fn start(
         csv: &Path,
         capacity: usize,
         total_ticks: u64,
-        mut metrics: Metrics,
+        mut metrics: Vec<Metrics>,
+        mut separation: Separation,
         live: Arc<Live>,
         status_line: Option<bool>,
     ) -> std::io::Result<Self> {
+        let vehicles = metrics.len();
         let (mut producer, mut consumer) = rtrb::RingBuffer::<CycleRecord>::new(capacity);
         // Writes every slot once before the loop starts, so that no page of the ring faults in
         // on the loop (under mlockall(MCL_ONFAULT) an allocation is resident only once written).
@@ -78,7 +93,10 @@ impl CsvWriter {
             // 20 ms of rows between drains is about 6 KB.
             let mut out = BufWriter::with_capacity(64 * 1024, file);
             let mut line: Vec<u8> = Vec::with_capacity(512);
-            writeln!(out, "{CSV_HEADER}")?;
+            writeln!(out, "{}", csv_header(vehicles as u32))?;
+            let fleet = vehicles > 1;
+            let mut positions = vec![[0.0; 3]; vehicles];
+            let mut complete = 0usize;
             let tty = status_line.unwrap_or_else(|| std::io::stderr().is_terminal());
             let mut rtt = Latency::new("status_round_trip");
             let mut written = 0u64;
@@ -87,10 +105,27 @@ impl CsvWriter {
                 let done = stop_thread.load(Ordering::Acquire);
                 while let Ok(rec) = consumer.pop() {
                     line.clear();
-                    rec.row.write_csv(&mut line)?;
+                    rec.row
+                        .write_csv_row(fleet.then_some(rec.vehicle), &mut line)?;
                     // One piece: the buffer is flushed before a row that does not fit in it.
                     out.write_all(&line)?;
-                    metrics.add(&rec.row);
+                    let i = rec.vehicle as usize;
+                    if let Some(m) = metrics.get_mut(i) {
+                        m.add(&rec.row);
+                    }
+                    if fleet && i < vehicles {
+                        // A tick is complete when its rows came in order 0..N (none dropped).
+                        complete = if i == complete {
+                            complete + 1
+                        } else {
+                            usize::from(i == 0)
+                        };
+                        positions[i] = rec.row.position;
+                        if complete == vehicles {
+                            separation.add(rec.row.t, &positions);
+                            complete = 0;
+                        }
+                    }
                     if rec.round_trip_ns > 0 {
                         rtt.record(rec.round_trip_ns);
                     }
@@ -101,7 +136,8 @@ impl CsvWriter {
                     let mut err = std::io::stderr().lock();
                     let _ = write!(
                         err,
-                        "\r[plant] cycle {written}/{total_ticks}  misses: host/scheduler {}  loop {}  round trip p99 {:.1} us   ",
+                        "\r[plant] cycle {}/{total_ticks}  misses: host/scheduler {}  loop {}  round trip p99 {:.1} us   ",
+                        written / vehicles.max(1) as u64,
                         live.host_stalls.load(Ordering::Relaxed),
                         live.loop_misses.load(Ordering::Relaxed),
                         rtt.quantile_us(0.99)
@@ -118,7 +154,11 @@ impl CsvWriter {
                 eprintln!();
             }
             out.flush()?;
-            Ok((written, metrics.finish()))
+            Ok(Written {
+                rows: written,
+                metrics: metrics.into_iter().map(Metrics::finish).collect(),
+                separation,
+            })
         })?;
         Ok(Self {
             producer,
@@ -184,7 +224,7 @@ impl CsvWriter {
     }
 
     /// Stops the thread after it wrote everything; returns the rows written and their metrics.
-    pub fn finish(mut self) -> std::io::Result<(u64, Metrics)> {
+    pub fn finish(mut self) -> std::io::Result<Written> {
         self.stop.store(true, Ordering::Release);
         match self.thread.take().map(|t| t.join()) {
             Some(Ok(r)) => r,

@@ -9,7 +9,9 @@ pub mod dynamics;
 pub mod failsafe;
 pub mod metrics;
 pub mod node;
+pub mod outcomes;
 pub mod plant;
+pub mod separation;
 pub mod trajectory;
 pub mod wind;
 

@@ -15,6 +15,7 @@ use clap::Parser;
 use csv_writer::{CsvWriter, Live};
 use plant::metrics::Metrics;
 use plant::node::PlantNode;
+use plant::separation::Separation;
 use runtime::alloc::CountingAlloc;
 use runtime::ipc::{self, Sender};
 use runtime::liveness::Watchdog;
@@ -36,6 +37,8 @@ fn run() -> Result<()> {
     let lockstep = cli.common.lockstep;
     let settings = cli.settings();
     let mut node = PlantNode::new(&scenario, settings).context("building the plant")?;
+    let vehicles = node.vehicles();
+    let buffers = ipc::Buffers::for_fleet(vehicles);
     std::fs::create_dir_all(&cli.common.out)
         .with_context(|| format!("cannot create output folder {}", cli.common.out.display()))?;
 
@@ -45,15 +48,25 @@ fn run() -> Result<()> {
         states: Sender::<VehicleState>::new(
             &ipc_node,
             services::STATE,
-            ipc::STATE_BUFFER,
+            buffers.state,
+            vehicles,
+            vehicles as usize,
             Some(services::STATE_EVENT),
         )?,
-        cycles: Sender::<CycleReport>::new(&ipc_node, services::CYCLE, ipc::CYCLE_BUFFER, None)?,
+        cycles: Sender::<CycleReport>::new(
+            &ipc_node,
+            services::CYCLE,
+            buffers.cycle,
+            vehicles,
+            vehicles as usize,
+            None,
+        )?,
         commands: ipc::subscriber::<ActuatorCommand>(
             &ipc_node,
             services::COMMAND,
-            ipc::COMMAND_BUFFER,
-            64,
+            buffers.command,
+            64.min(buffers.command),
+            vehicles,
         )?,
         command_event: ipc::listener(&ipc_node, services::COMMAND_EVENT)?,
     };
@@ -61,7 +74,7 @@ fn run() -> Result<()> {
     let controller_up = ipc::wait_until(timeout, || {
         let (subs, _) = ports.states.peers()?;
         let (_, pubs) =
-            ipc::peers::<ActuatorCommand>(&ipc_node, services::COMMAND, ipc::COMMAND_BUFFER)?;
+            ipc::peers::<ActuatorCommand>(&ipc_node, services::COMMAND, buffers.command, vehicles)?;
         Ok(subs > 0 && pubs > 0)
     })?;
     if !controller_up {
@@ -78,14 +91,22 @@ fn run() -> Result<()> {
     let live = Arc::new(Live::default());
     let trees =
         planner::Planner::from_scenario(&scenario).context("planning the scene for the metrics")?;
-    let metrics = Metrics::new(&scenario).with_trees(&trees.geometry().trees);
+    let specs = scenario
+        .vehicle_specs()
+        .context("expanding the fleet for the metrics")?;
+    let metrics = specs
+        .iter()
+        .map(|v| Metrics::new(&v.scenario).with_trees(&trees.geometry().trees))
+        .collect();
+    let separation = Separation::new(vehicles as usize, scenario.fleet.min_separation);
     let csv = cli.common.out.join("trajectory.csv");
     let status_line = cli.status_line();
     let mut csv_writer = CsvWriter::start(
         &csv,
-        1 << 12,
+        (1usize << 12).max(64 * vehicles as usize),
         node.ticks(),
         metrics,
+        separation,
         live.clone(),
         status_line,
     )
@@ -116,13 +137,23 @@ fn run() -> Result<()> {
         dropped: csv_writer.dropped(),
         waits: csv_writer.waits(),
     };
-    let (rows, metrics) = csv_writer.finish().context("writing trajectory.csv")?;
+    let written = csv_writer.finish().context("writing trajectory.csv")?;
+    let fleet = plant::outcomes::fleet_report(
+        &node,
+        &scenario,
+        &specs,
+        &written.metrics,
+        &written.separation,
+        &cli.common.out,
+    )
+    .context("writing outcomes.csv")?;
     let fields = report::fields(&report::Inputs {
         node: &node,
         run: &run,
-        rows,
+        rows: written.rows,
         csv: csv_rows,
-        metrics,
+        metrics: written.metrics[0],
+        fleet,
         steal_start,
         warnings,
         cli_late_policy: settings.late_policy,

@@ -1,16 +1,21 @@
 //! The plant's tick as a plain struct: no IPC, no clock (every time is an argument).
 //!
+//! The node flies a fleet of N vehicles (N = 1 by default) on one schedule: one state sample
+//! and one command sample per tick carry all of them, one entry per vehicle. The deadline is
+//! the fleet's; who flies each vehicle (its controller or its failsafe) is decided per vehicle,
+//! so a bad or missing command for one vehicle affects that vehicle alone.
+//!
 //! One tick k, in this order, whoever runs it (`plant-proc` over iceoryx2, `sim::ClosedLoop` in
 //! one thread, the tests below on a fake clock):
-//! 1. [`PlantNode::outgoing_state`] (or [`PlantNode::prepare_state`], the send, then
-//!    [`PlantNode::state_sent`]): state k for the controller (sensor noise, fault injection),
-//!    its publication booked for the deadline accounting;
-//! 2. [`PlantNode::on_command`], for every command that arrives before the deadline
+//! 1. [`PlantNode::outgoing_states`] (or [`PlantNode::prepare_states`], the send, then
+//!    [`PlantNode::state_sent`]): the states of tick k for the controller (sensor noise, fault
+//!    injection), their publication booked for the deadline accounting;
+//! 2. [`PlantNode::on_commands`], for every command sample that arrives before the deadline
 //!    [`PlantNode::deadline`];
 //! 3. [`PlantNode::settle`] at the deadline: on time or held, the miss attributed
-//!    ([`DeadlineBook`]), the failsafe policy ([`Supervisor`]) deciding who flies, the command
-//!    applied, the cycle report and the trajectory row of tick k;
-//! 4. [`PlantNode::step`]: x_{k+1} = RK4(x_k, u_k, dt).
+//!    ([`DeadlineBook`]), each vehicle's failsafe policy ([`Supervisor`]) deciding who flies
+//!    it, the commands applied, the cycle reports and the trajectory rows of tick k;
+//! 4. [`PlantNode::step`]: x_{k+1} = RK4(x_k, u_k, dt) for every vehicle.
 
 use crate::deadline::{Counts, DeadlineBook, Evidence};
 use crate::dynamics::euler_rates;
@@ -18,7 +23,7 @@ use crate::failsafe::{Policy, SafeDescent, Supervisor, Transition};
 use crate::trajectory::Row;
 use crate::{Plant, PlantError};
 use runtime::fault_injection::{Action, Injector};
-use runtime::inbox::{check_version, VersionMismatch};
+use runtime::inbox::{check_contract, Refusal};
 use shared_types::config::Scenario;
 use shared_types::{
     ActuatorCommand, CycleReport, Finite, Header, VehicleState, FLAG_END_OF_RUN, FLAG_LOCKSTEP,
@@ -59,98 +64,161 @@ impl Default for Settings {
     }
 }
 
-/// A failsafe transition: at `tick`, the last timely command having come at `last_timely_tick`.
+/// A failsafe transition of one vehicle: at `tick`, its last timely command having come at
+/// `last_timely_tick`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 pub struct FailsafeTransition {
+    pub vehicle: u32,
     pub tick: u64,
     pub last_timely_tick: u64,
     /// Entered the failsafe (true) or handed control back (false).
     pub entered: bool,
 }
 
-/// What [`PlantNode::settle`] decided for tick k.
+/// What [`PlantNode::settle`] decided for tick k, for the fleet; each vehicle's cycle report,
+/// trajectory row and applied command are in [`PlantNode::reports`], [`PlantNode::rows`] and
+/// [`PlantNode::applied`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Settled {
-    /// The cycle report of tick k (publish time left to the caller).
-    pub report: CycleReport,
-    /// The trajectory row of tick k: the true state and the command applied over [t_k, t_k+1).
-    pub row: Row,
-    /// The command applied (the controller's, the held one, or the failsafe's).
-    pub applied: ActuatorCommand,
-    /// Saturation flags of the plant's own actuators for the applied command.
-    pub actuator_flags: u32,
-    /// A command for state k came in time.
+    /// The tick settled.
+    pub tick: u64,
+    /// A command for every vehicle's state k came in time.
     pub timely: bool,
-    /// Round trip of the command for state k (state published -> command received), ns.
+    /// Round trip of the commands for state k (states published -> the last vehicle's command
+    /// received), ns.
     pub round_trip_ns: Option<u64>,
     /// How late the plant woke at the deadline, ns (real time only).
     pub lateness_ns: Option<u64>,
-    /// Deadline minus the command's publish time, ns (real time, timely commands).
+    /// Deadline minus the commands' publish time, ns (real time, timely commands).
     pub slack_ns: Option<u64>,
 }
 
-/// Most failsafe transitions kept for the report.
+/// Most failsafe transitions kept for the report (over the fleet).
 const TRANSITIONS: usize = 256;
 
-/// The plant process's logic: the plant, its schedule, the deadline book, the failsafe.
+/// One vehicle of the fleet: its plant and who flies it.
+#[derive(Clone)]
+struct Vehicle {
+    plant: Plant,
+    supervisor: Supervisor,
+    safe_descent: SafeDescent,
+    /// The command applied over the current tick.
+    held: ActuatorCommand,
+    /// Its valid command for the current state, when one came.
+    answer: Option<ActuatorCommand>,
+    /// An entry for the current state came (valid or refused).
+    heard: bool,
+    failsafe_cycles: u64,
+    last_timely: u64,
+}
+
+/// Counts over the fleet of the vehicles' failsafes.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct FailsafeCounts {
+    pub trips: u64,
+    pub hand_backs: u64,
+    /// Cycles flown by the failsafe law, summed over the vehicles.
+    pub cycles: u64,
+    /// Vehicles in their failsafe at the end.
+    pub in_failsafe_at_end: u32,
+    /// Vehicles whose failsafe tripped at least once.
+    pub vehicles_tripped: u32,
+}
+
+/// The plant process's logic: the fleet's plants, their schedule, the deadline book, the
+/// failsafes.
 #[derive(Clone)]
 pub struct PlantNode {
-    plant: Plant,
+    fleet: Vec<Vehicle>,
+    vehicles: u32,
     settings: Settings,
     ticks: u64,
+    tick: u64,
     period_ns: u64,
     /// Start of the schedule: the deadline of tick k is t0 + (k + 1) period.
     t0: u64,
     /// The nominal time of the current state (its deadline's predecessor).
     nominal_ns: u64,
     book: DeadlineBook,
-    supervisor: Supervisor,
-    safe_descent: SafeDescent,
     state_faults: Injector,
-    held: ActuatorCommand,
-    answer: Option<ActuatorCommand>,
+    /// Vehicles heard from for the current state.
+    heard: u32,
+    /// The latest publish time of the commands for the current state.
+    answer_publish_ns: u64,
+    /// The deadline book has the evidence of the current state's answer.
+    booked: bool,
     round_trip_ns: u64,
     state_publish_ns: u64,
-    truth: VehicleState,
     sim_time_ns: u64,
     slips: u64,
     slipped_ns: u64,
-    failsafe_cycles: u64,
-    last_timely: u64,
     transitions: Vec<FailsafeTransition>,
     fault_dropped_states: u64,
+    measured: Vec<VehicleState>,
+    truth: Vec<VehicleState>,
+    reports: Vec<CycleReport>,
+    rows: Vec<Row>,
+    applied: Vec<ActuatorCommand>,
+    actuator_flags: Vec<u32>,
 }
 
 impl PlantNode {
+    /// The node of `scenario`'s fleet (`[fleet]`: one vehicle by default), each vehicle built
+    /// from its own scenario (its place in the layout, its seeds, the sweep's values).
     pub fn new(scenario: &Scenario, settings: Settings) -> Result<Self, PlantError> {
-        let mut plant = Plant::new(&scenario.vehicle, &scenario.plant)?;
-        let held = ActuatorCommand::default();
-        plant.set_command(&held.u)?;
-        let truth = plant.sample();
-        Ok(Self {
-            plant,
+        let specs = scenario.vehicle_specs()?;
+        let fleet = specs
+            .iter()
+            .map(|spec| {
+                let v = &spec.scenario;
+                let mut plant = Plant::new(&v.vehicle, &v.plant)?;
+                let held = ActuatorCommand::default();
+                plant.set_command(&held.u)?;
+                Ok(Vehicle {
+                    plant,
+                    supervisor: Supervisor::new(settings.failsafe),
+                    safe_descent: SafeDescent::new(&v.vehicle),
+                    held,
+                    answer: None,
+                    heard: false,
+                    failsafe_cycles: 0,
+                    last_timely: 0,
+                })
+            })
+            .collect::<Result<Vec<_>, PlantError>>()?;
+        let n = fleet.len();
+        let mut node = Self {
+            fleet,
+            vehicles: n as u32,
             settings,
             ticks: scenario.ticks(),
+            tick: 0,
             period_ns: (scenario.plant.dt * 1e9).round() as u64,
             t0: 0,
             nominal_ns: 0,
             book: DeadlineBook::new(settings.stall_threshold_ns),
-            supervisor: Supervisor::new(settings.failsafe),
-            safe_descent: SafeDescent::new(&scenario.vehicle),
             state_faults: Injector::new(&scenario.faults.state),
-            held,
-            answer: None,
+            heard: 0,
+            answer_publish_ns: 0,
+            booked: false,
             round_trip_ns: 0,
             state_publish_ns: 0,
-            truth,
             sim_time_ns: 0,
             slips: 0,
             slipped_ns: 0,
-            failsafe_cycles: 0,
-            last_timely: 0,
             transitions: Vec::with_capacity(TRANSITIONS),
             fault_dropped_states: 0,
-        })
+            measured: vec![VehicleState::default(); n],
+            truth: vec![VehicleState::default(); n],
+            reports: vec![CycleReport::default(); n],
+            rows: vec![Row::default(); n],
+            applied: vec![ActuatorCommand::default(); n],
+            actuator_flags: vec![0; n],
+        };
+        for (i, v) in node.fleet.iter().enumerate() {
+            node.truth[i] = v.plant.sample();
+        }
+        Ok(node)
     }
 
     /// Starts the schedule: state 0 is nominally due at `t0_ns`, the deadline of tick k is
@@ -159,9 +227,10 @@ impl PlantNode {
     pub fn start(&mut self, t0_ns: u64) {
         self.t0 = t0_ns;
         self.nominal_ns = t0_ns;
-        let s = self.plant.state();
+        let v = &self.fleet[0];
+        let s = v.plant.state();
         let rates = euler_rates(&s.euler, &s.body_rates);
-        std::hint::black_box(self.safe_descent.command(
+        std::hint::black_box(v.safe_descent.command(
             s.position[2],
             s.velocity[2],
             &s.euler,
@@ -169,9 +238,14 @@ impl PlantNode {
         ));
     }
 
+    /// Fleet size N.
+    pub fn vehicles(&self) -> u32 {
+        self.vehicles
+    }
+
     /// The current tick k.
     pub fn tick(&self) -> u64 {
-        self.plant.tick()
+        self.tick
     }
 
     /// Ticks of the run.
@@ -189,12 +263,12 @@ impl PlantNode {
         self.period_ns
     }
 
-    /// The deadline of the current tick's command, ns (real time).
+    /// The deadline of the current tick's commands, ns (real time).
     pub fn deadline(&self) -> u64 {
         self.t0 + (self.tick() + 1) * self.period_ns
     }
 
-    /// When the current state was published, ns.
+    /// When the current states were published, ns.
     pub fn state_publish_ns(&self) -> u64 {
         self.state_publish_ns
     }
@@ -213,47 +287,76 @@ impl PlantNode {
         lockstep | end
     }
 
-    /// State k as the controller sees it (with the sensor noise of `[plant.state_noise]`),
-    /// stamped `version` and `now_ns`, and booked as published at `now_ns`
-    /// ([`PlantNode::prepare_state`] then [`PlantNode::state_sent`]). `None`: dropped by fault
-    /// injection (counted, not a loss of the log).
-    pub fn outgoing_state(&mut self, now_ns: u64, version: u32) -> Option<VehicleState> {
-        let state = self.prepare_state(version).map(|mut s| {
-            s.header.publish_time_ns = now_ns;
-            s
-        });
+    /// The states of tick k as the controller sees them, stamped `version` and `now_ns`, and
+    /// booked as published at `now_ns` ([`PlantNode::prepare_states`] then
+    /// [`PlantNode::state_sent`]). `None`: dropped by fault injection (counted, not a loss of
+    /// the log).
+    pub fn outgoing_states(&mut self, now_ns: u64, version: u32) -> Option<&[VehicleState]> {
+        let publish = self.prepare_states(version);
+        if publish {
+            self.stamp_states(now_ns);
+        }
         self.state_sent(now_ns);
-        state
+        publish.then_some(&self.measured[..])
     }
 
-    /// State k, stamped `version` but not yet with its publish time (a caller with a clock
-    /// stamps it right before sending, then calls [`PlantNode::state_sent`]). `None`: dropped by
-    /// fault injection (counted, not a loss of the log).
-    pub fn prepare_state(&mut self, version: u32) -> Option<VehicleState> {
+    /// The states of tick k (with the sensor noise of `[plant.state_noise]`, one entry per
+    /// vehicle), stamped `version` but not yet with their publish time, in
+    /// [`PlantNode::states`] (a caller with a clock stamps them right before sending
+    /// ([`PlantNode::stamp_states`]), then calls [`PlantNode::state_sent`]). `false`: the
+    /// sample is dropped by fault injection (counted, not a loss of the log).
+    pub fn prepare_states(&mut self, version: u32) -> bool {
         let k = self.tick();
-        self.truth = self.plant.sample();
-        let mut state = self.plant.measured_sample();
-        self.sim_time_ns = state.header.sim_time_ns;
-        state.header.flags = self.flags();
-        state.header.version = version;
-        match self.state_faults.before_publish(k) {
-            Action::Drop => {
-                self.fault_dropped_states += 1;
-                None
+        let flags = self.flags();
+        let action = self.state_faults.before_publish(k);
+        for (i, v) in self.fleet.iter().enumerate() {
+            self.truth[i] = v.plant.sample();
+            let mut state = v.plant.measured_sample();
+            state.header.flags = flags;
+            state.header.version = version;
+            state.header.vehicle = i as u32;
+            state.header.vehicles = self.vehicles;
+            self.truth[i].header.vehicle = i as u32;
+            self.truth[i].header.vehicles = self.vehicles;
+            if action == Action::Poison && self.state_faults.poisons_vehicle(i as u32) {
+                state.position = [f64::NAN; 3];
             }
-            Action::Poison => Some(VehicleState {
-                position: [f64::NAN; 3],
-                ..state
-            }),
-            Action::Publish => Some(state),
+            self.measured[i] = state;
+        }
+        self.sim_time_ns = self.measured[0].header.sim_time_ns;
+        if action == Action::Drop {
+            self.fault_dropped_states += 1;
+            false
+        } else {
+            true
         }
     }
 
-    /// State k left at `publish_ns` (or was dropped then): booked for the deadline accounting.
+    /// Stamps the prepared states with their publish time.
+    #[inline]
+    pub fn stamp_states(&mut self, publish_ns: u64) {
+        for s in &mut self.measured {
+            s.header.publish_time_ns = publish_ns;
+        }
+    }
+
+    /// The states last prepared, one entry per vehicle.
+    pub fn states(&self) -> &[VehicleState] {
+        &self.measured
+    }
+
+    /// The states of tick k left at `publish_ns` (or were dropped then): booked for the
+    /// deadline accounting.
     pub fn state_sent(&mut self, publish_ns: u64) {
         let k = self.tick();
         self.state_publish_ns = publish_ns;
-        self.answer = None;
+        for v in &mut self.fleet {
+            v.answer = None;
+            v.heard = false;
+        }
+        self.heard = 0;
+        self.booked = false;
+        self.answer_publish_ns = 0;
         self.round_trip_ns = 0;
         self.book.state_published(k, self.nominal_ns, publish_ns);
         if k > 0 {
@@ -261,49 +364,85 @@ impl PlantNode {
         }
     }
 
-    /// The true state of the current tick (what the log records), as of the last
-    /// [`PlantNode::outgoing_state`].
-    pub fn true_state(&self) -> &VehicleState {
+    /// The true states of the current tick (what the log records), as of the last
+    /// [`PlantNode::prepare_states`].
+    pub fn true_states(&self) -> &[VehicleState] {
         &self.truth
     }
 
-    /// The last state again, marked as the end of the run (a run stopped early tells the
+    /// The last states again, marked as the end of the run (a run stopped early tells the
     /// controller, and through it the planner).
-    pub fn end_of_run_state(&self, now_ns: u64, version: u32) -> VehicleState {
-        let mut state = self.plant.measured_sample();
-        state.header.flags = self.flags() | FLAG_END_OF_RUN;
-        state.header.version = version;
-        state.header.publish_time_ns = now_ns;
-        state
+    pub fn end_of_run_states(&mut self, now_ns: u64, version: u32) -> &[VehicleState] {
+        let flags = self.flags() | FLAG_END_OF_RUN;
+        for (i, v) in self.fleet.iter().enumerate() {
+            let mut state = v.plant.measured_sample();
+            state.header.flags = flags;
+            state.header.version = version;
+            state.header.publish_time_ns = now_ns;
+            state.header.vehicle = i as u32;
+            state.header.vehicles = self.vehicles;
+            self.measured[i] = state;
+        }
+        &self.measured
     }
 
-    /// A command arrived at `now_ns`. A command for the current state is its answer (the first
-    /// one counts); one for an earlier state is late (and evidence for that state's miss); a
-    /// non-finite one, or one for a state not yet published, is refused.
-    pub fn on_command(&mut self, c: &ActuatorCommand, now_ns: u64) -> Result<(), VersionMismatch> {
-        check_version(c, "a controller", "plant")?;
+    /// One vehicle's command arrived at `now_ns` ([`PlantNode::on_commands`] of one entry).
+    pub fn on_command(&mut self, c: &ActuatorCommand, now_ns: u64) -> Result<(), Refusal> {
+        self.on_commands(std::slice::from_ref(c), now_ns)
+    }
+
+    /// A command sample arrived at `now_ns` (entries for some or all of the vehicles). An entry
+    /// for the current state is its vehicle's answer (the first one counts); one for an earlier
+    /// state is late (and evidence for that state's miss); a non-finite one, one for a state
+    /// not yet published or for a vehicle not in the fleet is refused (and its vehicle, when
+    /// it has one, is not answered: its failsafe decides). A peer of another contract or fleet
+    /// size is an error.
+    pub fn on_commands(&mut self, batch: &[ActuatorCommand], now_ns: u64) -> Result<(), Refusal> {
         let k = self.tick();
-        if !c.is_finite() || c.state_seq > k {
-            self.book.rejected_command();
-        } else if c.state_seq == k {
-            if self.answer.is_none() {
-                self.answer = Some(*c);
+        let mut current: Option<&ActuatorCommand> = None;
+        let mut late: Option<&ActuatorCommand> = None;
+        for c in batch {
+            check_contract(c, self.vehicles, "a controller", "plant")?;
+            let i = c.header.vehicle as usize;
+            if c.state_seq > k || i >= self.fleet.len() {
+                self.book.rejected_command();
+            } else if c.state_seq == k {
+                current.get_or_insert(c);
+                let v = &mut self.fleet[i];
+                if !v.heard {
+                    v.heard = true;
+                    self.heard += 1;
+                    self.answer_publish_ns = self.answer_publish_ns.max(c.header.publish_time_ns);
+                    if c.is_finite() {
+                        v.answer = Some(*c);
+                    } else {
+                        self.book.rejected_command();
+                    }
+                }
+            } else {
+                late.get_or_insert(c);
+            }
+        }
+        if let Some(c) = current {
+            if self.heard == self.vehicles && !self.booked {
+                self.booked = true;
                 self.round_trip_ns = now_ns.saturating_sub(self.state_publish_ns);
                 self.book.command_arrived(k, Evidence::of(c), k);
             }
-        } else {
+        }
+        if let Some(c) = late {
             self.book.late_command();
             self.book.command_arrived(c.state_seq, Evidence::of(c), k);
         }
         Ok(())
     }
 
-    /// The current state has its answer.
+    /// Every vehicle's command for the current state has come (valid or refused).
     pub fn answered(&self) -> bool {
-        self.answer.is_some()
+        self.heard == self.vehicles
     }
 
-    /// Round trip of the current state's answer, ns (0: none yet).
+    /// Round trip of the current states' answer, ns (0: not complete yet).
     pub fn round_trip_ns(&self) -> u64 {
         self.round_trip_ns
     }
@@ -328,14 +467,12 @@ impl PlantNode {
         } else {
             scheduled
         };
-        let answer = self.answer;
-        let timely = match &answer {
-            Some(c) => lockstep || c.header.publish_time_ns <= deadline,
-            None => false,
-        };
-        // A miss while the controller is dead, or while the failsafe flies, is a crash, not a
-        // lateness: counted apart.
-        let absent = controller_dead || self.supervisor.in_failsafe();
+        let in_time = |publish_ns: u64| lockstep || publish_ns <= deadline;
+        let heard_all = self.heard == self.vehicles;
+        let timely = heard_all && in_time(self.answer_publish_ns);
+        // A miss while the controller is dead, or while the failsafe flies every vehicle, is a
+        // crash, not a lateness: counted apart.
+        let absent = controller_dead || self.fleet.iter().all(|v| v.supervisor.in_failsafe());
         if lockstep {
             self.book
                 .settle_with_peer(k, timely, woke_ns, woke_ns, absent);
@@ -343,78 +480,83 @@ impl PlantNode {
             self.book
                 .settle_with_peer(k, timely, deadline, woke_ns, absent);
         }
-        let entered = match self.supervisor.cycle(timely, controller_dead) {
-            Transition::Tripped => Some(true),
-            Transition::HandedBack => Some(false),
-            Transition::None => None,
-        };
-        if let Some(entered) = entered {
-            if self.transitions.len() < self.transitions.capacity() {
-                self.transitions.push(FailsafeTransition {
-                    tick: k,
-                    last_timely_tick: self.last_timely,
-                    entered,
-                });
-            }
+        if self.heard > 0 && !in_time(self.answer_publish_ns) {
+            self.book.late_command();
         }
-        let mut actuator_flags = 0;
-        let mut slack = None;
-        match answer {
-            Some(c) if timely => {
-                if !lockstep {
-                    slack = Some(scheduled.saturating_sub(c.header.publish_time_ns));
-                }
-                self.last_timely = k;
-                if !self.supervisor.in_failsafe() {
-                    actuator_flags = self.plant.set_command(&c.u)?;
-                    self.held = c;
-                }
-            }
-            Some(_) => self.book.late_command(),
-            None => {}
-        }
-        if self.supervisor.in_failsafe() {
-            self.failsafe_cycles += 1;
-            let s = self.plant.state();
-            let rates = euler_rates(&s.euler, &s.body_rates);
-            let (u, flags) =
-                self.safe_descent
-                    .command(s.position[2], s.velocity[2], &s.euler, &rates);
-            actuator_flags = self.plant.set_command(&u)?;
-            self.held = ActuatorCommand {
-                u,
-                saturation: flags,
-                state_seq: k,
-                ..self.held
-            };
-        }
-        let counts = self.book.counts();
+        let slack = (timely && !lockstep).then(|| scheduled.saturating_sub(self.answer_publish_ns));
+        let counts = *self.book.counts();
         let round_trip = (self.round_trip_ns > 0).then_some(self.round_trip_ns);
-        let mut report = CycleReport {
-            header: Header::new(k, self.sim_time_ns),
-            round_trip_ns: round_trip.unwrap_or(NO_DURATION),
-            wake_jitter_ns: if lockstep { NO_DURATION } else { lateness },
-            deadline_slack_ns: slack.unwrap_or(NO_DURATION),
-            outcome: if timely {
-                OUTCOME_ON_TIME
-            } else {
-                OUTCOME_HELD
-            },
-            _reserved: 0,
-            // On the wire: misses not caused by our code (host stall, controller late or
-            // descheduled), and true loop misses.
-            host_stalls: counts.not_our_code(),
-            loop_misses: counts.loop_misses,
-            slips: self.slips,
-            applied_u: self.held.u,
-        };
-        report.header.flags = self.flags() & FLAG_LOCKSTEP;
+        let report_flags = self.flags() & FLAG_LOCKSTEP;
+        for (i, v) in self.fleet.iter_mut().enumerate() {
+            let answer = v.answer.filter(|c| in_time(c.header.publish_time_ns));
+            let vehicle_timely = answer.is_some();
+            let entered = match v.supervisor.cycle(vehicle_timely, controller_dead) {
+                Transition::Tripped => Some(true),
+                Transition::HandedBack => Some(false),
+                Transition::None => None,
+            };
+            if let Some(entered) = entered {
+                if self.transitions.len() < self.transitions.capacity() {
+                    self.transitions.push(FailsafeTransition {
+                        vehicle: i as u32,
+                        tick: k,
+                        last_timely_tick: v.last_timely,
+                        entered,
+                    });
+                }
+            }
+            let mut actuator_flags = 0;
+            if let Some(c) = answer {
+                v.last_timely = k;
+                if !v.supervisor.in_failsafe() {
+                    actuator_flags = v.plant.set_command(&c.u)?;
+                    v.held = c;
+                }
+            }
+            if v.supervisor.in_failsafe() {
+                v.failsafe_cycles += 1;
+                let s = v.plant.state();
+                let rates = euler_rates(&s.euler, &s.body_rates);
+                let (u, flags) =
+                    v.safe_descent
+                        .command(s.position[2], s.velocity[2], &s.euler, &rates);
+                actuator_flags = v.plant.set_command(&u)?;
+                v.held = ActuatorCommand {
+                    u,
+                    saturation: flags,
+                    state_seq: k,
+                    ..v.held
+                };
+            }
+            let mut header = Header::new(k, self.sim_time_ns);
+            header.flags = report_flags;
+            header.vehicle = i as u32;
+            header.vehicles = self.vehicles;
+            self.reports[i] = CycleReport {
+                header,
+                round_trip_ns: round_trip.unwrap_or(NO_DURATION),
+                wake_jitter_ns: if lockstep { NO_DURATION } else { lateness },
+                deadline_slack_ns: slack.unwrap_or(NO_DURATION),
+                outcome: if vehicle_timely {
+                    OUTCOME_ON_TIME
+                } else {
+                    OUTCOME_HELD
+                },
+                _reserved: 0,
+                // On the wire: misses not caused by our code (host stall, controller late or
+                // descheduled), and true loop misses.
+                host_stalls: counts.not_our_code(),
+                loop_misses: counts.loop_misses,
+                slips: self.slips,
+                applied_u: v.held.u,
+            };
+            self.rows[i] = Row::new(&self.truth[i], &v.held);
+            self.applied[i] = v.held;
+            self.actuator_flags[i] = actuator_flags;
+        }
         self.nominal_ns = deadline;
         Ok(Settled {
-            report,
-            row: Row::new(&self.truth, &self.held),
-            applied: self.held,
-            actuator_flags,
+            tick: k,
             timely,
             round_trip_ns: round_trip,
             lateness_ns: (!lockstep).then_some(lateness),
@@ -422,20 +564,53 @@ impl PlantNode {
         })
     }
 
-    /// x_{k+1} = RK4(x_k, u_k, dt): the next tick.
-    pub fn step(&mut self) -> Result<(), PlantError> {
-        self.plant.step()
+    /// Each vehicle's cycle report of the last settled tick (publish time left to the caller).
+    pub fn reports(&self) -> &[CycleReport] {
+        &self.reports
     }
 
-    /// A command that arrived after the last tick (the run's grace period): late when it
-    /// answers a past state, refused otherwise.
-    pub fn on_command_after_end(&mut self, c: &ActuatorCommand) {
+    /// The same, to stamp.
+    pub fn reports_mut(&mut self) -> &mut [CycleReport] {
+        &mut self.reports
+    }
+
+    /// Each vehicle's trajectory row of the last settled tick: the true state and the command
+    /// applied over [t_k, t_k+1).
+    pub fn rows(&self) -> &[Row] {
+        &self.rows
+    }
+
+    /// Each vehicle's command applied over the last settled tick (its controller's, the held
+    /// one, or its failsafe's).
+    pub fn applied(&self) -> &[ActuatorCommand] {
+        &self.applied
+    }
+
+    /// Saturation flags of each vehicle's own actuators for its applied command.
+    pub fn actuator_flags(&self) -> &[u32] {
+        &self.actuator_flags
+    }
+
+    /// x_{k+1} = RK4(x_k, u_k, dt) for every vehicle: the next tick.
+    pub fn step(&mut self) -> Result<(), PlantError> {
+        for v in &mut self.fleet {
+            v.plant.step()?;
+        }
+        self.tick += 1;
+        Ok(())
+    }
+
+    /// A command sample that arrived after the last tick (the run's grace period): late when
+    /// it answers a past state, refused otherwise.
+    pub fn on_commands_after_end(&mut self, batch: &[ActuatorCommand]) {
         let k = self.tick();
-        if c.state_seq < k {
-            self.book.late_command();
-            self.book.command_arrived(c.state_seq, Evidence::of(c), k);
-        } else {
-            self.book.rejected_command();
+        match batch.first() {
+            Some(c) if c.state_seq < k => {
+                self.book.late_command();
+                self.book.command_arrived(c.state_seq, Evidence::of(c), k);
+            }
+            Some(_) => self.book.rejected_command(),
+            None => {}
         }
     }
 
@@ -449,18 +624,32 @@ impl PlantNode {
         self.book.counts()
     }
 
-    pub fn supervisor(&self) -> &Supervisor {
-        &self.supervisor
+    /// The failsafe of vehicle `i`.
+    pub fn supervisor(&self, i: usize) -> &Supervisor {
+        &self.fleet[i].supervisor
     }
 
-    /// Failsafe transitions (the first [`TRANSITIONS`]).
+    /// The failsafes over the fleet.
+    pub fn failsafe_counts(&self) -> FailsafeCounts {
+        let mut c = FailsafeCounts::default();
+        for v in &self.fleet {
+            c.trips += v.supervisor.trips();
+            c.hand_backs += v.supervisor.hand_backs();
+            c.cycles += v.failsafe_cycles;
+            c.in_failsafe_at_end += u32::from(v.supervisor.in_failsafe());
+            c.vehicles_tripped += u32::from(v.supervisor.trips() > 0);
+        }
+        c
+    }
+
+    /// Failsafe transitions (the first [`TRANSITIONS`] over the fleet).
     pub fn transitions(&self) -> &[FailsafeTransition] {
         &self.transitions
     }
 
-    /// Cycles flown by the failsafe law.
-    pub fn failsafe_cycles(&self) -> u64 {
-        self.failsafe_cycles
+    /// Cycles flown by the failsafe law of vehicle `i`.
+    pub fn failsafe_cycles(&self, i: usize) -> u64 {
+        self.fleet[i].failsafe_cycles
     }
 
     /// Host stalls absorbed by moving the schedule, and their total, ns.
@@ -473,8 +662,17 @@ impl PlantNode {
         self.fault_dropped_states
     }
 
-    pub fn plant(&self) -> &Plant {
-        &self.plant
+    /// The plant of vehicle `i`.
+    pub fn plant(&self, i: usize) -> &Plant {
+        &self.fleet[i].plant
+    }
+
+    /// The highest touchdown speed over the fleet, m/s.
+    pub fn max_touchdown_speed(&self) -> f64 {
+        self.fleet
+            .iter()
+            .map(|v| v.plant.max_touchdown_speed())
+            .fold(0.0, f64::max)
     }
 
     pub fn settings(&self) -> &Settings {
@@ -489,6 +687,30 @@ mod tests {
     use shared_types::CONTRACT_VERSION;
 
     const MS: u64 = 1_000_000;
+
+    /// Vehicle 0's view of a settled tick.
+    struct One {
+        timely: bool,
+        round_trip_ns: Option<u64>,
+        lateness_ns: Option<u64>,
+        report: CycleReport,
+        applied: ActuatorCommand,
+    }
+
+    fn settle(n: &mut PlantNode, woke: u64, dead: bool) -> One {
+        let s = n.settle(woke, dead).unwrap();
+        One {
+            timely: s.timely,
+            round_trip_ns: s.round_trip_ns,
+            lateness_ns: s.lateness_ns,
+            report: n.reports()[0],
+            applied: n.applied()[0],
+        }
+    }
+
+    fn out(n: &mut PlantNode, t: u64) -> Option<VehicleState> {
+        n.outgoing_states(t, CONTRACT_VERSION).map(|s| s[0])
+    }
 
     fn node(settings: Settings) -> PlantNode {
         let mut s = Scenario::paper();
@@ -525,13 +747,13 @@ mod tests {
 
     /// One tick: the state leaves at `t`, the answer is published `answer_after` later (None:
     /// no answer), the plant looks at `woke`.
-    fn tick(n: &mut PlantNode, t: u64, answer_after: Option<u64>, woke: u64) -> Settled {
-        let s = n.outgoing_state(t, CONTRACT_VERSION).unwrap();
+    fn tick(n: &mut PlantNode, t: u64, answer_after: Option<u64>, woke: u64) -> One {
+        let s = out(n, t).unwrap();
         if let Some(d) = answer_after {
             let c = answer(&s, hover(n), t + 10_000, t + d);
             n.on_command(&c, t + d).unwrap();
         }
-        let settled = n.settle(woke, false).unwrap();
+        let settled = settle(n, woke, false);
         n.step().unwrap();
         settled
     }
@@ -549,12 +771,12 @@ mod tests {
         // Tick 1: the answer is published after the deadline: held, and once it arrives
         // (at tick 2) the miss is the loop's (the controller woke in time, no CPU evidence).
         let d1 = n.deadline();
-        let s1 = n.outgoing_state(d0, CONTRACT_VERSION).unwrap();
-        let s = n.settle(d1, false).unwrap();
+        let s1 = out(&mut n, d0).unwrap();
+        let s = settle(&mut n, d1, false);
         assert!(!s.timely);
         assert_eq!(s.report.outcome, OUTCOME_HELD);
         n.step().unwrap();
-        let _ = n.outgoing_state(d1, CONTRACT_VERSION).unwrap();
+        let _ = out(&mut n, d1).unwrap();
         let late = answer(&s1, [0.0; 4], d0 + 10_000, d1 + 50_000);
         n.on_command(&late, d1 + 50_000).unwrap();
         assert_eq!(n.counts().late_commands, 1);
@@ -596,14 +818,15 @@ mod tests {
         let d = n.deadline();
         tick(&mut n, 10 * MS, Some(100_000), d);
         let t = n.deadline() - MS;
-        let _ = n.outgoing_state(t, CONTRACT_VERSION).unwrap();
-        let s = n.settle(n.deadline(), true).unwrap();
-        assert!(n.supervisor().in_failsafe());
+        let _ = out(&mut n, t).unwrap();
+        let d = n.deadline();
+        let s = settle(&mut n, d, true);
+        assert!(n.supervisor(0).in_failsafe());
         assert_ne!(s.applied.saturation & shared_types::saturation::FAILSAFE, 0);
         assert_eq!(n.counts().controller_absent, 1);
         assert!(n.transitions()[0].entered);
         assert_eq!(n.transitions()[0].last_timely_tick, 0);
-        assert_eq!(n.failsafe_cycles(), 1);
+        assert_eq!(n.failsafe_cycles(0), 1);
     }
 
     #[test]
@@ -616,10 +839,10 @@ mod tests {
                 tick(&mut n, t, None, d)
             };
         }
-        assert!(n.supervisor().in_failsafe());
-        assert_eq!(n.supervisor().trips(), 1);
+        assert!(n.supervisor(0).in_failsafe());
+        assert_eq!(n.supervisor(0).trips(), 1);
         for i in 0..10 {
-            assert!(n.supervisor().in_failsafe(), "handed back after {i}");
+            assert!(n.supervisor(0).in_failsafe(), "handed back after {i}");
             let t = n.deadline() - MS;
             let s = {
                 let d = n.deadline();
@@ -631,8 +854,8 @@ mod tests {
                 assert_ne!(s.applied.u, hover(&n));
             }
         }
-        assert!(!n.supervisor().in_failsafe());
-        assert_eq!(n.supervisor().hand_backs(), 1);
+        assert!(!n.supervisor(0).in_failsafe());
+        assert_eq!(n.supervisor(0).hand_backs(), 1);
         let t = n.deadline() - MS;
         let s = {
             let d = n.deadline();
@@ -644,18 +867,34 @@ mod tests {
     #[test]
     fn non_finite_and_future_commands_are_refused_and_another_version_is_an_error() {
         let mut n = node(Settings::default());
-        let s = n.outgoing_state(10 * MS, CONTRACT_VERSION).unwrap();
+        let s = out(&mut n, 10 * MS).unwrap();
         let mut c = answer(&s, [f64::NAN, 0.0, 0.0, 0.0], 10 * MS, 10 * MS + 1);
         n.on_command(&c, 10 * MS + 1).unwrap();
         c.u[0] = 1.0;
         c.state_seq = 5;
         n.on_command(&c, 10 * MS + 2).unwrap();
         assert_eq!(n.counts().rejected_commands, 2);
-        assert!(!n.answered());
+        // The refused command was its vehicle's answer: the tick is on time, the vehicle holds
+        // its command (its failsafe counts the miss), and nothing else is awaited.
+        assert!(n.answered());
+        let d = n.deadline();
+        let settled = settle(&mut n, d, false);
+        assert!(settled.timely);
+        assert_eq!(settled.report.outcome, OUTCOME_HELD);
+        assert_eq!(n.counts().misses(), 0);
         c.state_seq = 0;
         c.header.version = 99;
         let e = n.on_command(&c, 10 * MS + 3).unwrap_err();
+        let Refusal::Version(e) = e else {
+            panic!("{e:?}")
+        };
         assert_eq!((e.theirs, e.ours), (99, CONTRACT_VERSION));
+        c.header.version = CONTRACT_VERSION;
+        c.header.vehicles = 2;
+        assert!(matches!(
+            n.on_command(&c, 10 * MS + 4),
+            Err(Refusal::Fleet(f)) if (f.theirs, f.ours) == (2, 1)
+        ));
     }
 
     #[test]
@@ -694,18 +933,90 @@ mod tests {
         let mut published = 0;
         while !n.done() {
             let t = n.deadline() - MS;
-            if n.outgoing_state(t, CONTRACT_VERSION).is_some() {
+            if out(&mut n, t).is_some() {
                 published += 1;
             }
-            n.settle(n.deadline(), false).unwrap();
+            let d = n.deadline();
+            settle(&mut n, d, false);
             n.step().unwrap();
         }
         // Three ticks: states 0 and 2 published, state 1 (the 2nd) dropped.
         assert_eq!((published, n.fault_dropped_states()), (2, 1));
         // The final state (tick 3, the 4th) is dropped too; the end-of-run state says so.
-        assert_eq!(n.outgoing_state(n.deadline() - MS, CONTRACT_VERSION), None);
+        let t = n.deadline() - MS;
+        assert_eq!(out(&mut n, t), None);
         assert_eq!(n.fault_dropped_states(), 2);
-        let end = n.end_of_run_state(0, CONTRACT_VERSION);
+        let end = n.end_of_run_states(0, CONTRACT_VERSION)[0];
         assert_ne!(end.header.flags & FLAG_END_OF_RUN, 0);
+    }
+
+    #[test]
+    fn a_bad_or_missing_command_for_one_vehicle_fails_that_vehicle_alone() {
+        let mut sc = Scenario::paper();
+        sc.run.duration = 1.0;
+        sc.fleet.vehicles = 4;
+        let mut n = PlantNode::new(&sc, Settings::default()).unwrap();
+        n.start(10 * MS);
+        assert_eq!(n.vehicles(), 4);
+        let hover = hover(&n);
+        for k in 0..5u64 {
+            let t = n.deadline() - MS;
+            let states = n.outgoing_states(t, CONTRACT_VERSION).unwrap().to_vec();
+            assert!(states.iter().enumerate().all(|(i, s)| (
+                s.header.vehicle,
+                s.header.vehicles,
+                s.header.seq
+            ) == (i as u32, 4, k)));
+            // Vehicle 1 gets NaN, vehicle 3 no entry at all (a controller split that stalled).
+            let batch: Vec<_> = states
+                .iter()
+                .filter(|s| s.header.vehicle != 3)
+                .map(|s| {
+                    let u = if s.header.vehicle == 1 {
+                        [f64::NAN; 4]
+                    } else {
+                        hover
+                    };
+                    let mut c = answer(s, u, t + 10_000, t + 100_000);
+                    c.header.vehicle = s.header.vehicle;
+                    c.header.vehicles = 4;
+                    c
+                })
+                .collect();
+            n.on_commands(&batch, t + 100_000).unwrap();
+            assert!(!n.answered(), "vehicle 3 not heard");
+            let d = n.deadline();
+            let settled = n.settle(d, false).unwrap();
+            assert!(!settled.timely, "the fleet's answer was incomplete");
+            let outcomes: Vec<_> = n.reports().iter().map(|r| r.outcome).collect();
+            assert_eq!(
+                outcomes,
+                [OUTCOME_ON_TIME, OUTCOME_HELD, OUTCOME_ON_TIME, OUTCOME_HELD]
+            );
+            n.step().unwrap();
+        }
+        // Three misses trip vehicles 1 and 3; vehicles 0 and 2 still fly their commands.
+        for (i, failed) in [(0, false), (1, true), (2, false), (3, true)] {
+            assert_eq!(n.supervisor(i).in_failsafe(), failed, "vehicle {i}");
+        }
+        assert_eq!(n.applied()[0].u, hover);
+        assert_eq!(n.applied()[2].u, hover);
+        assert_ne!(
+            n.applied()[1].saturation & shared_types::saturation::FAILSAFE,
+            0
+        );
+        let c = n.failsafe_counts();
+        assert_eq!(
+            (c.trips, c.vehicles_tripped, c.in_failsafe_at_end),
+            (2, 2, 2)
+        );
+        assert!(n
+            .transitions()
+            .iter()
+            .all(|t| t.vehicle == 1 || t.vehicle == 3));
+        // The tick misses are the fleet's: each counted once (at the close: no late answer
+        // came as evidence).
+        n.close();
+        assert_eq!(n.counts().misses(), 5);
     }
 }

@@ -19,7 +19,10 @@ pub struct Inputs<'a> {
     pub run: &'a Run,
     pub rows: u64,
     pub csv: CsvRows,
+    /// Vehicle 0's metrics.
     pub metrics: Metrics,
+    /// The fleet's part of the report (None for one vehicle).
+    pub fleet: Option<serde_json::Value>,
     pub steal_start: Option<Vec<(String, u64)>>,
     pub warnings: Vec<String>,
     pub cli_late_policy: LatePolicy,
@@ -43,7 +46,8 @@ pub fn fields(i: &Inputs<'_>) -> serde_json::Value {
     let counts = *node.counts();
     let k = node.tick();
     let (slips, slipped_ns) = node.slips();
-    let supervisor = node.supervisor();
+    let supervisor = node.supervisor(0);
+    let failsafe = node.failsafe_counts();
     let steady = run.steady;
     json!({
         "outcome": outcome(run),
@@ -76,12 +80,15 @@ pub fn fields(i: &Inputs<'_>) -> serde_json::Value {
             "live_steady_start_bytes": steady.map(|s| s.heap_live_start),
             "live_bytes": live_heap_bytes(),
         },
-        "max_touchdown_speed": node.plant().max_touchdown_speed(),
+        "vehicles": node.vehicles(),
+        "max_touchdown_speed": node.max_touchdown_speed(),
         "failsafe": {
-            "trips": supervisor.trips(),
-            "hand_backs": supervisor.hand_backs(),
-            "cycles": node.failsafe_cycles(),
+            "trips": failsafe.trips,
+            "hand_backs": failsafe.hand_backs,
+            "cycles": failsafe.cycles,
             "in_failsafe_at_end": supervisor.in_failsafe(),
+            "vehicles_tripped": failsafe.vehicles_tripped,
+            "vehicles_in_failsafe_at_end": failsafe.in_failsafe_at_end,
             "transitions": node.transitions(),
             "policy": {
                 "trip_after": node.settings().failsafe.trip_after,
@@ -90,6 +97,7 @@ pub fn fields(i: &Inputs<'_>) -> serde_json::Value {
         },
         "rt_warnings": i.warnings,
         "metrics": i.metrics,
+        "fleet": i.fleet,
         "histograms": {
             "plant_wake_jitter": run.histograms.wake.summary(),
             "round_trip": run.histograms.round_trip.summary(),

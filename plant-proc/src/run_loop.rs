@@ -7,7 +7,7 @@ use plant::node::PlantNode;
 use plant::PlantError;
 use runtime::clock::{monotonic_ns, sleep_until};
 use runtime::histogram::Latency;
-use runtime::inbox::VersionMismatch;
+use runtime::inbox::Refusal;
 use runtime::ipc::{self, IpcError, Sender, Svc, Wake};
 use runtime::liveness::Watchdog;
 use runtime::steady::{Mark, Steady};
@@ -22,7 +22,7 @@ const WARMUP: u64 = 1000;
 pub struct Ports<'n> {
     pub states: Sender<'n, VehicleState>,
     pub cycles: Sender<'n, CycleReport>,
-    pub commands: iceoryx2::port::subscriber::Subscriber<Svc, ActuatorCommand, ()>,
+    pub commands: iceoryx2::port::subscriber::Subscriber<Svc, [ActuatorCommand], ()>,
     pub command_event: iceoryx2::port::listener::Listener<Svc>,
 }
 
@@ -53,7 +53,7 @@ pub enum LoopError {
     #[error("receiving commands: {0:?}")]
     Receive(iceoryx2::port::ReceiveError),
     #[error(transparent)]
-    Contract(#[from] VersionMismatch),
+    Contract(#[from] Refusal),
     #[error(transparent)]
     Plant(#[from] PlantError),
 }
@@ -114,36 +114,44 @@ pub fn run(
                 sleep_until(deadline);
             }
             let settled = node.settle(monotonic_ns(), watchdog.gone())?;
-            let k = settled.report.header.seq;
+            let k = settled.tick;
             if let Some(l) = settled.lateness_ns {
                 h.wake.record(l);
             }
             if let Some(s) = settled.slack_ns {
                 h.slack.record(s);
             }
-            let record = CycleRecord {
-                row: settled.row,
-                round_trip_ns: settled.round_trip_ns.unwrap_or(0),
-            };
-            if options.lockstep {
-                // No deadline in lockstep: the loop waits for the CSV writer, so no row is lost.
-                csv.push_waiting(record, ipc::LOSSLESS_TIMEOUT)
-                    .map_err(|source| LoopError::CsvWriter { tick: k, source })?;
-            } else {
-                csv.push(record);
+            let round_trip_ns = settled.round_trip_ns.unwrap_or(0);
+            for (i, row) in node.rows().iter().enumerate() {
+                let record = CycleRecord {
+                    row: *row,
+                    vehicle: i as u32,
+                    round_trip_ns: if i == 0 { round_trip_ns } else { 0 },
+                };
+                if options.lockstep {
+                    // No deadline in lockstep: the loop waits for the CSV writer, so no row is
+                    // lost.
+                    csv.push_waiting(record, ipc::LOSSLESS_TIMEOUT)
+                        .map_err(|source| LoopError::CsvWriter { tick: k, source })?;
+                } else {
+                    csv.push(record);
+                }
             }
             let counts = node.counts();
             live.host_stalls
                 .store(counts.not_our_code(), Ordering::Relaxed);
             live.loop_misses
                 .store(counts.loop_misses, Ordering::Relaxed);
-            // For recorders: what happened to state k (no wake-up event: recorders poll).
-            let mut report = settled.report;
-            report.header.publish_time_ns = monotonic_ns();
+            // For recorders: what happened to the states of tick k (no wake-up event:
+            // recorders poll).
+            let t = monotonic_ns();
+            for report in node.reports_mut() {
+                report.header.publish_time_ns = t;
+            }
             // A failed delivery (lockstep: a stuck subscriber) ends the run with its report.
             ports
                 .cycles
-                .publish(report)
+                .publish(node.reports())
                 .map_err(|source| LoopError::Delivery {
                     tick: k,
                     what: "cycle report",
@@ -181,15 +189,15 @@ fn publish_state(
     ports: &mut Ports<'_>,
     version: u32,
 ) -> Result<(), LoopError> {
-    let state = node.prepare_state(version);
+    let publish = node.prepare_states(version);
     let t = monotonic_ns();
-    if let Some(mut state) = state {
-        state.header.publish_time_ns = t;
+    if publish {
+        node.stamp_states(t);
         ports
             .states
-            .send(state)
+            .send(node.states())
             .map_err(|source| LoopError::Delivery {
-                tick: state.header.seq,
+                tick: node.tick(),
                 what: "state",
                 source,
             })?;
@@ -212,7 +220,7 @@ fn wait_for_answer(
         let t = monotonic_ns();
         while let Some(c) = ports.commands.receive().map_err(LoopError::Receive)? {
             let had = node.answered();
-            node.on_command(&c, t)?;
+            node.on_commands(c.payload(), t)?;
             if !had && node.answered() {
                 h.round_trip.record(node.round_trip_ns());
             }
@@ -259,9 +267,9 @@ fn wait_for_answer(
 fn finish(node: &mut PlantNode, ports: &mut Ports<'_>, options: &Options) {
     if !node.done() {
         // Stopped early: tell the controller (and through it the planner) the run is over.
-        let state = node.end_of_run_state(monotonic_ns(), options.version);
-        debug_assert_ne!(state.header.flags & FLAG_END_OF_RUN, 0);
-        let _ = ports.states.send(state);
+        let states = node.end_of_run_states(monotonic_ns(), options.version);
+        debug_assert!(states.iter().all(|s| s.header.flags & FLAG_END_OF_RUN != 0));
+        let _ = ports.states.send(states);
     }
     let fd = ipc::listener_fd(&ports.command_event);
     let grace_end = monotonic_ns() + 2 * node.period_ns();
@@ -269,7 +277,7 @@ fn finish(node: &mut PlantNode, ports: &mut Ports<'_>, options: &Options) {
         ipc::wait_readable(fd, Some(grace_end.saturating_sub(monotonic_ns())));
         ipc::drain(&ports.command_event);
         while let Ok(Some(c)) = ports.commands.receive() {
-            node.on_command_after_end(&c);
+            node.on_commands_after_end(c.payload());
         }
     }
     node.close();

@@ -5,6 +5,18 @@ use std::io::{self, Write};
 
 /// The CSV header (SI units, radians).
 pub const CSV_HEADER: &str = "t,x,y,z,phi,theta,psi,x_ref,y_ref,z_ref,psi_ref,u1,u2,u3,u4";
+/// The CSV header of a fleet's file: each row starts with its vehicle's index.
+pub const FLEET_CSV_HEADER: &str =
+    "vehicle,t,x,y,z,phi,theta,psi,x_ref,y_ref,z_ref,psi_ref,u1,u2,u3,u4";
+
+/// The header of a run of `vehicles` vehicles (a one-vehicle file has no vehicle column).
+pub fn csv_header(vehicles: u32) -> &'static str {
+    if vehicles > 1 {
+        FLEET_CSV_HEADER
+    } else {
+        CSV_HEADER
+    }
+}
 
 /// One row: the state of tick k, the reference it was controlled to and the command applied over
 /// [t_k, t_k+1).
@@ -33,6 +45,14 @@ impl Row {
     /// Writes the row; f64 Display is the shortest text that parses back to the same bits, so
     /// two runs' files are equal byte for byte exactly when their numbers are.
     pub fn write_csv<W: Write>(&self, w: &mut W) -> io::Result<()> {
+        self.write_csv_row(None, w)
+    }
+
+    /// Writes the row, with its vehicle's index first in a fleet's file.
+    pub fn write_csv_row<W: Write>(&self, vehicle: Option<u32>, w: &mut W) -> io::Result<()> {
+        if let Some(i) = vehicle {
+            write!(w, "{i},")?;
+        }
         let [x, y, z] = self.position;
         let [phi, theta, psi] = self.euler;
         let [xr, yr, zr, psr] = self.reference;

@@ -10,3 +10,8 @@ pub mod figures;
 pub mod flightlog;
 pub mod pairing;
 pub mod summary;
+
+/// The lib's tests count their allocations (the fleet encoder allocates nothing once warm).
+#[cfg(test)]
+#[global_allocator]
+static ALLOC: runtime::alloc::CountingAlloc = runtime::alloc::CountingAlloc;

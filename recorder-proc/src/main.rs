@@ -56,21 +56,20 @@ fn run() -> Result<()> {
 
     let cfg = ipc::config(&cli.common.prefix, cli.common.delivery())?;
     let node = ipc::node(&cfg, "recorder")?;
+    let vehicles = scenario.fleet.vehicles;
+    let b = ipc::Buffers::for_fleet(vehicles);
     let ports = run_loop::Ports {
-        states: ipc::subscriber(&node, services::STATE, ipc::STATE_BUFFER, ipc::STATE_BUFFER)?,
-        commands: ipc::subscriber(
-            &node,
-            services::COMMAND,
-            ipc::COMMAND_BUFFER,
-            ipc::COMMAND_BUFFER,
-        )?,
+        states: ipc::subscriber(&node, services::STATE, b.state, b.state, vehicles)?,
+        commands: ipc::subscriber(&node, services::COMMAND, b.command, b.command, vehicles)?,
         references: ipc::subscriber(
             &node,
             services::REFERENCE,
-            ipc::REFERENCE_BUFFER,
-            ipc::REFERENCE_BUFFER,
+            b.reference,
+            b.reference,
+            vehicles,
         )?,
-        cycles: ipc::subscriber(&node, services::CYCLE, ipc::CYCLE_BUFFER, ipc::CYCLE_BUFFER)?,
+        cycles: ipc::subscriber(&node, services::CYCLE, b.cycle, b.cycle, vehicles)?,
+        vehicles,
     };
 
     let path = cli.common.out.join(&cli.mcap);
@@ -95,7 +94,7 @@ fn run() -> Result<()> {
         scenario.run.duration,
         cli.segment_seconds,
     );
-    let log = segments.create()?;
+    let log = segments.create(vehicles)?;
     process::go_live("quadsim-recorder", &cli.common)?;
     let options = run_loop::Options {
         // Lockstep: the loop waits for this recorder when one of its buffers is full, so it

@@ -4,7 +4,7 @@
 
 use anyhow::{Context, Result};
 use planner::Planner;
-use recorder::flightlog::{segment_path, topics, FlightLog, SeqCheck};
+use recorder::flightlog::{segment_path, topics, FlightLog, SeqCheck, FLEET_SCENE_EVERY};
 use recorder::pairing::Pairing;
 use runtime::clock::{monotonic_ns, sleep_until};
 use runtime::ipc::{self, Svc};
@@ -13,7 +13,7 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::path::PathBuf;
 
-type Subscriber<T> = iceoryx2::port::subscriber::Subscriber<Svc, T, ()>;
+type Subscriber<T> = iceoryx2::port::subscriber::Subscriber<Svc, [T], ()>;
 /// The log file of a segment.
 pub type Log = FlightLog<BufWriter<File>>;
 
@@ -23,6 +23,9 @@ pub struct Ports {
     pub commands: Subscriber<ActuatorCommand>,
     pub references: Subscriber<ReferenceSample>,
     pub cycles: Subscriber<CycleReport>,
+    /// Fleet size N: one vehicle's samples are logged as JSON, one message per sample; a
+    /// fleet's as one protobuf message per sample with every vehicle.
+    pub vehicles: u32,
 }
 
 /// How often the loop looks, flushes, and gives up.
@@ -78,8 +81,12 @@ impl<'a> Segments<'a> {
     }
 
     /// The first segment's file, with its scene window.
-    pub fn create(&self) -> Result<Log> {
-        let mut log = FlightLog::create(&self.path, &self.run_info)?;
+    pub fn create(&self, vehicles: u32) -> Result<Log> {
+        let mut log = if vehicles > 1 {
+            FlightLog::create_fleet(&self.path, &self.run_info, vehicles)?
+        } else {
+            FlightLog::create(&self.path, &self.run_info)?
+        };
         log.write_scene_window(self.planner, self.duration, self.window(0))?;
         log.flush()?;
         Ok(log)
@@ -132,17 +139,26 @@ pub fn run(
     let mut last_sample = None::<u64>;
     let (idle_ns, poll_ns) = (options.idle_ns, options.poll_ns);
     let mut next_wake = monotonic_ns();
+    let fleet = ports.vehicles > 1;
     let outcome = loop {
         let mut any = false;
-        while let Some(c) = ports.cycles.receive().context("receiving cycle reports")? {
+        while let Some(sample) = ports.cycles.receive().context("receiving cycle reports")? {
+            let batch = sample.payload();
+            let Some(c) = batch.first() else { continue };
             any = true;
             if let Some(expected) = seq_cycle.check(c.header.seq) {
                 log.write_gap(topics::CYCLE, c.header.sim_time_ns, expected, c.header.seq)?;
             }
-            pairing.on_cycle(&c);
-            log.write_cycle(&c)?;
+            if fleet {
+                log.write_fleet_cycles(batch)?;
+            } else {
+                pairing.on_cycle(c);
+                log.write_cycle(c)?;
+            }
         }
-        while let Some(c) = ports.commands.receive().context("receiving commands")? {
+        while let Some(sample) = ports.commands.receive().context("receiving commands")? {
+            let batch = sample.payload();
+            let Some(c) = batch.first() else { continue };
             any = true;
             if let Some(expected) = seq_command.check(c.header.seq) {
                 log.write_gap(
@@ -152,13 +168,20 @@ pub fn run(
                     c.header.seq,
                 )?;
             }
-            pairing.on_command(&c);
+            if fleet {
+                // Whether each vehicle's command was applied is in its cycle entry.
+                log.write_fleet_commands(batch, None)?;
+            } else {
+                pairing.on_command(c);
+            }
         }
         // States after cycle reports and commands: state k is published before its command and
         // its report, so every state a received command or report refers to is logged before
         // the command is (its tracking error needs it). In the other order a recorder preempted
         // between two drains logs a command without its tracking error (docs/REALTIME.md).
-        while let Some(s) = ports.states.receive().context("receiving states")? {
+        while let Some(sample) = ports.states.receive().context("receiving states")? {
+            let batch = sample.payload();
+            let Some(s) = batch.first() else { continue };
             any = true;
             last_t = s.header.sim_time_ns;
             // The next segment starts with the first state past this one's end.
@@ -168,7 +191,14 @@ pub fn run(
             if let Some(expected) = seq_state.check(s.header.seq) {
                 log.write_gap(topics::STATE, last_t, expected, s.header.seq)?;
             }
-            log.write_state(&s)?;
+            if fleet {
+                log.write_fleet_states(batch)?;
+                if s.header.seq.is_multiple_of(FLEET_SCENE_EVERY) {
+                    log.write_fleet_scene(batch)?;
+                }
+            } else {
+                log.write_state(s)?;
+            }
             if s.header.flags & FLAG_END_OF_RUN != 0 {
                 end = true;
             }
@@ -176,17 +206,19 @@ pub fn run(
         // A command is logged once the plant's report says whether it was applied (the report
         // of state k comes at the next tick); after a while without one, as unknown.
         pairing.ready(|c, applied| log.write_command(c, applied))?;
-        while let Some(r) = ports.references.receive().context("receiving references")? {
-            any = true;
-            if let Some(expected) = seq_reference.check(r.header.seq) {
-                log.write_gap(
-                    topics::REFERENCE,
-                    r.header.sim_time_ns,
-                    expected,
-                    r.header.seq,
-                )?;
+        while let Some(sample) = ports.references.receive().context("receiving references")? {
+            for r in sample.payload() {
+                any = true;
+                if let Some(expected) = seq_reference.check(r.header.seq) {
+                    log.write_gap(
+                        topics::REFERENCE,
+                        r.header.sim_time_ns,
+                        expected,
+                        r.header.seq,
+                    )?;
+                }
+                log.write_reference(r)?;
             }
-            log.write_reference(&r)?;
         }
         let now = monotonic_ns();
         if any {
@@ -210,12 +242,22 @@ pub fn run(
     };
     // Commands and cycle reports of the last tick may still be on their way.
     sleep_until(monotonic_ns() + 20_000_000);
-    while let Some(c) = ports.cycles.receive().context("receiving cycle reports")? {
-        pairing.on_cycle(&c);
-        log.write_cycle(&c)?;
+    while let Some(sample) = ports.cycles.receive().context("receiving cycle reports")? {
+        let batch = sample.payload();
+        if fleet {
+            log.write_fleet_cycles(batch)?;
+        } else if let Some(c) = batch.first() {
+            pairing.on_cycle(c);
+            log.write_cycle(c)?;
+        }
     }
-    while let Some(c) = ports.commands.receive().context("receiving commands")? {
-        pairing.on_command(&c);
+    while let Some(sample) = ports.commands.receive().context("receiving commands")? {
+        let batch = sample.payload();
+        if fleet {
+            log.write_fleet_commands(batch, None)?;
+        } else if let Some(c) = batch.first() {
+            pairing.on_command(c);
+        }
     }
     pairing.finish(|c, applied| log.write_command(c, applied))?;
     Ok(Run {

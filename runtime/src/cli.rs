@@ -33,6 +33,10 @@ pub struct CommonArgs {
     /// Overrides run.duration of the scenario, seconds (give all three processes the same).
     #[arg(long, value_name = "SECONDS")]
     pub duration: Option<f64>,
+    /// Overrides fleet.vehicles of the scenario: the number of vehicles N (give all processes
+    /// the same).
+    #[arg(long, value_name = "N")]
+    pub vehicles: Option<u32>,
     /// Lockstep run: the plant waits for every command instead of the clock, and no sample is
     /// ever lost: a publisher waits for a full subscriber (give every process of a run the same).
     #[arg(long)]
@@ -43,17 +47,22 @@ pub struct CommonArgs {
 }
 
 impl CommonArgs {
-    /// The scenario file (or the paper's scenario) with `--duration` applied and validated.
+    /// The scenario file (or the paper's scenario) with `--duration` and `--vehicles` applied
+    /// and validated.
     pub fn scenario(&self) -> Result<Scenario, ConfigError> {
         let mut s = Scenario::load_or_paper(self.config.as_deref())?;
+        let origin = |flag: &str| self.config.clone().unwrap_or_else(|| PathBuf::from(flag));
         if let Some(d) = self.duration {
             s.run.duration = d;
-            let origin = self
-                .config
-                .clone()
-                .unwrap_or_else(|| PathBuf::from("--duration"));
             s.run.validate().map_err(|source| ConfigError::Invalid {
-                path: origin,
+                path: origin("--duration"),
+                source,
+            })?;
+        }
+        if let Some(n) = self.vehicles {
+            s.fleet.vehicles = n;
+            s.validate().map_err(|source| ConfigError::Invalid {
+                path: origin("--vehicles"),
                 source,
             })?;
         }

@@ -35,6 +35,12 @@ impl Injector {
         }
     }
 
+    /// Does a [`Action::Poison`] poison vehicle `i`'s entry (`[faults.*] vehicles`)?
+    #[inline]
+    pub fn poisons_vehicle(&self, i: u32) -> bool {
+        self.faults.poisons_vehicle(i)
+    }
+
     /// Before publishing the sample of tick `k`: sleeps for a delay or a stall, and decides.
     #[inline]
     pub fn before_publish(&mut self, k: u64) -> Action {
@@ -53,7 +59,7 @@ impl Injector {
             self.dropped += 1;
             return Action::Drop;
         }
-        if self.faults.nan_at == Some(k) && self.poisoned == 0 {
+        if self.faults.poisons(k) && (self.faults.nan_until.is_some() || self.poisoned == 0) {
             self.poisoned += 1;
             return Action::Poison;
         }

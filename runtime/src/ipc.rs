@@ -13,6 +13,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::BackpressureAction;
 use iceoryx2::prelude::*;
+use iceoryx2::service::attribute::{AttributeKey, AttributeValue};
 use shared_types::services;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
@@ -37,6 +38,33 @@ pub const CYCLE_BUFFER: usize = 1024;
 /// Subscriber buffer of the request service.
 pub const REQUEST_BUFFER: usize = 64;
 
+/// Subscriber buffers of the contract's services for a fleet of N (every process of a run
+/// computes the same): the N = 1 depths above, fewer samples where N entries would not fit
+/// [`SERVICE_BUDGET_BYTES`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Buffers {
+    pub state: usize,
+    pub command: usize,
+    pub reference: usize,
+    pub cycle: usize,
+    pub request: usize,
+}
+
+impl Buffers {
+    pub fn for_fleet(vehicles: u32) -> Self {
+        use core::mem::size_of;
+        use shared_types::{ActuatorCommand, CycleReport, VehicleState};
+        let n = vehicles as usize;
+        Self {
+            state: buffer_for(STATE_BUFFER, n, size_of::<VehicleState>()),
+            command: buffer_for(COMMAND_BUFFER, n, size_of::<ActuatorCommand>()),
+            reference: REFERENCE_BUFFER,
+            cycle: buffer_for(CYCLE_BUFFER, n, size_of::<CycleReport>()),
+            request: REQUEST_BUFFER,
+        }
+    }
+}
+
 /// Errors of the transport.
 #[derive(Debug, thiserror::Error)]
 pub enum IpcError {
@@ -51,6 +79,16 @@ pub enum IpcError {
          different contract version (this binary: v{ours}); rebuild all the binaries from one checkout"
     )]
     IncompatibleContract { service: String, ours: u32 },
+    /// The service was created by a run sized for another fleet.
+    #[error(
+        "service {service} was created for a fleet of {theirs} vehicles, this process is sized \
+         for {ours}; give every process of the run the same [fleet] vehicles"
+    )]
+    FleetSize {
+        service: String,
+        ours: u32,
+        theirs: String,
+    },
     /// Lossless delivery only: a subscriber's buffer stayed full for [`LOSSLESS_TIMEOUT`].
     #[error(
         "a subscriber took no sample for {} s (its buffer stayed full); see ipc::stuck_subscriber",
@@ -128,21 +166,52 @@ fn service_name(name: &str) -> Result<ServiceName, IpcError> {
     ServiceName::new(name).map_err(|e| setup(format!("service name {name}"), e))
 }
 
-/// Opens (or creates) a publish-subscribe service of the contract with its fixed QoS.
+/// The service attribute holding the fleet size N of the run that created a service.
+const VEHICLES_KEY: &str = "quadsim.vehicles";
+
+fn vehicles_key() -> AttributeKey {
+    // A short constant ASCII key: always a valid attribute key.
+    AttributeKey::try_from(VEHICLES_KEY).expect("a valid attribute key")
+}
+
+/// Subscriber buffer (in samples) of a service whose samples are `entries` entries of
+/// `entry_bytes` each: `base` while that fits [`SERVICE_BUDGET_BYTES`] over
+/// [`MAX_SUBSCRIBERS`] subscribers, fewer for a large fleet, never under [`MIN_BUFFER`]. Every
+/// process of a run computes the same from the same N.
+pub fn buffer_for(base: usize, entries: usize, entry_bytes: usize) -> usize {
+    let sample = entries.max(1) * entry_bytes.max(1);
+    (SERVICE_BUDGET_BYTES / (MAX_SUBSCRIBERS * sample)).clamp(MIN_BUFFER.min(base), base)
+}
+
+/// Shared memory a service's subscriber buffers may take together (a fleet's samples are large).
+pub const SERVICE_BUDGET_BYTES: usize = 8 << 20;
+/// The smallest subscriber buffer of a large fleet's service (a host stall of 10 ms is 10 ticks).
+pub const MIN_BUFFER: usize = 16;
+
+/// Opens (or creates) a publish-subscribe service of the contract with its fixed QoS: slices of
+/// `T` (one entry per vehicle), for a fleet of `vehicles` (a service created for another N is
+/// refused, naming both).
 pub fn pubsub<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
     node: &Node<Svc>,
     name: &str,
     buffer: usize,
-) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, T, ()>, IpcError> {
+    vehicles: u32,
+) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, [T], ()>, IpcError>
+{
+    let value = AttributeValue::try_from(vehicles.to_string().as_str())
+        .map_err(|e| setup(format!("fleet attribute of {name}"), e))?;
+    let verifier = AttributeVerifier::new()
+        .require(&vehicles_key(), &value)
+        .map_err(|e| setup(format!("fleet attribute of {name}"), e))?;
     node.service_builder(&service_name(name)?)
-        .publish_subscribe::<T>()
+        .publish_subscribe::<[T]>()
         .subscriber_max_buffer_size(buffer)
         .subscriber_max_borrowed_samples(4)
         .history_size(0)
         .max_publishers(4)
         .max_subscribers(MAX_SUBSCRIBERS)
         .max_nodes(16)
-        .open_or_create()
+        .open_or_create_with_attributes(&verifier)
         .map_err(|e| {
             use iceoryx2::service::builder::publish_subscribe::{
                 PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
@@ -154,9 +223,36 @@ pub fn pubsub<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
                     service: name.to_string(),
                     ours: shared_types::CONTRACT_VERSION,
                 },
+                PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+                    PublishSubscribeOpenError::IncompatibleAttributes,
+                ) => IpcError::FleetSize {
+                    service: name.to_string(),
+                    ours: vehicles,
+                    theirs: fleet_of::<T>(node, name),
+                },
                 e => setup(format!("opening service {name}"), e),
             }
         })
+}
+
+/// The fleet size a service was created for, as its attribute says ("?" when unreadable).
+fn fleet_of<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
+    node: &Node<Svc>,
+    name: &str,
+) -> String {
+    let Ok(service) = service_name(name) else {
+        return "?".into();
+    };
+    let Ok(svc) = node
+        .service_builder(&service)
+        .publish_subscribe::<[T]>()
+        .open()
+    else {
+        return "?".into();
+    };
+    svc.attributes()
+        .key_value(&vehicles_key(), 0)
+        .map_or_else(|| "?".into(), |v| v.to_string())
 }
 
 /// Opens (or creates) an event service of the contract.
@@ -181,9 +277,12 @@ pub fn publisher<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
     node: &Node<Svc>,
     name: &str,
     buffer: usize,
-) -> Result<Publisher<Svc, T, ()>, IpcError> {
-    pubsub::<T>(node, name, buffer)?
+    vehicles: u32,
+    max_entries: usize,
+) -> Result<Publisher<Svc, [T], ()>, IpcError> {
+    pubsub::<T>(node, name, buffer, vehicles)?
         .publisher_builder()
+        .initial_max_slice_len(max_entries.max(1))
         .max_loaned_samples(2)
         .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
         .set_backpressure_handler(|info: &iceoryx2::port::BackpressureInfo| {
@@ -206,13 +305,12 @@ pub fn publisher<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
 pub fn name_stuck<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
     node: &Node<Svc>,
     name: &str,
-    buffer: usize,
     e: IpcError,
 ) -> IpcError {
     match e {
         IpcError::SubscriberStuck { port } => IpcError::Stuck {
             service: name.to_string(),
-            node: stuck_subscriber::<T>(node, name, buffer, port),
+            node: stuck_subscriber::<T>(node, name, port),
         },
         e => e,
     }
@@ -223,11 +321,17 @@ pub fn name_stuck<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
 pub fn stuck_subscriber<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
     node: &Node<Svc>,
     name: &str,
-    buffer: usize,
     port: u128,
 ) -> String {
     let unknown = || "an unknown subscriber".to_string();
-    let Ok(svc) = pubsub::<T>(node, name, buffer) else {
+    let Ok(service) = service_name(name) else {
+        return unknown();
+    };
+    let Ok(svc) = node
+        .service_builder(&service)
+        .publish_subscribe::<[T]>()
+        .open()
+    else {
         return unknown();
     };
     let mut owner = None;
@@ -261,8 +365,9 @@ pub fn subscriber<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
     name: &str,
     buffer: usize,
     depth: usize,
-) -> Result<Subscriber<Svc, T, ()>, IpcError> {
-    pubsub::<T>(node, name, buffer)?
+    vehicles: u32,
+) -> Result<Subscriber<Svc, [T], ()>, IpcError> {
+    pubsub::<T>(node, name, buffer, vehicles)?
         .subscriber_builder()
         .buffer_size(depth.min(buffer))
         .create()
@@ -283,20 +388,26 @@ pub fn listener(node: &Node<Svc>, name: &str) -> Result<Listener<Svc>, IpcError>
         .map_err(|e| setup(format!("listener on {name}"), e))
 }
 
-/// Publishes one sample through a zero-copy loan. Returns the number of receivers.
+/// Publishes one sample (a slice of `entries`) through a zero-copy loan. Returns the number of
+/// receivers.
 #[inline]
 pub fn publish<T: std::fmt::Debug + ZeroCopySend + Copy>(
-    publisher: &Publisher<Svc, T, ()>,
-    value: T,
+    publisher: &Publisher<Svc, [T], ()>,
+    entries: &[T],
 ) -> Result<usize, IpcError> {
-    let sample = publisher.loan_uninit().map_err(|e| setup("loan", e))?;
-    sample.write_payload(value).send().map_err(|e| match e {
-        iceoryx2::port::SendError::UnableToDeliver => IpcError::SubscriberStuck {
-            port: (u128::from(STUCK_PORT[0].load(Ordering::Relaxed)) << 64)
-                | u128::from(STUCK_PORT[1].load(Ordering::Relaxed)),
-        },
-        e => setup("send", e),
-    })
+    let sample = publisher
+        .loan_slice_uninit(entries.len())
+        .map_err(|e| setup("loan", e))?;
+    sample
+        .write_from_slice(entries)
+        .send()
+        .map_err(|e| match e {
+            iceoryx2::port::SendError::UnableToDeliver => IpcError::SubscriberStuck {
+                port: (u128::from(STUCK_PORT[0].load(Ordering::Relaxed)) << 64)
+                    | u128::from(STUCK_PORT[1].load(Ordering::Relaxed)),
+            },
+            e => setup("send", e),
+        })
 }
 
 /// Number of subscribers and publishers currently connected to a service.
@@ -304,8 +415,9 @@ pub fn peers<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
     node: &Node<Svc>,
     name: &str,
     buffer: usize,
+    vehicles: u32,
 ) -> Result<(usize, usize), IpcError> {
-    let svc = pubsub::<T>(node, name, buffer)?;
+    let svc = pubsub::<T>(node, name, buffer, vehicles)?;
     let d = svc.dynamic_config();
     Ok((d.number_of_subscribers(), d.number_of_publishers()))
 }
@@ -449,7 +561,7 @@ pub fn live_nodes(cfg: &Config) -> Result<(Vec<String>, u64), IpcError> {
 /// (under SCHED_FIFO the kernel's RT throttling stops a spinner for 50 ms of every second).
 #[inline]
 pub fn spin_for_samples<T: std::fmt::Debug + ZeroCopySend>(
-    subscriber: &Subscriber<Svc, T, ()>,
+    subscriber: &Subscriber<Svc, [T], ()>,
     spin_ns: u64,
 ) -> bool {
     if spin_ns == 0 {
@@ -515,42 +627,45 @@ pub fn peer(cfg: &Config, name: &str) -> Peer {
 }
 
 /// One outgoing service of a node: its publisher, the event that wakes its subscribers (if
-/// any), and the count of samples sent (one zero-copy loan each). A failed delivery names the
-/// service and the stuck subscriber's node ([`name_stuck`]).
+/// any), and the count of samples sent (one zero-copy loan each, a slice of entries). A failed
+/// delivery names the service and the stuck subscriber's node ([`name_stuck`]).
 pub struct Sender<'n, T: std::fmt::Debug + ZeroCopySend + Copy + 'static> {
     node: &'n Node<Svc>,
     name: String,
     buffer: usize,
-    publisher: Publisher<Svc, T, ()>,
+    vehicles: u32,
+    publisher: Publisher<Svc, [T], ()>,
     event: Option<Notifier<Svc>>,
     /// Samples sent.
     pub sent: u64,
 }
 
 impl<'n, T: std::fmt::Debug + ZeroCopySend + Copy + 'static> Sender<'n, T> {
-    /// A publisher on service `name` (subscriber buffers of `buffer`), and a notifier on
-    /// `event` when given.
+    /// A publisher on service `name` (subscriber buffers of `buffer`, a fleet of `vehicles`,
+    /// slices of up to `max_entries`), and a notifier on `event` when given.
     pub fn new(
         node: &'n Node<Svc>,
         name: &str,
         buffer: usize,
+        vehicles: u32,
+        max_entries: usize,
         event: Option<&str>,
     ) -> Result<Self, IpcError> {
         Ok(Self {
             node,
             name: name.to_string(),
             buffer,
-            publisher: publisher::<T>(node, name, buffer)?,
+            vehicles,
+            publisher: publisher::<T>(node, name, buffer, vehicles, max_entries)?,
             event: event.map(|e| notifier(node, e)).transpose()?,
             sent: 0,
         })
     }
 
-    /// Publishes `value` without waking anyone.
+    /// Publishes `entries` as one sample without waking anyone.
     #[inline]
-    pub fn publish(&mut self, value: T) -> Result<(), IpcError> {
-        publish(&self.publisher, value)
-            .map_err(|e| name_stuck::<T>(self.node, &self.name, self.buffer, e))?;
+    pub fn publish(&mut self, entries: &[T]) -> Result<(), IpcError> {
+        publish(&self.publisher, entries).map_err(|e| name_stuck::<T>(self.node, &self.name, e))?;
         self.sent += 1;
         Ok(())
     }
@@ -563,16 +678,16 @@ impl<'n, T: std::fmt::Debug + ZeroCopySend + Copy + 'static> Sender<'n, T> {
         }
     }
 
-    /// Publishes `value` and wakes the subscribers.
+    /// Publishes `entries` as one sample and wakes the subscribers.
     #[inline]
-    pub fn send(&mut self, value: T) -> Result<(), IpcError> {
-        self.publish(value)?;
+    pub fn send(&mut self, entries: &[T]) -> Result<(), IpcError> {
+        self.publish(entries)?;
         self.notify();
         Ok(())
     }
 
     /// (subscribers, publishers) connected to the service now.
     pub fn peers(&self) -> Result<(usize, usize), IpcError> {
-        peers::<T>(self.node, &self.name, self.buffer)
+        peers::<T>(self.node, &self.name, self.buffer, self.vehicles)
     }
 }

@@ -1,10 +1,15 @@
 //! Fixed-layout samples. Every field is a plain number or a fixed array of numbers, so a sample is
 //! valid shared memory for any process built from the same [`CONTRACT_VERSION`].
+//!
+//! A fleet of N vehicles travels in batches: every service carries slices of these samples (one
+//! iceoryx2 loan per hop per tick), one entry per vehicle, each entry with its own [`Header`]
+//! naming its vehicle and the fleet size of its publisher. Samples that are not per vehicle
+//! (references, requests) travel as slices of one entry.
 
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Version of the wire layout. Bump on any change to a sample below; peers refuse a mismatch.
-pub const CONTRACT_VERSION: u32 = 2;
+pub const CONTRACT_VERSION: u32 = 3;
 
 /// [`Header::flags`]: this is the last sample of the run; the receiver should finish and exit.
 pub const FLAG_END_OF_RUN: u32 = 1 << 0;
@@ -26,9 +31,14 @@ pub struct Header {
     pub version: u32,
     /// Bit set of `FLAG_*`.
     pub flags: u32,
+    /// Index of the vehicle this entry is for, 0..vehicles (0 for samples of the whole fleet).
+    pub vehicle: u32,
+    /// Fleet size N of the publisher (peers sized for another N refuse each other).
+    pub vehicles: u32,
 }
 
 impl Header {
+    /// The header of vehicle 0 of a one-vehicle fleet.
     pub fn new(seq: u64, sim_time_ns: u64) -> Self {
         Self {
             seq,
@@ -36,6 +46,8 @@ impl Header {
             publish_time_ns: 0,
             version: CONTRACT_VERSION,
             flags: 0,
+            vehicle: 0,
+            vehicles: 1,
         }
     }
 }
@@ -236,13 +248,13 @@ stamped!(
 // Layout assertions: a change here is a contract change and must bump CONTRACT_VERSION.
 const _: () = {
     use core::mem::{align_of, size_of};
-    assert!(size_of::<Header>() == 32);
+    assert!(size_of::<Header>() == 40);
     assert!(align_of::<Header>() == 8);
-    assert!(size_of::<VehicleState>() == 32 + 16 * 8);
-    assert!(size_of::<ActuatorCommand>() == 32 + 24 + 32 + 8 + 32 + 32);
-    assert!(size_of::<ReferenceRequest>() == 48);
-    assert!(size_of::<CycleReport>() == 32 + 24 + 8 + 24 + 32);
-    assert!(size_of::<ReferenceSample>() == 32 + 18 * 8);
+    assert!(size_of::<VehicleState>() == 40 + 16 * 8);
+    assert!(size_of::<ActuatorCommand>() == 40 + 24 + 32 + 8 + 32 + 32);
+    assert!(size_of::<ReferenceRequest>() == 56);
+    assert!(size_of::<CycleReport>() == 40 + 24 + 8 + 24 + 32);
+    assert!(size_of::<ReferenceSample>() == 40 + 18 * 8);
     assert!(align_of::<VehicleState>() == 8);
     assert!(align_of::<ActuatorCommand>() == 8);
     assert!(align_of::<ReferenceSample>() == 8);

@@ -18,10 +18,11 @@ use planner::node::{Next, NotFinite, PlannerNode};
 use planner::{Planner, PlannerError};
 use plant::metrics::Metrics;
 use plant::node::{PlantNode, Settings};
+use plant::separation::Separation;
 use plant::trajectory::Row;
 use plant::{Plant, PlantError};
-use recorder::flightlog::{FlightLog, LogError};
-use runtime::inbox::VersionMismatch;
+use recorder::flightlog::{FlightLog, LogError, FLEET_SCENE_EVERY};
+use runtime::inbox::Refusal;
 use shared_types::config::{FaultsConfig, Scenario};
 use shared_types::{
     ActuatorCommand, CycleReport, ReferenceSample, VehicleState, CONTRACT_VERSION, NO_DURATION,
@@ -40,14 +41,14 @@ pub enum SimError {
     #[error("planner: {0}")]
     Reference(#[from] NotFinite),
     #[error(transparent)]
-    Contract(#[from] VersionMismatch),
+    Contract(#[from] Refusal),
     #[error("writing the trajectory: {0}")]
     Io(#[from] std::io::Error),
     #[error(transparent)]
     Log(#[from] LogError),
 }
 
-/// One step of the loop as seen by an observer.
+/// One step of the loop as seen by an observer (one vehicle's view).
 pub struct StepView<'a> {
     /// The true state x_k.
     pub state: &'a VehicleState,
@@ -59,7 +60,7 @@ pub struct StepView<'a> {
     pub row: &'a Row,
 }
 
-/// What one tick did (owned: see [`StepView`] for the borrowed form).
+/// What one tick did for one vehicle (owned: see [`StepView`] for the borrowed form).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Step {
     pub state: VehicleState,
@@ -69,13 +70,18 @@ pub struct Step {
     pub row: Row,
 }
 
-/// The three nodes of the loop, built from one scenario.
+/// The three nodes of the loop, built from one scenario, flying its whole fleet.
 #[derive(Clone)]
 pub struct ClosedLoop {
     plant: PlantNode,
     controller: ControllerNode<Backstepping>,
     planner: PlannerNode,
-    metrics: Metrics,
+    metrics: Vec<Metrics>,
+    separation: Separation,
+    truth: Vec<VehicleState>,
+    measured: Vec<VehicleState>,
+    commands: Vec<ActuatorCommand>,
+    positions: Vec<[f64; 3]>,
 }
 
 impl ClosedLoop {
@@ -90,16 +96,27 @@ impl ClosedLoop {
         };
         let mut plant = PlantNode::new(&scenario, settings)?;
         plant.start(0);
-        let law = controller::from_scenario(&scenario)?;
-        let mut controller = ControllerNode::new(law, &scenario);
+        let mut controller = controller::fleet_from_scenario(&scenario)?;
         let planner = PlannerNode::new(&scenario)?;
-        let metrics = Metrics::new(&scenario).with_trees(&planner.planner().geometry().trees);
+        let trees = &planner.planner().geometry().trees;
+        let metrics = scenario
+            .vehicle_specs()
+            .map_err(PlantError::from)?
+            .iter()
+            .map(|v| Metrics::new(&v.scenario).with_trees(trees))
+            .collect();
+        let n = plant.vehicles() as usize;
         let first = controller.first_request();
         let mut sim = Self {
             plant,
             controller,
             planner,
             metrics,
+            separation: Separation::new(n, scenario.fleet.min_separation),
+            truth: vec![VehicleState::default(); n],
+            measured: vec![VehicleState::default(); n],
+            commands: vec![ActuatorCommand::default(); n],
+            positions: vec![[0.0; 3]; n],
         };
         sim.serve(first)?;
         Ok(sim)
@@ -107,8 +124,9 @@ impl ClosedLoop {
 
     /// The planner serves `window` to the controller.
     fn serve(&mut self, window: Window) -> Result<(), SimError> {
+        let vehicles = self.plant.vehicles();
         self.planner
-            .on_request(&window.request(CONTRACT_VERSION, 0, 0))?;
+            .on_request(&window.request(CONTRACT_VERSION, vehicles, 0, 0))?;
         while let Some(next) = self.planner.next(CONTRACT_VERSION) {
             if let Next::Publish(r) = next? {
                 self.controller.on_reference(&r)?;
@@ -122,44 +140,118 @@ impl ClosedLoop {
         self.plant.ticks()
     }
 
-    /// One tick k: x_k out, u_k = controller(x_k, r_k), settled and applied, x_{k+1} = RK4.
-    pub fn tick(&mut self) -> Result<Step, SimError> {
-        let measured = self
-            .plant
-            .outgoing_state(0, CONTRACT_VERSION)
-            .unwrap_or_default();
-        let state = *self.plant.true_state();
-        let k = measured.header.seq;
-        self.controller.take_state(&measured)?;
-        let mut reference = ReferenceSample::default();
-        if let Some(Taken::Answer(s)) = self.controller.next_state() {
+    /// Fleet size N.
+    pub fn vehicles(&self) -> u32 {
+        self.plant.vehicles()
+    }
+
+    /// One tick k for the whole fleet: x_k out, u_k = controller(x_k, r_k), settled and
+    /// applied, x_{k+1} = RK4. The tick's values are then in [`ClosedLoop::states`],
+    /// [`ClosedLoop::measured`], [`ClosedLoop::references`], [`ClosedLoop::commands`] and
+    /// [`ClosedLoop::rows`].
+    pub fn advance(&mut self) -> Result<(), SimError> {
+        let published = self.plant.outgoing_states(0, CONTRACT_VERSION).is_some();
+        self.truth.copy_from_slice(self.plant.true_states());
+        self.measured.copy_from_slice(self.plant.states());
+        let k = self.plant.tick();
+        if published {
+            self.controller.take_state(&self.measured)?;
+        }
+        if let Some(Taken::Answer { .. }) = self.controller.next_state() {
             if let Some(w) = self.controller.reference_request(k) {
                 self.serve(w)?;
             }
-            let answer = self.controller.answer(&s);
-            reference = answer.reference;
-            self.plant.on_command(&answer.command, 0)?;
+            let answer = self.controller.answer(&self.measured);
+            self.plant.on_commands(self.controller.commands(), 0)?;
             if let Some(w) = answer.then_request {
                 self.serve(w)?;
             }
         }
-        let settled = self.plant.settle(0, false)?;
-        let command = ActuatorCommand {
-            saturation: settled.applied.saturation | settled.actuator_flags,
-            ..settled.applied
-        };
-        self.metrics.add(&settled.row);
+        self.plant.settle(0, false)?;
+        for (i, (c, flags)) in self
+            .plant
+            .applied()
+            .iter()
+            .zip(self.plant.actuator_flags())
+            .enumerate()
+        {
+            self.commands[i] = ActuatorCommand {
+                saturation: c.saturation | flags,
+                ..*c
+            };
+        }
+        let fleet = self.plant.vehicles() > 1;
+        for (i, row) in self.plant.rows().iter().enumerate() {
+            self.metrics[i].add(row);
+            self.positions[i] = row.position;
+        }
+        if fleet {
+            let t = self.plant.rows()[0].t;
+            self.separation.add(t, &self.positions);
+        }
         self.plant.step()?;
-        Ok(Step {
-            state,
-            measured,
-            reference,
-            command,
-            row: settled.row,
-        })
+        Ok(())
     }
 
-    /// Runs the scenario; `observe` sees every step (tick k: x_k, r_k, u_k).
+    /// One tick k ([`ClosedLoop::advance`]); what it did for vehicle 0.
+    pub fn tick(&mut self) -> Result<Step, SimError> {
+        self.advance()?;
+        Ok(self.step_of(0))
+    }
+
+    /// What the last tick did for vehicle `i`.
+    pub fn step_of(&self, i: usize) -> Step {
+        Step {
+            state: self.truth[i],
+            measured: self.measured[i],
+            reference: self.controller.references()[i],
+            command: self.commands[i],
+            row: self.plant.rows()[i],
+        }
+    }
+
+    /// The true states x_k of the last tick, one per vehicle.
+    pub fn states(&self) -> &[VehicleState] {
+        &self.truth
+    }
+
+    /// The states the controller was given in the last tick.
+    pub fn measured(&self) -> &[VehicleState] {
+        &self.measured
+    }
+
+    /// The references of the last tick (each vehicle's, its offset included).
+    pub fn references(&self) -> &[ReferenceSample] {
+        self.controller.references()
+    }
+
+    /// The commands applied over the last tick, with the plant's actuator flags.
+    pub fn commands(&self) -> &[ActuatorCommand] {
+        &self.commands
+    }
+
+    /// The shared reference of the last tick (vehicle 0's without its offset).
+    pub fn planner_reference(&self) -> &ReferenceSample {
+        self.controller.last_reference()
+    }
+
+    /// The plant's cycle reports of the last tick, one per vehicle.
+    pub fn cycles(&self) -> &[CycleReport] {
+        self.plant.reports()
+    }
+
+    /// The trajectory rows of the last tick.
+    pub fn rows(&self) -> &[Row] {
+        self.plant.rows()
+    }
+
+    /// All ticks done.
+    pub fn done(&self) -> bool {
+        self.plant.done()
+    }
+
+    /// Runs the scenario; `observe` sees every step of vehicle 0 (tick k: x_k, r_k, u_k).
+    /// Returns vehicle 0's metrics.
     pub fn run(&mut self, mut observe: impl FnMut(&StepView<'_>)) -> Result<Metrics, SimError> {
         while !self.plant.done() {
             let s = self.tick()?;
@@ -171,13 +263,38 @@ impl ClosedLoop {
                 row: &s.row,
             });
         }
-        Ok(self.metrics.finish())
+        Ok(self.metrics[0].finish())
     }
 
+    /// Runs the scenario; `observe` sees the loop after every tick. Returns every vehicle's
+    /// metrics.
+    pub fn run_fleet(
+        &mut self,
+        mut observe: impl FnMut(&ClosedLoop),
+    ) -> Result<Vec<Metrics>, SimError> {
+        while !self.plant.done() {
+            self.advance()?;
+            observe(self);
+        }
+        Ok(self.metrics.iter().map(|m| m.finish()).collect())
+    }
+
+    /// The closest approach of two vehicles so far.
+    pub fn separation(&self) -> &Separation {
+        &self.separation
+    }
+
+    /// The plant node (every vehicle's failsafe, the deadline book).
+    pub fn plant_node(&self) -> &PlantNode {
+        &self.plant
+    }
+
+    /// The plant of vehicle 0.
     pub fn plant(&self) -> &Plant {
-        self.plant.plant()
+        self.plant.plant(0)
     }
 
+    /// The law of vehicle 0.
     pub fn controller(&self) -> &Backstepping {
         self.controller.law()
     }
@@ -186,64 +303,96 @@ impl ClosedLoop {
         self.planner.planner()
     }
 
-    /// The parts, for a caller that keeps them (benchmarks).
+    /// The parts, for a caller that keeps them (benchmarks): vehicle 0's plant and law.
     pub fn into_parts(self) -> (Plant, Backstepping, PlannerNode) {
-        let plant = self.plant.plant().clone();
+        let plant = self.plant.plant(0).clone();
         (plant, self.controller.into_law(), self.planner)
     }
 }
 
-/// Runs `scenario` in process and writes `trajectory.csv` rows to `out`.
+/// Runs `scenario` in process and writes `trajectory.csv` rows to `out`; vehicle 0's metrics.
 pub fn run_to_csv<W: std::io::Write>(
     scenario: &Scenario,
     out: &mut W,
 ) -> Result<Metrics, SimError> {
-    run_recorded::<W, std::io::Cursor<Vec<u8>>>(scenario, out, None)
+    let flown = run_recorded::<W, std::io::Cursor<Vec<u8>>>(scenario, out, None)?;
+    Ok(flown.metrics[0])
 }
 
-/// Runs `scenario` in process, writing `trajectory.csv` rows to `csv` and, when given, every
-/// sample to the flight log (the same kind of MCAP file the recorder process writes).
+/// A finished in-process run: every vehicle's metrics and the loop as it ended.
+pub struct Flown {
+    pub metrics: Vec<Metrics>,
+    pub sim: ClosedLoop,
+}
+
+/// Runs `scenario` in process, writing `trajectory.csv` rows to `csv` (a fleet's rows with
+/// their vehicle first) and, when given, every sample to the flight log (the same kind of MCAP
+/// file the recorder process writes).
 pub fn run_recorded<W: std::io::Write, L: std::io::Write + std::io::Seek>(
     scenario: &Scenario,
     csv: &mut W,
     mut log: Option<&mut FlightLog<L>>,
-) -> Result<Metrics, SimError> {
+) -> Result<Flown, SimError> {
     let mut sim = ClosedLoop::new(scenario)?;
-    writeln!(csv, "{}", plant::trajectory::CSV_HEADER)?;
+    let vehicles = sim.vehicles();
+    let fleet = vehicles > 1;
+    writeln!(csv, "{}", plant::trajectory::csv_header(vehicles))?;
     if let Some(log) = log.as_deref_mut() {
         log.write_scene(sim.planner(), scenario.run.duration)?;
     }
     let mut failure: Option<SimError> = None;
-    let metrics = sim.run(|v| {
+    let metrics = sim.run_fleet(|sim| {
         if failure.is_some() {
             return;
         }
-        if let Err(e) = v.row.write_csv(csv) {
-            failure = Some(e.into());
-            return;
+        for (i, row) in sim.rows().iter().enumerate() {
+            if let Err(e) = row.write_csv_row(fleet.then_some(i as u32), csv) {
+                failure = Some(e.into());
+                return;
+            }
         }
         if let Some(log) = log.as_deref_mut() {
-            let cycle = CycleReport {
-                header: v.state.header,
-                round_trip_ns: NO_DURATION,
-                wake_jitter_ns: NO_DURATION,
-                deadline_slack_ns: NO_DURATION,
-                outcome: OUTCOME_ON_TIME,
-                applied_u: v.command.u,
-                ..CycleReport::default()
-            };
-            let r = log
-                .write_state(v.state)
-                .and_then(|_| log.write_reference(v.reference))
-                .and_then(|_| log.write_command(v.command, Some(true)))
-                .and_then(|_| log.write_cycle(&cycle));
-            if let Err(e) = r {
+            if let Err(e) = log_tick(log, sim) {
                 failure = Some(e.into());
             }
         }
     })?;
     match failure {
         Some(e) => Err(e),
-        None => Ok(metrics),
+        None => Ok(Flown { metrics, sim }),
     }
+}
+
+/// Logs one tick of the loop: for one vehicle its state, reference, command and cycle as JSON;
+/// for a fleet the shared reference and one message per topic with every vehicle (the log must
+/// have been made for the fleet: [`FlightLog::create_fleet`]).
+fn log_tick<L: std::io::Write + std::io::Seek>(
+    log: &mut FlightLog<L>,
+    sim: &ClosedLoop,
+) -> Result<(), LogError> {
+    if sim.vehicles() > 1 {
+        let states = sim.states();
+        let k = states[0].header.seq;
+        log.write_fleet_states(states)?;
+        if k.is_multiple_of(FLEET_SCENE_EVERY) {
+            log.write_fleet_scene(states)?;
+        }
+        log.write_reference(sim.planner_reference())?;
+        log.write_fleet_commands(sim.commands(), Some(true))?;
+        return log.write_fleet_cycles(sim.cycles());
+    }
+    let v = sim.step_of(0);
+    let cycle = CycleReport {
+        header: v.state.header,
+        round_trip_ns: NO_DURATION,
+        wake_jitter_ns: NO_DURATION,
+        deadline_slack_ns: NO_DURATION,
+        outcome: OUTCOME_ON_TIME,
+        applied_u: v.command.u,
+        ..CycleReport::default()
+    };
+    log.write_state(&v.state)?;
+    log.write_reference(&v.reference)?;
+    log.write_command(&v.command, Some(true))?;
+    log.write_cycle(&cycle)
 }

@@ -15,7 +15,8 @@ fn steady_allocations(scenario: &Scenario) -> u64 {
     let mut sim = ClosedLoop::new(scenario).unwrap();
     // The tick of every run: the plant's, the controller's and the planner's nodes.
     let mut step = |_k: u64| {
-        std::hint::black_box(sim.tick().unwrap());
+        sim.advance().unwrap();
+        std::hint::black_box(sim.commands());
     };
     for k in 0..1000 {
         step(k);
@@ -61,5 +62,20 @@ fn the_closed_loop_step_does_not_allocate() {
     assert_eq!(steady_allocations(&s), 0);
     let mut s = Scenario::paper();
     s.planner.psi_mode = PsiMode::PathTangent;
+    assert_eq!(steady_allocations(&s), 0);
+}
+
+#[test]
+fn a_fleet_tick_does_not_allocate() {
+    // 64 vehicles in lanes with their own seeds, a sweep, and the separation sweep every tick.
+    let mut s = preset("realistic-wind.toml");
+    s.fleet.vehicles = 64;
+    s.fleet.sweep = vec![shared_types::config::Sweep {
+        key: "vehicle.mass".into(),
+        from: Some(1.0),
+        to: Some(1.2),
+        ..Default::default()
+    }];
+    s.validate().unwrap();
     assert_eq!(steady_allocations(&s), 0);
 }

@@ -259,13 +259,15 @@ fn run_with(name: &str, toml: &str) -> (std::path::PathBuf, std::process::Output
 fn a_nan_state_is_rejected_counted_and_the_flight_goes_on() {
     let (out, o) = run_with("nan-state", "[faults.state]\nnan_at = 2000\n");
     assert!(o.status.success(), "{}", describe(&o));
-    assert_eq!(num(&report(&out, "controller"), "/states_rejected"), 1);
+    // The controller answers the vehicle's poisoned state with a NaN command (it keeps no
+    // law of its own for a vehicle it cannot see), which the plant refuses: the vehicle holds
+    // its last command for that one tick.
+    let ctrl = report(&out, "controller");
+    assert_eq!(num(&ctrl, "/vehicle_states_rejected"), 1, "{ctrl}");
+    assert_eq!(num(&ctrl, "/states_rejected"), 0, "{ctrl}");
     let plant = report(&out, "plant");
-    assert_eq!(
-        num(&plant, "/misses"),
-        1,
-        "exactly the poisoned tick went unanswered: {plant}"
-    );
+    assert_eq!(num(&plant, "/deadlines/rejected_commands"), 1, "{plant}");
+    assert_eq!(num(&plant, "/failsafe/trips"), 0, "{plant}");
     assert!(position_error(csv_rows(&out.join("trajectory.csv")).last().unwrap()) < 0.01);
 }
 

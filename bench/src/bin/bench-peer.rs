@@ -110,8 +110,8 @@ fn serve<P: Ping, Q: Pong>(
     mut answer: impl FnMut(&P) -> Q,
 ) -> Res<(&'static str, u64)> {
     // Kept to watch the bench's publisher.
-    let ping_service = ipc::pubsub::<P>(node, names.ping, pingpong::PING_BUFFER)?;
-    let pongs = ipc::publisher::<Q>(node, names.pong, pingpong::PONG_BUFFER)?;
+    let ping_service = ipc::pubsub::<P>(node, names.ping, pingpong::PING_BUFFER, 1)?;
+    let pongs = ipc::publisher::<Q>(node, names.pong, pingpong::PONG_BUFFER, 1, 1)?;
     let (listener, notifier) = match wake {
         WakeMode::Events => (
             Some(ipc::listener(node, names.ping_event)?),
@@ -126,6 +126,7 @@ fn serve<P: Ping, Q: Pong>(
         names.ping,
         pingpong::PING_BUFFER,
         pingpong::PING_BUFFER,
+        1,
     )?;
 
     let mut answered = 0u64;
@@ -154,13 +155,13 @@ fn serve<P: Ping, Q: Pong>(
         // Answer the newest ping (the bench has one in flight at a time).
         let mut latest: Option<P> = None;
         while let Some(sample) = pings.receive().map_err(|e| format!("receive: {e:?}"))? {
-            latest = Some(*sample);
+            latest = sample.payload().first().copied().or(latest);
         }
         let Some(ping) = latest else { continue };
         if ping.is_end_of_run() {
             break "end of run";
         }
-        ipc::publish(&pongs, answer(&ping))?;
+        ipc::publish(&pongs, &[answer(&ping)])?;
         if let Some(n) = &notifier {
             let _ = n.notify();
         }

@@ -3,7 +3,7 @@
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 use recorder::figures::{render_all, FigureData, LatencyCurve};
-use recorder::flightlog::read::{read_flight, Flight};
+use recorder::flightlog::read::{fleet_tracks, read_flight, Flight};
 use recorder::flightlog::topics;
 use runtime::histogram::Latency;
 use std::io::{BufWriter, Write};
@@ -42,6 +42,32 @@ enum Command {
         #[arg(long, value_name = "FILE")]
         mcap: PathBuf,
     },
+    /// Writes a fleet log's states vehicle by vehicle as CSV (one row per vehicle and tick).
+    Fleet {
+        #[arg(long, value_name = "FILE")]
+        mcap: PathBuf,
+        /// Output CSV file ('-' for standard output).
+        #[arg(long, value_name = "FILE")]
+        csv: PathBuf,
+        /// A vehicle to write (repeatable); every vehicle when none is given (a large fleet's
+        /// whole log may not fit in memory: pick vehicles).
+        #[arg(long, value_name = "INDEX")]
+        vehicle: Vec<u32>,
+    },
+}
+
+/// The CSV columns of `quadsim-log fleet`.
+const FLEET_CSV_HEADER: &str =
+    "vehicle,seq,t,x,y,z,vx,vy,vz,phi,theta,psi,p,q,r,omega1,omega2,omega3,omega4";
+
+fn output(csv: &std::path::Path) -> Result<Box<dyn Write>> {
+    Ok(if csv.as_os_str() == "-" {
+        Box::new(BufWriter::new(std::io::stdout().lock()))
+    } else {
+        let f = std::fs::File::create(csv)
+            .with_context(|| format!("cannot create {}", csv.display()))?;
+        Box::new(BufWriter::new(f))
+    })
 }
 
 fn main() {
@@ -126,13 +152,7 @@ fn run() -> Result<()> {
         }
         Command::Export { mcap, csv } => {
             let flight = read(&mcap)?;
-            let mut w: Box<dyn Write> = if csv.as_os_str() == "-" {
-                Box::new(BufWriter::new(std::io::stdout().lock()))
-            } else {
-                let f = std::fs::File::create(&csv)
-                    .with_context(|| format!("cannot create {}", csv.display()))?;
-                Box::new(BufWriter::new(f))
-            };
+            let mut w = output(&csv)?;
             writeln!(w, "{}", plant::trajectory::CSV_HEADER)?;
             for r in &flight.rows {
                 r.write_csv(&mut w)?;
@@ -177,6 +197,63 @@ fn run() -> Result<()> {
                     None => println!("completeness {topic}: no messages"),
                 }
             }
+            // A fleet log's topics, one message per tick, numbered by tick.
+            for topic in [
+                topics::FLEET_STATE,
+                topics::FLEET_COMMAND,
+                topics::FLEET_CYCLE,
+            ] {
+                if let (Some(&present), Some(&(lo, hi))) =
+                    (flight.counts.get(topic), flight.sequences.get(topic))
+                {
+                    let expected = hi - lo + 1;
+                    println!(
+                        "completeness {topic}: {present} of {expected} (seq {lo}..={hi}), {} missing",
+                        expected.saturating_sub(present)
+                    );
+                }
+            }
+        }
+        Command::Fleet { mcap, csv, vehicle } => {
+            let fleet = fleet_tracks(&mcap, |v| vehicle.is_empty() || vehicle.contains(&v))
+                .with_context(|| format!("reading {}", mcap.display()))?;
+            if fleet.read.truncated {
+                eprintln!(
+                    "quadsim-log: {} has no summary (its writer was stopped hard); read up to: {}",
+                    mcap.display(),
+                    fleet
+                        .read
+                        .read_error
+                        .as_deref()
+                        .unwrap_or("the end of the flushed data")
+                );
+            }
+            if fleet.read.messages == 0 {
+                bail!(
+                    "{} holds no fleet message (not a fleet log?)",
+                    mcap.display()
+                );
+            }
+            let mut w = output(&csv)?;
+            writeln!(w, "{FLEET_CSV_HEADER}")?;
+            for (v, track) in &fleet.tracks {
+                for p in track {
+                    let s = &p.state;
+                    write!(w, "{v},{},{}", p.seq, p.t)?;
+                    for x in s
+                        .position
+                        .iter()
+                        .chain(&s.velocity)
+                        .chain(&s.euler)
+                        .chain(&s.body_rates)
+                        .chain(&s.rotor_speeds)
+                    {
+                        write!(w, ",{x}")?;
+                    }
+                    writeln!(w)?;
+                }
+            }
+            w.flush()?;
         }
     }
     Ok(())

@@ -8,6 +8,10 @@
 //! writer killed afterwards leaves a file whose flushed part a streaming reader still reads.
 //!
 //! Nothing here is on a 1 kHz path: the recorder process drains iceoryx2 buffers into it.
+//!
+//! A log made for a fleet ([`FlightLog::new_fleet`]) has, besides these, the fleet topics: one
+//! protobuf message per topic per tick carrying every vehicle ([`fleet`]), and a decimated 3D
+//! view of the fleet on `/scene/fleet`.
 
 use mcap::records::MessageHeader;
 use mcap::{Compression, WriteOptions, Writer};
@@ -23,6 +27,7 @@ use std::fs::File;
 use std::io::{BufWriter, Seek, Write};
 use std::path::Path;
 
+pub mod fleet;
 pub mod read;
 
 /// Errors of the flight log.
@@ -37,6 +42,13 @@ pub enum LogError {
     Mcap(#[from] mcap::McapError),
     #[error("flight log: encoding a message: {0}")]
     Json(#[from] serde_json::Error),
+    #[error("flight log: {0} is written only in a log made for a fleet (FlightLog::new_fleet)")]
+    NotAFleetLog(&'static str),
+    #[error("flight log: decoding a {message} message: {reason}")]
+    Decode {
+        message: &'static str,
+        reason: String,
+    },
 }
 
 /// Topic names.
@@ -52,6 +64,12 @@ pub mod topics {
     pub const TF: &str = "/tf";
     pub const TREES: &str = "/scene/trees";
     pub const PATH: &str = "/scene/path";
+    /// The fleet topics (protobuf, one message per tick for every vehicle).
+    pub const FLEET_STATE: &str = "/quadsim/fleet/state";
+    pub const FLEET_COMMAND: &str = "/quadsim/fleet/command";
+    pub const FLEET_CYCLE: &str = "/quadsim/fleet/cycle";
+    /// The fleet in 3D (Foxglove SceneUpdate, JSON), decimated by the caller.
+    pub const SCENE_FLEET: &str = "/scene/fleet";
 }
 
 /// The schemas, embedded at build time.
@@ -83,6 +101,16 @@ struct Channels {
     path: u16,
 }
 
+/// The channels of a fleet log, and its fleet size.
+#[derive(Debug, Clone, Copy)]
+struct FleetChannels {
+    vehicles: u32,
+    state: u16,
+    command: u16,
+    cycle: u16,
+    scene: u16,
+}
+
 /// Ring of recent states, to pair each command with its state for the tracking error.
 const STATE_RING: usize = 4096;
 
@@ -103,17 +131,36 @@ pub struct Counts {
     pub missing_references: u64,
     pub missing_cycles: u64,
     /// Samples not logged because they held a non-finite number (their receivers reject them too).
+    /// In a fleet log, one per vehicle entry left out of a fleet message.
     pub rejected: u64,
+    /// Vehicle entries written in the fleet messages, by topic (`states`, `commands` and
+    /// `cycles` count the fleet messages themselves, one per tick). Not reported when zero, so
+    /// that a one-vehicle run's counts read as before.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub state_entries: u64,
+    #[serde(skip_serializing_if = "is_zero")]
+    pub command_entries: u64,
+    #[serde(skip_serializing_if = "is_zero")]
+    pub cycle_entries: u64,
+}
+
+fn is_zero(n: &u64) -> bool {
+    *n == 0
 }
 
 /// The MCAP writer of a run.
 pub struct FlightLog<W: Write + Seek> {
     writer: Writer<W>,
     ch: Channels,
+    fleet: Option<FleetChannels>,
     buf: Vec<u8>,
     states: Vec<Option<(u64, [f64; 3], f64)>>,
     counts: Counts,
 }
+
+/// A fleet's 3-D view (`/scene/fleet`) is logged every this many ticks (50 ms at 1 kHz): for
+/// viewing, the fleet topics keep every tick.
+pub const FLEET_SCENE_EVERY: u64 = 50;
 
 /// Points per second of simulated time in the logged reference path.
 pub const PATH_POINTS_PER_S: f64 = 20.0;
@@ -257,6 +304,151 @@ mod msg {
     }
 }
 
+/// The fleet's 3D view: Foxglove SceneUpdate entities, serialized from plain structs.
+mod scene {
+    use super::msg::{Quaternion, Stamp, Xyz};
+    use serde::ser::{SerializeSeq, Serializer};
+    use serde::Serialize;
+    use shared_types::{Finite, VehicleState};
+
+    /// Airframe box (x, y, z), m: about a small quadrotor's span, flat.
+    const AIRFRAME: [f64; 3] = [0.3, 0.3, 0.06];
+    /// Heading arrow: shaft length and diameter, head length and diameter, m.
+    const ARROW: [f64; 4] = [0.25, 0.02, 0.08, 0.06];
+
+    #[derive(Serialize)]
+    pub struct Update<'a> {
+        pub deletions: [(); 0],
+        pub entities: Entities<'a>,
+    }
+
+    /// The entities of the finite states, serialized one by one (no list built first).
+    pub struct Entities<'a>(pub &'a [VehicleState]);
+
+    impl Serialize for Entities<'_> {
+        fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+            let mut seq = serializer.serialize_seq(None)?;
+            for s in self.0.iter().filter(|s| s.is_finite()) {
+                seq.serialize_element(&Entity::vehicle(s))?;
+            }
+            seq.end()
+        }
+    }
+
+    /// The entity id `vehicle/<i>`, written straight into the message.
+    pub struct VehicleId(pub u32);
+
+    impl Serialize for VehicleId {
+        fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+            serializer.collect_str(&format_args!("vehicle/{}", self.0))
+        }
+    }
+
+    #[derive(Serialize)]
+    pub struct Color {
+        pub r: f64,
+        pub g: f64,
+        pub b: f64,
+        pub a: f64,
+    }
+
+    #[derive(Serialize)]
+    pub struct Pose {
+        pub position: Xyz,
+        pub orientation: Quaternion,
+    }
+
+    #[derive(Serialize)]
+    pub struct Cube {
+        pub pose: Pose,
+        pub size: Xyz,
+        pub color: Color,
+    }
+
+    #[derive(Serialize)]
+    pub struct Arrow {
+        pub pose: Pose,
+        pub shaft_length: f64,
+        pub shaft_diameter: f64,
+        pub head_length: f64,
+        pub head_diameter: f64,
+        pub color: Color,
+    }
+
+    #[derive(Serialize)]
+    pub struct Entity {
+        pub timestamp: Stamp,
+        pub frame_id: &'static str,
+        pub id: VehicleId,
+        pub lifetime: Stamp,
+        pub frame_locked: bool,
+        pub metadata: [(); 0],
+        pub arrows: [Arrow; 1],
+        pub cubes: [Cube; 1],
+        pub spheres: [(); 0],
+        pub cylinders: [(); 0],
+        pub lines: [(); 0],
+        pub triangles: [(); 0],
+        pub texts: [(); 0],
+        pub models: [(); 0],
+    }
+
+    fn pose(s: &VehicleState) -> Pose {
+        let [x, y, z, w] = super::quaternion(&s.euler);
+        Pose {
+            position: (&s.position).into(),
+            orientation: Quaternion { x, y, z, w },
+        }
+    }
+
+    impl Entity {
+        /// The entity `vehicle/<i>` of one vehicle's state.
+        pub fn vehicle(s: &VehicleState) -> Self {
+            let t = s.header.sim_time_ns;
+            Self {
+                timestamp: Stamp {
+                    sec: t / 1_000_000_000,
+                    nsec: t % 1_000_000_000,
+                },
+                frame_id: "world",
+                id: VehicleId(s.header.vehicle),
+                lifetime: Stamp { sec: 0, nsec: 0 },
+                frame_locked: false,
+                metadata: [],
+                arrows: [Arrow {
+                    pose: pose(s),
+                    shaft_length: ARROW[0],
+                    shaft_diameter: ARROW[1],
+                    head_length: ARROW[2],
+                    head_diameter: ARROW[3],
+                    color: Color {
+                        r: 0.9,
+                        g: 0.2,
+                        b: 0.1,
+                        a: 1.0,
+                    },
+                }],
+                cubes: [Cube {
+                    pose: pose(s),
+                    size: (&AIRFRAME).into(),
+                    color: Color {
+                        r: 0.2,
+                        g: 0.4,
+                        b: 0.9,
+                        a: 0.9,
+                    },
+                }],
+                spheres: [],
+                cylinders: [],
+                lines: [],
+                triangles: [],
+                texts: [],
+                models: [],
+            }
+        }
+    }
+}
+
 /// Microseconds of a duration in ns, None for [`NO_DURATION`] (absent values are omitted:
 /// Foxglove's schema parser takes no nullable types).
 fn opt_us(ns: u64) -> Option<f64> {
@@ -317,11 +509,38 @@ impl FlightLog<BufWriter<File>> {
         })?;
         Self::new(BufWriter::with_capacity(1 << 16, file), run)
     }
+
+    /// Creates `path` (truncating it) as the log of a fleet of `vehicles` vehicles: see
+    /// [`FlightLog::new_fleet`].
+    pub fn create_fleet(
+        path: &Path,
+        run: &serde_json::Value,
+        vehicles: u32,
+    ) -> Result<Self, LogError> {
+        let file = File::create(path).map_err(|source| LogError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::new_fleet(BufWriter::with_capacity(1 << 16, file), run, vehicles)
+    }
 }
 
 impl<W: Write + Seek> FlightLog<W> {
     /// Starts a log; `run` is the free-form run description of the `/quadsim/run` message.
     pub fn new(w: W, run: &serde_json::Value) -> Result<Self, LogError> {
+        Self::start(w, run, None)
+    }
+
+    /// Starts the log of a fleet of `vehicles` vehicles: every channel of [`FlightLog::new`],
+    /// and the fleet topics, on which one message per tick carries every vehicle:
+    /// [`topics::FLEET_STATE`], [`topics::FLEET_COMMAND`], [`topics::FLEET_CYCLE`] (protobuf,
+    /// the schema embedded, see [`fleet`]) and the 3D view [`topics::SCENE_FLEET`].
+    pub fn new_fleet(w: W, run: &serde_json::Value, vehicles: u32) -> Result<Self, LogError> {
+        Self::start(w, run, Some(vehicles))
+    }
+
+    /// A log of one vehicle (`fleet` None) is written exactly as it was before fleets existed.
+    fn start(w: W, run: &serde_json::Value, fleet: Option<u32>) -> Result<Self, LogError> {
         let options = WriteOptions::new()
             .compression(Some(Compression::Zstd))
             .compression_threads(0)
@@ -364,9 +583,31 @@ impl<W: Write + Seek> FlightLog<W> {
             trees: channel(topics::TREES, "foxglove.SceneUpdate", schemas::SCENE_UPDATE)?,
             path: channel(topics::PATH, "foxglove.SceneUpdate", schemas::SCENE_UPDATE)?,
         };
+        let fleet = match fleet {
+            None => None,
+            Some(vehicles) => {
+                let scene = channel(
+                    topics::SCENE_FLEET,
+                    "foxglove.SceneUpdate",
+                    schemas::SCENE_UPDATE,
+                )?;
+                let mut channel = |topic: &str, name: &str| -> Result<u16, LogError> {
+                    let id = writer.add_schema(name, "protobuf", fleet::descriptor_bytes())?;
+                    Ok(writer.add_channel(id, topic, "protobuf", &meta)?)
+                };
+                Some(FleetChannels {
+                    vehicles,
+                    state: channel(topics::FLEET_STATE, fleet::names::FLEET_STATE)?,
+                    command: channel(topics::FLEET_COMMAND, fleet::names::FLEET_COMMAND)?,
+                    cycle: channel(topics::FLEET_CYCLE, fleet::names::FLEET_CYCLE)?,
+                    scene,
+                })
+            }
+        };
         let mut log = Self {
             writer,
             ch,
+            fleet,
             buf: Vec::with_capacity(4096),
             states: vec![None; STATE_RING],
             counts: Counts::default(),
@@ -661,6 +902,99 @@ impl<W: Write + Seek> FlightLog<W> {
         Ok(())
     }
 
+    fn fleet_channels(&self, what: &'static str) -> Result<FleetChannels, LogError> {
+        self.fleet.ok_or(LogError::NotAFleetLog(what))
+    }
+
+    /// Writes the encoded message in `buf` on `channel`, stamped with the first sample's header.
+    fn put_encoded(&mut self, channel: u16, header: &shared_types::Header) -> Result<(), LogError> {
+        let header = MessageHeader {
+            channel_id: channel,
+            sequence: header.seq as u32,
+            log_time: header.sim_time_ns,
+            publish_time: header.sim_time_ns,
+        };
+        self.writer.write_to_known_channel(&header, &self.buf)?;
+        Ok(())
+    }
+
+    /// One tick of the fleet's states (one state per vehicle, in any order): one
+    /// `quadsim.FleetState` on [`topics::FLEET_STATE`], at the first state's time. A state that
+    /// holds a non-finite number is left out of the message and counted in
+    /// [`Counts::rejected`]: the other vehicles' states of the tick are still worth having, and
+    /// the controller rejects that vehicle's state the same way. Nothing is written for an
+    /// empty slice. Counts one state message and [`Counts::state_entries`] per entry written.
+    pub fn write_fleet_states(&mut self, states: &[VehicleState]) -> Result<(), LogError> {
+        let ch = self.fleet_channels(topics::FLEET_STATE)?;
+        let Some(first) = states.first() else {
+            return Ok(());
+        };
+        let done = fleet::encode_fleet_state(&mut self.buf, ch.vehicles, states);
+        self.put_encoded(ch.state, &first.header)?;
+        self.counts.states += 1;
+        self.counts.state_entries += done.entries;
+        self.counts.rejected += done.rejected;
+        Ok(())
+    }
+
+    /// One tick of the fleet's commands: one `quadsim.FleetCommand` on
+    /// [`topics::FLEET_COMMAND`]; `applied` as in [`FlightLog::write_command`], for every entry.
+    /// Non-finite commands are left out and counted as in [`FlightLog::write_fleet_states`].
+    /// No tracking error is written for a fleet: the fleet states and commands hold what it is
+    /// computed from.
+    pub fn write_fleet_commands(
+        &mut self,
+        commands: &[ActuatorCommand],
+        applied: Option<bool>,
+    ) -> Result<(), LogError> {
+        let ch = self.fleet_channels(topics::FLEET_COMMAND)?;
+        let Some(first) = commands.first() else {
+            return Ok(());
+        };
+        let done = fleet::encode_fleet_command(&mut self.buf, ch.vehicles, commands, applied);
+        self.put_encoded(ch.command, &first.header)?;
+        self.counts.commands += 1;
+        self.counts.command_entries += done.entries;
+        self.counts.rejected += done.rejected;
+        Ok(())
+    }
+
+    /// One tick of the plant's cycle reports: one `quadsim.FleetCycle` on
+    /// [`topics::FLEET_CYCLE`] (the durations and counts of the first report, an entry per
+    /// vehicle); non-finite reports are left out and counted as in
+    /// [`FlightLog::write_fleet_states`].
+    pub fn write_fleet_cycles(&mut self, cycles: &[CycleReport]) -> Result<(), LogError> {
+        let ch = self.fleet_channels(topics::FLEET_CYCLE)?;
+        let Some(first) = cycles.first() else {
+            return Ok(());
+        };
+        let done = fleet::encode_fleet_cycle(&mut self.buf, ch.vehicles, cycles);
+        self.put_encoded(ch.cycle, &first.header)?;
+        self.counts.cycles += 1;
+        self.counts.cycle_entries += done.entries;
+        self.counts.rejected += done.rejected;
+        Ok(())
+    }
+
+    /// The fleet in 3D: one Foxglove SceneUpdate on [`topics::SCENE_FLEET`] with an entity
+    /// `vehicle/<i>` per vehicle (frame `world`, as `/tf` and the trees): a flat box for the
+    /// airframe at the vehicle's position and attitude, and an arrow along its body x axis for
+    /// the heading. Each update replaces the entities of the previous one. This is for the eye,
+    /// not for analysis: the caller decimates (the recorder calls it every 50 ms of simulated
+    /// time); non-finite states are left out (not counted: their fleet state counts them).
+    pub fn write_fleet_scene(&mut self, states: &[VehicleState]) -> Result<(), LogError> {
+        let ch = self.fleet_channels(topics::SCENE_FLEET)?;
+        let Some(first) = states.first() else {
+            return Ok(());
+        };
+        let t = first.header.sim_time_ns;
+        let update = scene::Update {
+            deletions: [],
+            entities: scene::Entities(states),
+        };
+        self.put(ch.scene, first.header.seq, t, &update)
+    }
+
     /// A gap in a topic's sequence numbers: samples `expected..received` never arrived.
     pub fn write_gap(
         &mut self,
@@ -676,10 +1010,10 @@ impl<W: Write + Seek> FlightLog<W> {
         self.counts.gaps += 1;
         self.counts.missing += missing;
         match topic {
-            topics::STATE => self.counts.missing_states += missing,
-            topics::COMMAND => self.counts.missing_commands += missing,
+            topics::STATE | topics::FLEET_STATE => self.counts.missing_states += missing,
+            topics::COMMAND | topics::FLEET_COMMAND => self.counts.missing_commands += missing,
             topics::REFERENCE => self.counts.missing_references += missing,
-            topics::CYCLE => self.counts.missing_cycles += missing,
+            topics::CYCLE | topics::FLEET_CYCLE => self.counts.missing_cycles += missing,
             _ => {}
         }
         Ok(())
@@ -694,7 +1028,7 @@ impl<W: Write + Seek> FlightLog<W> {
         run: &serde_json::Value,
     ) -> Result<FlightLog<W2>, LogError> {
         self.writer.finish()?;
-        let mut next = FlightLog::new(w, run)?;
+        let mut next = FlightLog::start(w, run, self.fleet.map(|f| f.vehicles))?;
         next.states = std::mem::take(&mut self.states);
         next.counts = self.counts;
         Ok(next)

@@ -19,6 +19,11 @@ pub struct ChannelFaults {
     pub stall_ms: u64,
     /// Replace the sample of this tick by one holding NaN (the receiver must reject it).
     pub nan_at: Option<u64>,
+    /// With `nan_at`: every sample of a tick in [nan_at, nan_until) holds NaN.
+    pub nan_until: Option<u64>,
+    /// The vehicles of a fleet whose entries are poisoned by `nan_at` (empty: all of them).
+    /// Drops, delays and stalls act on the whole sample, which carries every vehicle.
+    pub vehicles: Vec<u32>,
 }
 
 impl ChannelFaults {
@@ -31,6 +36,22 @@ impl ChannelFaults {
                     "must be below drop_until",
                 ));
             }
+        }
+        if let (Some(a), Some(b)) = (self.nan_at, self.nan_until) {
+            if a >= b {
+                return Err(invalid(
+                    &format!("{field}.nan_at"),
+                    a,
+                    "must be below nan_until",
+                ));
+            }
+        }
+        if self.nan_until.is_some() && self.nan_at.is_none() {
+            return Err(invalid(
+                &format!("{field}.nan_until"),
+                self.nan_until.unwrap_or(0),
+                "needs nan_at (the first poisoned tick)",
+            ));
         }
         if self.delay_us > 1_000_000 {
             return Err(invalid(
@@ -47,6 +68,20 @@ impl ChannelFaults {
             ));
         }
         Ok(())
+    }
+
+    /// Is the sample of tick `k` poisoned?
+    pub fn poisons(&self, k: u64) -> bool {
+        match (self.nan_at, self.nan_until) {
+            (Some(a), Some(b)) => (a..b).contains(&k),
+            (Some(a), None) => k == a,
+            _ => false,
+        }
+    }
+
+    /// Does `nan_at` poison vehicle `i`'s entry?
+    pub fn poisons_vehicle(&self, i: u32) -> bool {
+        self.vehicles.is_empty() || self.vehicles.contains(&i)
     }
 
     /// True when any fault is set.

@@ -5,6 +5,7 @@
 
 mod controller;
 mod faults;
+mod fleet;
 mod planner;
 mod plant;
 mod run;
@@ -13,6 +14,7 @@ mod vehicle;
 
 pub use controller::*;
 pub use faults::{ChannelFaults, FaultsConfig};
+pub use fleet::*;
 pub use planner::{FrequencyMode, PlannerConfig, PsiMode, StartMode, TakeoffConfig};
 pub use plant::*;
 pub use run::RunConfig;
@@ -46,6 +48,7 @@ pub struct Scenario {
     pub planner: PlannerConfig,
     pub run: RunConfig,
     pub faults: FaultsConfig,
+    pub fleet: FleetConfig,
     /// Directory of the scenario file; relative paths inside it (the scene) resolve against it.
     #[serde(skip)]
     pub base_dir: Option<PathBuf>,
@@ -95,6 +98,29 @@ impl Scenario {
         self.planner.validate()?;
         self.run.validate()?;
         self.faults.validate()?;
+        self.fleet.validate()?;
+        self.validate_fleet_expansion()?;
+        for (name, channel) in [
+            ("state", &self.faults.state),
+            ("command", &self.faults.command),
+            ("reference", &self.faults.reference),
+        ] {
+            if let Some((j, v)) = channel
+                .vehicles
+                .iter()
+                .enumerate()
+                .find(|(_, v)| **v >= self.fleet.vehicles)
+            {
+                return Err(invalid(
+                    &format!("faults.{name}.vehicles[{j}]"),
+                    v,
+                    &format!(
+                        "must be a vehicle index below fleet.vehicles = {}",
+                        self.fleet.vehicles
+                    ),
+                ));
+            }
+        }
         Ok(())
     }
 

@@ -23,6 +23,9 @@ struct Cli {
     /// Overrides run.duration, seconds.
     #[arg(long, value_name = "SECONDS")]
     duration: Option<f64>,
+    /// Overrides fleet.vehicles: the number of vehicles N.
+    #[arg(long, value_name = "N")]
+    vehicles: Option<u32>,
 }
 
 fn main() {
@@ -42,6 +45,10 @@ fn run() -> Result<()> {
         scenario.run.duration = d;
         scenario.run.validate().context("--duration")?;
     }
+    if let Some(n) = cli.vehicles {
+        scenario.fleet.vehicles = n;
+        scenario.validate().context("--vehicles")?;
+    }
     fs::create_dir_all(&cli.out)
         .with_context(|| format!("cannot create output folder {}", cli.out.display()))?;
     let csv_path = cli.out.join("trajectory.csv");
@@ -57,9 +64,26 @@ fn run() -> Result<()> {
         "segment": 0,
         "segment_seconds": 0,
     });
-    let mut log = FlightLog::create(&mcap_path, &run_info)?;
+    let vehicles = scenario.fleet.vehicles;
+    let mut log = if vehicles > 1 {
+        FlightLog::create_fleet(&mcap_path, &run_info, vehicles)?
+    } else {
+        FlightLog::create(&mcap_path, &run_info)?
+    };
     let started = std::time::Instant::now();
-    let metrics = run_recorded(&scenario, &mut out, Some(&mut log))?;
+    let flown = run_recorded(&scenario, &mut out, Some(&mut log))?;
+    let metrics = flown.metrics[0];
+    let specs = scenario.vehicle_specs()?;
+    let fleet = plant::outcomes::fleet_report(
+        flown.sim.plant_node(),
+        &scenario,
+        &specs,
+        &flown.metrics,
+        flown.sim.separation(),
+        &cli.out,
+    )
+    .context("writing outcomes.csv")?;
+    let vehicle_steps = metrics.rows * u64::from(flown.sim.vehicles());
     out.flush()
         .with_context(|| format!("cannot write {}", csv_path.display()))?;
     log.finish()
@@ -70,7 +94,10 @@ fn run() -> Result<()> {
         "ticks": metrics.rows,
         "wall_time_s": elapsed,
         "steps_per_second": metrics.rows as f64 / elapsed,
+        "vehicles": flown.sim.vehicles(),
+        "vehicle_steps_per_second": vehicle_steps as f64 / elapsed,
         "metrics": metrics,
+        "fleet": fleet,
     });
     let summary_path = cli.out.join("summary.json");
     fs::write(

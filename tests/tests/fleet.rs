@@ -1,0 +1,159 @@
+//! A fleet through the three processes: N vehicles in batched samples (one loan per hop per
+//! tick), lockstep bit-identical to the in-process fleet, one vehicle's bad commands failing
+//! that vehicle alone, and a real-time run of 100 vehicles accounting for every sample.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::process::Command;
+use tests::*;
+
+/// `quadsim-sim` with `args`, into `out`.
+fn in_process(out: &Path, args: &[&str]) {
+    let s = Command::new(bin("quadsim-sim"))
+        .args(args)
+        .args(["--out", out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(s.status.success(), "{}", describe(&s));
+}
+
+/// A fleet's trajectory.csv as text rows per vehicle (the vehicle column first).
+fn rows_by_vehicle(path: &Path) -> BTreeMap<u32, Vec<String>> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    assert!(lines.next().unwrap().starts_with("vehicle,t,"));
+    let mut by: BTreeMap<u32, Vec<String>> = BTreeMap::new();
+    for l in lines {
+        let (v, rest) = l.split_once(',').unwrap();
+        by.entry(v.parse().unwrap())
+            .or_default()
+            .push(rest.to_string());
+    }
+    by
+}
+
+#[test]
+fn sixteen_vehicles_in_lockstep_through_the_processes_equal_the_in_process_fleet() {
+    let out = fresh_dir("fleet16");
+    let prefix = unique_prefix("f16");
+    let o = launch_into(
+        &out,
+        &prefix,
+        &["--lockstep", "--vehicles", "16", "--duration", "10"],
+    );
+    assert!(o.status.success(), "{}", describe(&o));
+    let sim = out.join("sim");
+    in_process(&sim, &["--vehicles", "16", "--duration", "10"]);
+    let multi = std::fs::read(out.join("trajectory.csv")).unwrap();
+    assert!(
+        multi == std::fs::read(sim.join("trajectory.csv")).unwrap(),
+        "the lockstep fleet differs from the in-process one"
+    );
+    assert_eq!(rows_by_vehicle(&out.join("trajectory.csv")).len(), 16);
+    let plant = report(&out, "plant");
+    assert_eq!(num(&plant, "/ticks"), 10_000);
+    assert_eq!(num(&plant, "/vehicles"), 16);
+    assert_eq!(num(&plant, "/misses"), 0);
+    assert_eq!(num(&plant, "/rows_written"), 160_000);
+    // One state sample per tick carried all 16 vehicles: the controller received 10 001.
+    let ctrl = report(&out, "controller");
+    assert_eq!(num(&ctrl, "/states_received"), 10_001);
+    assert_eq!(num(&ctrl, "/commands_sent"), 10_000);
+    // The outcome table has a row per vehicle.
+    let table = std::fs::read_to_string(out.join("outcomes.csv")).unwrap();
+    assert_eq!(table.lines().count(), 17);
+    assert!(
+        plant["fleet"]["closest_approach"]["distance"]
+            .as_f64()
+            .unwrap()
+            > 1.0
+    );
+}
+
+#[test]
+fn nan_commands_for_one_vehicle_put_only_it_into_its_failsafe() {
+    let out = fresh_dir("fleet-nan");
+    let cfg = scenario_file(
+        &out,
+        "scenario.toml",
+        "[fleet]\nvehicles = 16\n[faults.command]\nnan_at = 3000\nnan_until = 3020\nvehicles = [5]\n",
+    );
+    let prefix = unique_prefix("fna");
+    let o = launch_into(
+        &out,
+        &prefix,
+        &[
+            "--lockstep",
+            "--duration",
+            "6",
+            "--config",
+            cfg.to_str().unwrap(),
+        ],
+    );
+    assert!(o.status.success(), "{}", describe(&o));
+    let plant = report(&out, "plant");
+    let fs = &plant["failsafe"];
+    assert_eq!(num(fs, "/vehicles_tripped"), 1, "{fs}");
+    assert_eq!(num(fs, "/trips"), 1, "{fs}");
+    let transitions = fs["transitions"].as_array().unwrap();
+    assert!(
+        transitions.iter().all(|t| t["vehicle"] == 5),
+        "{transitions:?}"
+    );
+    // Tripped on the third refused command, handed back after the poison ended.
+    assert_eq!(num(&transitions[0], "/tick"), 3002);
+    assert_eq!(num(fs, "/hand_backs"), 1);
+    assert_eq!(num(&plant, "/deadlines/rejected_commands"), 20);
+    assert_eq!(num(&plant, "/misses"), 0, "every tick was answered in time");
+    // The other 15 fly exactly the fleet without the fault; vehicle 5 does not.
+    let sim = out.join("sim");
+    in_process(&sim, &["--vehicles", "16", "--duration", "6"]);
+    let faulty = rows_by_vehicle(&out.join("trajectory.csv"));
+    let clean = rows_by_vehicle(&sim.join("trajectory.csv"));
+    for v in 0..16 {
+        if v == 5 {
+            assert_ne!(faulty[&v], clean[&v], "vehicle 5 flew its failsafe");
+        } else {
+            assert!(faulty[&v] == clean[&v], "vehicle {v} left its track");
+        }
+    }
+}
+
+#[test]
+fn a_real_time_run_of_100_vehicles_accounts_for_every_sample() {
+    let out = fresh_dir("fleet100");
+    let prefix = unique_prefix("f100");
+    let o = launch_into(&out, &prefix, &["--vehicles", "100", "--duration", "10"]);
+    assert!(o.status.success(), "{}", describe(&o));
+    let plant = report(&out, "plant");
+    let ctrl = report(&out, "controller");
+    let rec = report(&out, "recorder");
+    let ticks = num(&plant, "/ticks");
+    assert_eq!(ticks, 10_000);
+    assert_eq!(num(&plant, "/vehicles"), 100);
+    // Every state sample reached the controller and the recorder.
+    assert_eq!(num(&ctrl, "/state_gaps"), 0, "{ctrl}");
+    assert_eq!(num(&ctrl, "/states_received"), ticks + 1, "{ctrl}");
+    assert_eq!(num(&rec, "/messages/gaps"), 0, "{rec}");
+    assert_eq!(num(&rec, "/messages/states"), ticks + 1, "{rec}");
+    // Every deadline is settled, every command sample accounted for.
+    let d = &plant["deadlines"];
+    assert_eq!(num(d, "/on_time") + num(&plant, "/misses"), ticks, "{d}");
+    assert_eq!(
+        num(&ctrl, "/commands_sent"),
+        num(d, "/on_time") + num(d, "/late_commands"),
+        "controller {ctrl}\nplant {d}"
+    );
+    assert_eq!(num(d, "/rejected_commands"), 0);
+    // Every vehicle's row of every tick is in the trajectory.
+    assert_eq!(num(&plant, "/records_dropped"), 0);
+    assert_eq!(num(&plant, "/rows_written"), ticks * 100);
+    // The loops allocate nothing of their own at N = 100 either.
+    for r in [&plant, &ctrl] {
+        assert_eq!(
+            num(r, "/steady_allocations"),
+            num(r, "/steady_loans"),
+            "{r}"
+        );
+    }
+}
