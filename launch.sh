@@ -33,6 +33,8 @@ Options:
   --poll-us N          busy-poll N us before blocking on an event (default: 0 in real time;
                        200 in lockstep, where plant and controller get a CPU each)
   --no-record          no flight recorder (no flight.mcap, no figures)
+  --no-trajectory      no trajectory.csv (metrics and outcomes.csv are still made): for large
+                       fleets, whose every row of every tick a CSV writer does not keep up with
   --log-segment SECONDS  split the flight log into complete MCAP files of this many simulated
                        seconds (flight.mcap, flight.001.mcap, ...; default 600, 0: one file);
                        the recorder's memory stays flat for any run length
@@ -53,7 +55,7 @@ Exit status:
 EOF
 }
 
-lockstep=0 duration="" vehicles="" config="" out="" prefix="" rt=auto build=1 poll_us="" record=1 restarts=3 mlock=on-fault allow_log_loss=0 log_segment=""
+lockstep=0 duration="" vehicles="" config="" out="" prefix="" rt=auto build=1 poll_us="" record=1 trajectory=1 restarts=3 mlock=on-fault allow_log_loss=0 log_segment=""
 plant_core="" controller_core="" planner_core=""
 need_value() { [ $# -ge 2 ] && [ -n "$2" ] || { echo "launch.sh: $1 needs a value (try --help)" >&2; exit 2; }; }
 while [ $# -gt 0 ]; do
@@ -73,6 +75,7 @@ while [ $# -gt 0 ]; do
     --poll-us) need_value "$@"; poll_us=$2; shift ;;
     --no-build) build=0 ;;
     --no-record) record=0 ;;
+    --no-trajectory) trajectory=0 ;;
     --allow-log-loss) allow_log_loss=1 ;;
     --log-segment) need_value "$@"; log_segment=$2; shift ;;
     --restarts) need_value "$@"; restarts=$2; shift ;;
@@ -254,6 +257,7 @@ cmd[planner]="$bin/planner-proc ${common[*]} $(core "$planner_core")"
 start controller "$bin/controller-proc" "${common[@]}" "${controller_rt[@]}" --poll-us "$poll_us" $(core "$controller_core")
 cmd[controller]="$bin/controller-proc ${common[*]} ${controller_rt[*]} --poll-us $poll_us $(core "$controller_core")"
 plant_args=("${common[@]}" "${plant_rt[@]}" --poll-us "$poll_us")
+[ "$trajectory" = 0 ] && plant_args+=(--no-trajectory)
 # The plant's stderr goes through tee (for plant.log): tell it whether a person is watching.
 if [ -t 2 ]; then plant_args+=(--status-line always); else plant_args+=(--status-line never); fi
 # shellcheck disable=SC2046

@@ -6,6 +6,9 @@
 //! * `reference_sample/{constant,path_tangent}`: one slalom sample at varying tick k.
 //! * `closed_loop_step`: one whole in-process tick (reference, controller, plant), the loop
 //!   flying the paper's scenario between 5 s and 40 s.
+//! * `fleet_tick/{1,100,1000}`: one in-process tick of a fleet of N vehicles in lanes (every
+//!   vehicle's controller and plant, the metrics and the separation sweep), throughput in
+//!   vehicle-steps.
 //!
 //! Plots stay off (`without_plots`): no plotters backend is built.
 
@@ -145,9 +148,44 @@ fn closed_loop_step(c: &mut Criterion) {
     });
 }
 
+fn fleet_tick(c: &mut Criterion) {
+    let mut group = c.benchmark_group("fleet_tick");
+    for n in [1u32, 100, 1000] {
+        let mut scenario = Scenario::paper();
+        scenario.run.duration = 20.0;
+        scenario.fleet.vehicles = n;
+        let mut sim = mid_flight_loop(&scenario, MID_FLIGHT_SECONDS).expect("the paper's fleet");
+        let at_start = sim.clone();
+        let end_tick = scenario.ticks();
+        group.throughput(criterion::Throughput::Elements(u64::from(n)));
+        group.bench_function(n.to_string(), |b| {
+            b.iter_custom(|iters| {
+                let mut total = Duration::ZERO;
+                let mut left = iters;
+                while left > 0 {
+                    if sim.done() {
+                        sim = at_start.clone();
+                    }
+                    let k = end_tick - sim.plant_node().tick();
+                    let m = left.min(k);
+                    let t0 = Instant::now();
+                    for _ in 0..m {
+                        sim.advance().expect("fleet in flight");
+                        black_box(sim.commands());
+                    }
+                    total += t0.elapsed();
+                    left -= m;
+                }
+                total
+            })
+        });
+    }
+    group.finish();
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default().without_plots();
-    targets = controller_step, plant_step, reference_sample, closed_loop_step
+    targets = controller_step, plant_step, reference_sample, closed_loop_step, fleet_tick
 }
 criterion_main!(benches);

@@ -37,6 +37,10 @@ pub struct Cli {
     /// Busy-poll for the command this many microseconds before blocking (0: event wake-ups).
     #[arg(long, value_name = "US", default_value_t = 0)]
     pub poll_us: u64,
+    /// Write no trajectory.csv (the metrics and the outcome table are still made): for large
+    /// fleets, whose every row of every tick is more than a CSV writer keeps up with.
+    #[arg(long)]
+    pub no_trajectory: bool,
     /// Lockstep only: seconds without a command before the controller is declared gone.
     #[arg(long, value_name = "SECONDS", default_value_t = 5.0)]
     pub command_timeout: f64,

@@ -69,7 +69,7 @@ impl CsvWriter {
     /// vehicle; the thread drains it every 20 ms). `metrics`: one per vehicle; `separation`
     /// sees every complete tick of the fleet.
     pub fn start(
-        csv: &Path,
+        csv: Option<&Path>,
         capacity: usize,
         total_ticks: u64,
         mut metrics: Vec<Metrics>,
@@ -83,7 +83,7 @@ impl CsvWriter {
         // on the loop (under mlockall(MCL_ONFAULT) an allocation is resident only once written).
         while producer.push(CycleRecord::default()).is_ok() {}
         while consumer.pop().is_ok() {}
-        let file = File::create(csv)?;
+        let file = csv.map(File::create).transpose()?;
         let stop = Arc::new(AtomicBool::new(false));
         let stop_thread = stop.clone();
         let thread = std::thread::Builder::new()
@@ -91,24 +91,30 @@ impl CsvWriter {
             .stack_size(runtime::realtime::AUX_THREAD_STACK)
             .spawn(move || {
             // 20 ms of rows between drains is about 6 KB.
-            let mut out = BufWriter::with_capacity(64 * 1024, file);
+            let mut out = file.map(|f| BufWriter::with_capacity(64 * 1024, f));
             let mut line: Vec<u8> = Vec::with_capacity(512);
-            writeln!(out, "{}", csv_header(vehicles as u32))?;
+            if let Some(out) = out.as_mut() {
+                writeln!(out, "{}", csv_header(vehicles as u32))?;
+            }
             let fleet = vehicles > 1;
             let mut positions = vec![[0.0; 3]; vehicles];
             let mut complete = 0usize;
             let tty = status_line.unwrap_or_else(|| std::io::stderr().is_terminal());
             let mut rtt = Latency::new("status_round_trip");
             let mut written = 0u64;
+            let mut seen = 0u64;
             let mut last_status = std::time::Instant::now();
             loop {
                 let done = stop_thread.load(Ordering::Acquire);
                 while let Ok(rec) = consumer.pop() {
-                    line.clear();
-                    rec.row
-                        .write_csv_row(fleet.then_some(rec.vehicle), &mut line)?;
-                    // One piece: the buffer is flushed before a row that does not fit in it.
-                    out.write_all(&line)?;
+                    if let Some(out) = out.as_mut() {
+                        line.clear();
+                        rec.row
+                            .write_csv_row(fleet.then_some(rec.vehicle), &mut line)?;
+                        // One piece: the buffer is flushed before a row that does not fit in it.
+                        out.write_all(&line)?;
+                        written += 1;
+                    }
                     let i = rec.vehicle as usize;
                     if let Some(m) = metrics.get_mut(i) {
                         m.add(&rec.row);
@@ -129,7 +135,7 @@ impl CsvWriter {
                     if rec.round_trip_ns > 0 {
                         rtt.record(rec.round_trip_ns);
                     }
-                    written += 1;
+                    seen += 1;
                 }
                 if tty && last_status.elapsed() >= Duration::from_secs(1) {
                     last_status = std::time::Instant::now();
@@ -137,7 +143,7 @@ impl CsvWriter {
                     let _ = write!(
                         err,
                         "\r[plant] cycle {}/{total_ticks}  misses: host/scheduler {}  loop {}  round trip p99 {:.1} us   ",
-                        written / vehicles.max(1) as u64,
+                        seen / vehicles.max(1) as u64,
                         live.host_stalls.load(Ordering::Relaxed),
                         live.loop_misses.load(Ordering::Relaxed),
                         rtt.quantile_us(0.99)
@@ -153,7 +159,9 @@ impl CsvWriter {
             if tty {
                 eprintln!();
             }
-            out.flush()?;
+            if let Some(out) = out.as_mut() {
+                out.flush()?;
+            }
             Ok(Written {
                 rows: written,
                 metrics: metrics.into_iter().map(Metrics::finish).collect(),

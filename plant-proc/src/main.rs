@@ -102,7 +102,7 @@ fn run() -> Result<()> {
     let csv = cli.common.out.join("trajectory.csv");
     let status_line = cli.status_line();
     let mut csv_writer = CsvWriter::start(
-        &csv,
+        (!cli.no_trajectory).then_some(csv.as_path()),
         (1usize << 12).max(64 * vehicles as usize),
         node.ticks(),
         metrics,
@@ -151,6 +151,7 @@ fn run() -> Result<()> {
         node: &node,
         run: &run,
         rows: written.rows,
+        trajectory: !cli.no_trajectory,
         csv: csv_rows,
         metrics: written.metrics[0],
         fleet,

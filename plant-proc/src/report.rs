@@ -19,6 +19,8 @@ pub struct Inputs<'a> {
     pub run: &'a Run,
     pub rows: u64,
     pub csv: CsvRows,
+    /// trajectory.csv was written.
+    pub trajectory: bool,
     /// Vehicle 0's metrics.
     pub metrics: Metrics,
     /// The fleet's part of the report (None for one vehicle).
@@ -56,6 +58,7 @@ pub fn fields(i: &Inputs<'_>) -> serde_json::Value {
         "ticks_planned": node.ticks(),
         "ticks": k,
         "rows_written": i.rows,
+        "trajectory": i.trajectory,
         "records_dropped": i.csv.dropped,
         "csv_writer_waits": i.csv.waits,
         "fault_dropped_states": node.fault_dropped_states(),
@@ -102,6 +105,7 @@ pub fn fields(i: &Inputs<'_>) -> serde_json::Value {
             "plant_wake_jitter": run.histograms.wake.summary(),
             "round_trip": run.histograms.round_trip.summary(),
             "deadline_slack": run.histograms.slack.summary(),
+            "plant_compute": run.histograms.compute.summary(),
         },
     })
 }

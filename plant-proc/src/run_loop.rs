@@ -63,11 +63,14 @@ pub struct Histograms {
     pub wake: Latency,
     pub round_trip: Latency,
     pub slack: Latency,
+    /// The plant's own work of a tick: from its look at the deadline to the next states sent
+    /// (settle, trajectory hand-over, cycle reports, RK4 of every vehicle, the states).
+    pub compute: Latency,
 }
 
 impl Histograms {
-    pub fn all(&self) -> [&Latency; 3] {
-        [&self.wake, &self.round_trip, &self.slack]
+    pub fn all(&self) -> [&Latency; 4] {
+        [&self.wake, &self.round_trip, &self.slack, &self.compute]
     }
 }
 
@@ -93,6 +96,7 @@ pub fn run(
         wake: Latency::new("plant_wake_jitter"),
         round_trip: Latency::new("round_trip"),
         slack: Latency::new("deadline_slack"),
+        compute: Latency::new("plant_compute"),
     };
     let t0 = monotonic_ns() + 2 * node.period_ns();
     node.start(t0);
@@ -113,7 +117,8 @@ pub fn run(
             if !options.lockstep {
                 sleep_until(deadline);
             }
-            let settled = node.settle(monotonic_ns(), watchdog.gone())?;
+            let looked = monotonic_ns();
+            let settled = node.settle(looked, watchdog.gone())?;
             let k = settled.tick;
             if let Some(l) = settled.lateness_ns {
                 h.wake.record(l);
@@ -158,7 +163,8 @@ pub fn run(
                     source,
                 })?;
             node.step()?;
-            publish_state(node, ports, options.version)?;
+            let sent = publish_state(node, ports, options.version)?;
+            h.compute.record(sent.saturating_sub(looked));
             if node.tick() == WARMUP {
                 mark = Some(Mark::take(loans(ports), node.tick()));
             }
@@ -182,13 +188,13 @@ fn loans(ports: &Ports<'_>) -> u64 {
     ports.states.sent + ports.cycles.sent
 }
 
-/// Publishes the node's current state (unless fault injection drops it), stamped right before
-/// the send.
+/// Publishes the node's current states (unless fault injection drops them), stamped right
+/// before the send; returns that time.
 fn publish_state(
     node: &mut PlantNode,
     ports: &mut Ports<'_>,
     version: u32,
-) -> Result<(), LoopError> {
+) -> Result<u64, LoopError> {
     let publish = node.prepare_states(version);
     let t = monotonic_ns();
     if publish {
@@ -203,7 +209,7 @@ fn publish_state(
             })?;
     }
     node.state_sent(t);
-    Ok(())
+    Ok(t)
 }
 
 /// Takes commands until the current state has its answer, its deadline passes (real time) or

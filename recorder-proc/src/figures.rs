@@ -126,6 +126,13 @@ pub enum FigureError {
         #[source]
         source: BoxError,
     },
+    /// A file written next to the figures (a CSV table) could not be written.
+    #[error("writing {path}: {source}")]
+    Write {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
 }
 
 /// Renders every figure into `out_dir` (created if missing) and returns the files written, in the
@@ -141,22 +148,39 @@ pub fn render_all(out_dir: &Path, data: &FigureData) -> Result<Vec<PathBuf>, Fig
             continue;
         };
         let path = out_dir.join(name);
-        if !register_font() {
-            return Err(FigureError::Font { path });
-        }
-        let root = BitMapBackend::new(&path, size).into_drawing_area();
-        let result = paint(&root, data, draw).and_then(|()| Ok(root.present()?));
-        // Dropping the backend saves whatever was drawn: on failure, remove that partial file.
-        drop(root);
-        match result {
-            Ok(()) => written.push(path),
-            Err(source) => {
-                let _ = std::fs::remove_file(&path);
-                return Err(FigureError::Render { path, source });
-            }
-        }
+        write_png(&path, size, |root| draw(root, data))?;
+        written.push(path);
     }
     Ok(written)
+}
+
+/// Draws one figure of `size` pixels with `draw` (on a white background) into the PNG `path`;
+/// a figure that fails half-way is removed rather than left half drawn.
+pub(crate) fn write_png(
+    path: &Path,
+    size: (u32, u32),
+    draw: impl FnOnce(&Area) -> Result<(), BoxError>,
+) -> Result<(), FigureError> {
+    if !register_font() {
+        return Err(FigureError::Font {
+            path: path.to_path_buf(),
+        });
+    }
+    let root = BitMapBackend::new(path, size).into_drawing_area();
+    let result = root
+        .fill(&WHITE)
+        .map_err(BoxError::from)
+        .and_then(|()| draw(&root))
+        .and_then(|()| Ok(root.present()?));
+    // Dropping the backend saves whatever was drawn: on failure, remove that partial file.
+    drop(root);
+    result.map_err(|source| {
+        let _ = std::fs::remove_file(path);
+        FigureError::Render {
+            path: path.to_path_buf(),
+            source,
+        }
+    })
 }
 
 /// A figure rendered in memory.
@@ -222,16 +246,16 @@ const FONT: &str = "sans-serif";
 const FONT_TTF: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 
 /// Registers the embedded font once; false when the bytes are not a font.
-fn register_font() -> bool {
+pub(crate) fn register_font() -> bool {
     static REGISTERED: OnceLock<bool> = OnceLock::new();
     *REGISTERED
         .get_or_init(|| plotters::style::register_font(FONT, FontStyle::Normal, FONT_TTF).is_ok())
 }
 
 const CAPTION_PX: u32 = 26;
-const STRIP_TEXT_PX: u32 = 19;
-const AXIS_DESC_PX: u32 = 19;
-const TICK_PX: u32 = 16;
+pub(crate) const STRIP_TEXT_PX: u32 = 19;
+pub(crate) const AXIS_DESC_PX: u32 = 19;
+pub(crate) const TICK_PX: u32 = 16;
 /// Height of the strip above each panel holding its label and legend, per legend row.
 const STRIP_ROW_PX: u32 = 30;
 /// Left edge of the plotting area inside a panel: chart margin plus y label area.
@@ -240,21 +264,21 @@ const Y_LABEL_AREA: u32 = 95;
 const X_LABEL_AREA: u32 = 55;
 
 // Matplotlib's "tab10" colours: distinguishable, also in greyscale order.
-const BLUE: RGBColor = RGBColor(31, 119, 180);
-const ORANGE: RGBColor = RGBColor(255, 127, 14);
-const GREEN: RGBColor = RGBColor(44, 160, 44);
-const RED: RGBColor = RGBColor(214, 39, 40);
-const PURPLE: RGBColor = RGBColor(148, 103, 189);
-const GREY: RGBColor = RGBColor(90, 90, 90);
-const TREE_FILL: RGBColor = RGBColor(60, 150, 60);
-const TREE_EDGE: RGBColor = RGBColor(20, 90, 20);
+pub(crate) const BLUE: RGBColor = RGBColor(31, 119, 180);
+pub(crate) const ORANGE: RGBColor = RGBColor(255, 127, 14);
+pub(crate) const GREEN: RGBColor = RGBColor(44, 160, 44);
+pub(crate) const RED: RGBColor = RGBColor(214, 39, 40);
+pub(crate) const PURPLE: RGBColor = RGBColor(148, 103, 189);
+pub(crate) const GREY: RGBColor = RGBColor(90, 90, 90);
+pub(crate) const TREE_FILL: RGBColor = RGBColor(60, 150, 60);
+pub(crate) const TREE_EDGE: RGBColor = RGBColor(20, 90, 20);
 
 /// How a line is stroked.
 #[derive(Clone, Copy)]
-struct Pen {
-    colour: RGBColor,
-    width: u32,
-    dashed: bool,
+pub(crate) struct Pen {
+    pub(crate) colour: RGBColor,
+    pub(crate) width: u32,
+    pub(crate) dashed: bool,
 }
 
 /// Measured quantities: solid.
@@ -264,7 +288,7 @@ const MEASURED: Pen = Pen {
     dashed: false,
 };
 /// References: dashed, drawn over the measured line so both stay visible where they coincide.
-const REFERENCE: Pen = Pen {
+pub(crate) const REFERENCE: Pen = Pen {
     colour: BLACK,
     width: 2,
     dashed: true,
@@ -272,9 +296,9 @@ const REFERENCE: Pen = Pen {
 const DASH_PX: i32 = 9;
 const GAP_PX: i32 = 8;
 
-type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
+pub(crate) type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
 
-fn text_style(px: u32) -> TextStyle<'static> {
+pub(crate) fn text_style(px: u32) -> TextStyle<'static> {
     (FONT, px).into_font().color(&BLACK)
 }
 
@@ -287,7 +311,7 @@ const BUCKETS: usize = 1000;
 /// and risk overflowing the axis arithmetic).
 const USABLE: f64 = 1e100;
 
-fn usable(v: f64) -> bool {
+pub(crate) fn usable(v: f64) -> bool {
     v.is_finite() && v.abs() < USABLE
 }
 
@@ -364,31 +388,31 @@ impl Extremes {
 
 /// The smallest interval holding some values (empty: lo > hi).
 #[derive(Clone, Copy, Debug)]
-struct Extent {
-    lo: f64,
-    hi: f64,
+pub(crate) struct Extent {
+    pub(crate) lo: f64,
+    pub(crate) hi: f64,
 }
 
 impl Extent {
-    const EMPTY: Extent = Extent {
+    pub(crate) const EMPTY: Extent = Extent {
         lo: f64::INFINITY,
         hi: f64::NEG_INFINITY,
     };
 
-    fn include(&mut self, v: f64) {
+    pub(crate) fn include(&mut self, v: f64) {
         if usable(v) {
             self.lo = self.lo.min(v);
             self.hi = self.hi.max(v);
         }
     }
 
-    fn is_empty(&self) -> bool {
+    pub(crate) fn is_empty(&self) -> bool {
         self.lo > self.hi
     }
 
     /// The extent plus `pad` of its span on both sides; `empty` when it holds nothing; a
     /// single value v becomes v +- 5 % (or +- 1 for v = 0).
-    fn padded(self, pad: f64, empty: Range<f64>) -> Range<f64> {
+    pub(crate) fn padded(self, pad: f64, empty: Range<f64>) -> Range<f64> {
         if self.is_empty() {
             return empty;
         }
@@ -402,7 +426,7 @@ impl Extent {
     }
 
     /// For a log axis: positive values only, widened by `factor` on both sides.
-    fn log_range(self, factor: f64, empty: Range<f64>) -> Range<f64> {
+    pub(crate) fn log_range(self, factor: f64, empty: Range<f64>) -> Range<f64> {
         if self.is_empty() || self.lo <= 0.0 {
             return empty;
         }
@@ -414,7 +438,9 @@ impl Extent {
 }
 
 /// The x and y extents of some polylines.
-fn extents<'a>(lines: impl IntoIterator<Item = &'a Vec<(f64, f64)>>) -> (Extent, Extent) {
+pub(crate) fn extents<'a>(
+    lines: impl IntoIterator<Item = &'a Vec<(f64, f64)>>,
+) -> (Extent, Extent) {
     let (mut x, mut y) = (Extent::EMPTY, Extent::EMPTY);
     for &(px, py) in lines.into_iter().flatten() {
         x.include(px);
@@ -475,7 +501,7 @@ fn time_range(rows: &[Row]) -> Range<f64> {
 // Drawing helpers.
 
 /// Strokes polylines on a chart with any f64 coordinates.
-fn draw_lines<X, Y>(
+pub(crate) fn draw_lines<X, Y>(
     chart: &mut ChartContext<'_, BitMapBackend<'_>, Cartesian2d<X, Y>>,
     lines: &[Vec<(f64, f64)>],
     pen: Pen,
@@ -502,7 +528,7 @@ where
 
 /// A legend entry's sample.
 #[derive(Clone, Copy)]
-enum Swatch {
+pub(crate) enum Swatch {
     Line(Pen),
     Fill(RGBColor),
 }
@@ -584,7 +610,7 @@ fn draw_strip(area: &Area, label: &str, entries: &[(String, Swatch)]) -> Result<
 }
 
 /// Splits a panel into its strip (label and legend) and the chart area below, and draws the strip.
-fn panel_with_strip<'a>(
+pub(crate) fn panel_with_strip<'a>(
     panel: &Area<'a>,
     label: &str,
     entries: &[(String, Swatch)],
@@ -596,7 +622,7 @@ fn panel_with_strip<'a>(
 }
 
 /// The chart layout shared by all panels.
-fn chart_builder<'a, 'b>(area: &'a Area<'b>) -> ChartBuilder<'a, 'b, BitMapBackend<'b>> {
+pub(crate) fn chart_builder<'a, 'b>(area: &'a Area<'b>) -> ChartBuilder<'a, 'b, BitMapBackend<'b>> {
     let mut b = ChartBuilder::on(area);
     b.margin_left(CHART_MARGIN_LEFT)
         .margin_right(30)
@@ -608,12 +634,12 @@ fn chart_builder<'a, 'b>(area: &'a Area<'b>) -> ChartBuilder<'a, 'b, BitMapBacke
 }
 
 /// Draws the figure caption and returns the area below it.
-fn captioned<'a>(root: &Area<'a>, caption: &str) -> Result<Area<'a>, BoxError> {
+pub(crate) fn captioned<'a>(root: &Area<'a>, caption: &str) -> Result<Area<'a>, BoxError> {
     let below = root.titled(caption, text_style(CAPTION_PX))?;
     Ok(below.margin(4, 0, 0, 0))
 }
 
-fn caption(figure: &str, title: &str) -> String {
+pub(crate) fn caption(figure: &str, title: &str) -> String {
     if title.is_empty() {
         figure.to_string()
     } else {
@@ -622,11 +648,11 @@ fn caption(figure: &str, title: &str) -> String {
 }
 
 /// Tick labels per axis (plotters picks "nice" values, at most this many).
-const TICKS: usize = 11;
+pub(crate) const TICKS: usize = 11;
 
 /// Tick labels for a linear axis over `range`: the same number of decimals on every tick, as
 /// many as the tick spacing needs; scientific notation for tiny or huge magnitudes; never "-0".
-fn tick_labels(range: &Range<f64>) -> impl Fn(&f64) -> String {
+pub(crate) fn tick_labels(range: &Range<f64>) -> impl Fn(&f64) -> String {
     let ticks = RangedCoordf64::from(range.clone()).key_points(TICKS);
     let span = (range.end - range.start).abs();
     let step = ticks
@@ -686,6 +712,7 @@ macro_rules! styled_mesh {
             .axis_style(GREY)
     };
 }
+pub(crate) use styled_mesh;
 
 /// One time panel: label and legend strip, then the series against t with a linear y axis.
 fn time_panel(
@@ -722,7 +749,11 @@ fn time_panel(
 const MAX_ASPECT_CORRECTION: f64 = 6.0;
 
 /// Widens one of the ranges so both axes have the same metres per pixel on a `w` x `h` plot.
-fn equal_scaling(x: Range<f64>, y: Range<f64>, (w, h): (u32, u32)) -> (Range<f64>, Range<f64>) {
+pub(crate) fn equal_scaling(
+    x: Range<f64>,
+    y: Range<f64>,
+    (w, h): (u32, u32),
+) -> (Range<f64>, Range<f64>) {
     let (w, h) = (f64::from(w.max(1)), f64::from(h.max(1)));
     let ux = (x.end - x.start) / w;
     let uy = (y.end - y.start) / h;

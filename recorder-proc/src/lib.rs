@@ -5,10 +5,13 @@
 //!   commands counted (no IPC, no clock).
 //! * [`summary`]: the run summary (`summary.json`, what the logs lost, the one-screen text).
 //! * [`figures`]: the paper's figures and the latency plots, from a log or a run.
+//! * [`fleet_figures`]: a fleet log's figures: every lane's path, the per-vehicle errors.
 
 pub mod figures;
+pub mod fleet_figures;
 pub mod flightlog;
 pub mod pairing;
+pub mod scale_plot;
 pub mod summary;
 
 /// The lib's tests count their allocations (the fleet encoder allocates nothing once warm).

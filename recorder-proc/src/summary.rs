@@ -163,6 +163,17 @@ pub struct Summary {
 
 /// Summarizes the run in `dir`. `ended`: how each process ended (from the launch script);
 /// `allow_log_loss`: a loss is shown but exits 0.
+/// User + system CPU seconds of a process's report (null when it has none).
+fn cpu(report: &Value) -> Value {
+    match (
+        report["cpu_user_s"].as_f64(),
+        report["cpu_system_s"].as_f64(),
+    ) {
+        (Some(u), Some(s)) => (u + s).into(),
+        _ => Value::Null,
+    }
+}
+
 pub fn summarize(
     dir: &Path,
     ended: &BTreeMap<String, String>,
@@ -257,6 +268,12 @@ pub fn summarize(
             "controller_compute": controller["histograms"]["controller_compute"],
             "round_trip": plant["histograms"]["round_trip"],
             "deadline_slack": plant["histograms"]["deadline_slack"],
+            "plant_compute": plant["histograms"]["plant_compute"],
+        },
+        "vehicles": plant["vehicles"],
+        "fleet": plant["fleet"],
+        "cpu_s": {
+            "plant": cpu(&plant), "controller": cpu(&controller), "planner": cpu(&planner), "recorder": cpu(&recorder),
         },
         "allocations": {
             "plant_steady": plant["steady_allocations"], "plant_cycles": plant["steady_cycles"],
@@ -365,7 +382,14 @@ pub fn summarize(
             &plant["histograms"]["round_trip"],
         ),
         ("deadline slack", &plant["histograms"]["deadline_slack"]),
+        (
+            "plant compute (settle -> states)",
+            &plant["histograms"]["plant_compute"],
+        ),
     ] {
+        if h.is_null() {
+            continue;
+        }
         let _ = writeln!(
             out,
             "  {:<34} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9} {:>8}",

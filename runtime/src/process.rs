@@ -37,6 +37,17 @@ pub fn go_live(name: &str, common: &CommonArgs) -> anyhow::Result<Vec<String>> {
 
 /// Writes the report `<role>.json` into `out`: `fields` (a JSON object) with `process`,
 /// `rss_bytes` and `peak_rss_bytes` added, and one `.hgrm` file per histogram.
+/// CPU time this process used so far, user and system, s (getrusage).
+pub fn cpu_seconds() -> (f64, f64) {
+    // SAFETY: getrusage writes one rusage struct we own.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } != 0 {
+        return (0.0, 0.0);
+    }
+    let s = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    (s(u.ru_utime), s(u.ru_stime))
+}
+
 pub fn write_report(
     out: &Path,
     role: &str,
@@ -47,6 +58,9 @@ pub fn write_report(
         map.insert("process".into(), role.into());
         map.insert("rss_bytes".into(), realtime::rss_bytes().into());
         map.insert("peak_rss_bytes".into(), realtime::peak_rss_bytes().into());
+        let (user, system) = cpu_seconds();
+        map.insert("cpu_user_s".into(), user.into());
+        map.insert("cpu_system_s".into(), system.into());
     }
     write_outputs(out, role, &fields, hists)
         .map_err(|e| anyhow::anyhow!("writing {role}.json into {}: {e}", out.display()))

@@ -3,6 +3,7 @@
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 use recorder::figures::{render_all, FigureData, LatencyCurve};
+use recorder::fleet_figures::{read_fleet, render_fleet, FleetFigures};
 use recorder::flightlog::read::{fleet_tracks, read_flight, Flight};
 use recorder::flightlog::topics;
 use runtime::histogram::Latency;
@@ -19,7 +20,8 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
-    /// Draws the paper's Figs. 5, 7, 8, the tracking errors and the latency percentiles as PNGs.
+    /// Draws the paper's Figs. 5, 7, 8, the tracking errors and the latency percentiles as PNGs;
+    /// for a fleet log, every lane's x-y path and the per-vehicle errors (PNG and CSV).
     Plot {
         /// The flight log.
         #[arg(long, value_name = "FILE")]
@@ -53,6 +55,15 @@ enum Command {
         /// whole log may not fit in memory: pick vehicles).
         #[arg(long, value_name = "INDEX")]
         vehicle: Vec<u32>,
+    },
+    /// Draws the fleet scale figure (round trip and misses against N) from the table.csv of
+    /// bench/scripts/fleet-scale.sh.
+    ScalePlot {
+        #[arg(long, value_name = "FILE")]
+        csv: PathBuf,
+        /// Output PNG file.
+        #[arg(long, value_name = "FILE")]
+        out: PathBuf,
     },
 }
 
@@ -122,9 +133,38 @@ fn curve(name: &str, values_us: &[f64]) -> Option<LatencyCurve> {
     })
 }
 
+/// `plot` for a fleet log: the fleet's path figure, its error chart and table.
+fn plot_fleet(mcap: &std::path::Path, out: &std::path::Path, fleet: &FleetFigures) -> Result<()> {
+    if fleet.read.truncated {
+        eprintln!(
+            "quadsim-log: {} has no summary (its writer was stopped hard); read {} ticks up to: {}",
+            mcap.display(),
+            fleet.ticks,
+            fleet
+                .read
+                .read_error
+                .as_deref()
+                .unwrap_or("the end of the flushed data")
+        );
+    }
+    if fleet.ticks == 0 {
+        bail!("{} holds no fleet state to plot", mcap.display());
+    }
+    let title = mcap.display().to_string();
+    for f in render_fleet(out, fleet, &title)? {
+        println!("{}", f.display());
+    }
+    Ok(())
+}
+
 fn run() -> Result<()> {
     match Cli::parse().command {
         Command::Plot { mcap, out } => {
+            if let Some(fleet) =
+                read_fleet(&mcap).with_context(|| format!("reading {}", mcap.display()))?
+            {
+                return plot_fleet(&mcap, &out, &fleet);
+            }
             let flight = read(&mcap)?;
             if flight.rows.is_empty() {
                 bail!("{} holds no complete cycle to plot", mcap.display());
@@ -213,6 +253,11 @@ fn run() -> Result<()> {
                     );
                 }
             }
+        }
+        Command::ScalePlot { csv, out } => {
+            let rows = recorder::scale_plot::read_table(&csv)?;
+            recorder::scale_plot::render(&rows, &out)?;
+            println!("{}", out.display());
         }
         Command::Fleet { mcap, csv, vehicle } => {
             let fleet = fleet_tracks(&mcap, |v| vehicle.is_empty() || vehicle.contains(&v))
