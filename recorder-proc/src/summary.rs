@@ -341,7 +341,12 @@ pub fn summarize(
         let _ = writeln!(
         out,
 
-            "  LOG LOSS: trajectory.csv {} rows dropped{}; flight.mcap missing states {}, commands {}, references {}, cycle reports {}{}",
+            "  LOG LOSS: {} {} rows dropped{}; flight.mcap missing states {}, commands {}, references {}, cycle reports {}{}",
+            if plant["trajectory"] == false {
+                "the plant's metrics (no trajectory.csv)"
+            } else {
+                "trajectory.csv"
+            },
             csv_dropped,
             if torn > 0 { ", 1 torn row removed" } else { "" },
             mcap_loss["states"],
