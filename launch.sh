@@ -36,7 +36,8 @@ Options:
   --no-trajectory      no trajectory.csv (metrics and outcomes.csv are still made): for large
                        fleets, whose every row of every tick a CSV writer does not keep up with
   --log-segment SECONDS  split the flight log into complete MCAP files of this many simulated
-                       seconds (flight.mcap, flight.001.mcap, ...; default 600, 0: one file);
+                       seconds (flight.mcap, flight.001.mcap, ...; default 600, 60 for a fleet
+                       of 1000 vehicles or more, between them 60000/N; 0: one file);
                        the recorder's memory stays flat for any run length
   --restarts N         restart a controller or planner that dies, up to N times each (default 3;
                        the plant's failsafe flies the vehicle meanwhile); a dead plant ends the run

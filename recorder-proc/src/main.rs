@@ -35,9 +35,11 @@ struct Cli {
     /// Length of one log segment, seconds of simulated time (0: one file). A long run's log is a
     /// series of complete MCAP files, flight.mcap, flight.001.mcap, ..., each with its own
     /// summary and index, so that the recorder's memory stays flat for any run length and a
-    /// crash loses at most the open segment's index. `quadsim-log` reads them as one.
-    #[arg(long, value_name = "SECONDS", default_value_t = 600.0)]
-    segment_seconds: f64,
+    /// crash loses at most the open segment's index. `quadsim-log` reads them as one. Default:
+    /// 600 s, shorter for a fleet of more than 100 vehicles (recorder::flightlog::
+    /// default_segment_seconds), whose chunks come faster.
+    #[arg(long, value_name = "SECONDS")]
+    segment_seconds: Option<f64>,
     /// Seconds without any new sample, after the first, before the run is taken as over.
     #[arg(long, value_name = "SECONDS", default_value_t = 10.0)]
     idle_timeout: f64,
@@ -73,18 +75,20 @@ fn run() -> Result<()> {
     };
 
     let path = cli.common.out.join(&cli.mcap);
+    let segment_seconds = cli
+        .segment_seconds
+        .unwrap_or_else(|| recorder::flightlog::default_segment_seconds(scenario.fleet.vehicles));
     let run_info = serde_json::json!({
         "mode": "recorded",
         "prefix": cli.common.prefix,
         "scenario": serde_json::to_value(&scenario)?,
         "contract_version": CONTRACT_VERSION,
         "segment": 0,
-        "segment_seconds": cli.segment_seconds,
+        "segment_seconds": segment_seconds,
     });
-    if !(cli.segment_seconds >= 0.0 && cli.segment_seconds.is_finite()) {
+    if !(segment_seconds >= 0.0 && segment_seconds.is_finite()) {
         bail!(
-            "--segment-seconds {} is invalid: give a number of seconds >= 0 (0: one file)",
-            cli.segment_seconds
+            "--segment-seconds {segment_seconds} is invalid: give a number of seconds >= 0 (0: one file)"
         );
     }
     let mut segments = run_loop::Segments::new(
@@ -92,7 +96,7 @@ fn run() -> Result<()> {
         path.clone(),
         run_info,
         scenario.run.duration,
-        cli.segment_seconds,
+        segment_seconds,
     );
     let log = segments.create(vehicles)?;
     process::go_live("quadsim-recorder", &cli.common)?;
@@ -117,7 +121,7 @@ fn run() -> Result<()> {
         "outcome": outcome,
         "file": path.display().to_string(),
         "segments": segments.files,
-        "segment_seconds": cli.segment_seconds,
+        "segment_seconds": segment_seconds,
         "messages": counts,
         // On-time cycles whose applied command is not in the log (recorder::pairing).
         "unlogged_commands": run.pairing.unlogged_commands(),

@@ -158,6 +158,13 @@ pub struct FlightLog<W: Write + Seek> {
     counts: Counts,
 }
 
+/// The recorder's default segment length for a fleet of `vehicles`, s of simulated time: 600
+/// up to 100 vehicles, then shorter in proportion (a segment's index grows with its chunks, and
+/// a fleet's chunks come N times faster), never under 60.
+pub fn default_segment_seconds(vehicles: u32) -> f64 {
+    (600.0 * 100.0 / f64::from(vehicles.max(1))).clamp(60.0, 600.0)
+}
+
 /// A fleet's 3-D view (`/scene/fleet`) is logged every this many ticks (50 ms at 1 kHz): for
 /// viewing, the fleet topics keep every tick.
 pub const FLEET_SCENE_EVERY: u64 = 50;
@@ -1100,6 +1107,15 @@ impl SeqCheck {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_large_fleet_gets_shorter_segments() {
+        assert_eq!(default_segment_seconds(1), 600.0);
+        assert_eq!(default_segment_seconds(100), 600.0);
+        assert_eq!(default_segment_seconds(200), 300.0);
+        assert_eq!(default_segment_seconds(1000), 60.0);
+        assert_eq!(default_segment_seconds(4096), 60.0);
+    }
 
     #[test]
     fn quaternion_matches_the_rotation_matrix() {
