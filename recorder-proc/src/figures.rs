@@ -769,6 +769,62 @@ pub(crate) fn equal_scaling(
     (centred(x, u * w), centred(y, u * h))
 }
 
+/// The trees' footprints as (lower-left, upper-right) corners, usable numbers only.
+pub(crate) fn footprints(trees: &[Tree]) -> Vec<[(f64, f64); 2]> {
+    trees
+        .iter()
+        .filter(|t| t.centre.iter().chain(&t.size).all(|&v| usable(v)))
+        .map(|t| {
+            let [cx, cy] = t.centre;
+            let [sx, sy] = t.size.map(|s| 0.5 * s.abs());
+            [(cx - sx, cy - sy), (cx + sx, cy + sy)]
+        })
+        .collect()
+}
+
+/// An x-y map at equal scale over the lines' extents `x`, `y` and the tree footprints, its mesh
+/// and the trees drawn: Fig. 5's chart, for one vehicle or a fleet.
+pub(crate) fn xy_map<'a, 'b>(
+    area: &'a Area<'b>,
+    mut x: Extent,
+    mut y: Extent,
+    trees: &[[(f64, f64); 2]],
+) -> Result<
+    ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    BoxError,
+> {
+    for &[(x0, y0), (x1, y1)] in trees {
+        x.include(x0);
+        x.include(x1);
+        y.include(y0);
+        y.include(y1);
+    }
+    let (x, y) = (x.padded(0.03, 0.0..1.0), y.padded(0.08, -1.0..1.0));
+    // The plotting area's size does not depend on the ranges: measure it on a throwaway chart.
+    let plot_px = chart_builder(area)
+        .build_cartesian_2d(0.0..1.0, 0.0..1.0)?
+        .plotting_area()
+        .dim_in_pixel();
+    let (x, y) = equal_scaling(x, y, plot_px);
+    let (x_labels, y_labels) = (tick_labels(&x), tick_labels(&y));
+    let mut chart = chart_builder(area).build_cartesian_2d(x, y)?;
+    styled_mesh!(chart, "x [m]", "y [m]")
+        .x_label_formatter(&x_labels)
+        .y_label_formatter(&y_labels)
+        .draw()?;
+    chart.draw_series(
+        trees
+            .iter()
+            .map(|&corners| Rectangle::new(corners, TREE_FILL.mix(0.85).filled())),
+    )?;
+    chart.draw_series(
+        trees
+            .iter()
+            .map(|&corners| Rectangle::new(corners, TREE_EDGE.stroke_width(1))),
+    )?;
+    Ok(chart)
+}
+
 /// Fig. 5: the reference path (dashed), the flown path (solid) and the trees in the x-y plane.
 fn fig5_path_xy(root: &Area, data: &FigureData) -> Result<(), BoxError> {
     let rows = data.rows;
@@ -778,17 +834,7 @@ fn fig5_path_xy(root: &Area, data: &FigureData) -> Result<(), BoxError> {
         polylines(data.path.len(), |i| (data.path[i][0], data.path[i][1]))
     };
     let flown = polylines(rows.len(), |i| (rows[i].position[0], rows[i].position[1]));
-    // Footprints with usable, non-negative numbers only.
-    let trees: Vec<[(f64, f64); 2]> = data
-        .trees
-        .iter()
-        .filter(|t| t.centre.iter().chain(&t.size).all(|&v| usable(v)))
-        .map(|t| {
-            let [cx, cy] = t.centre;
-            let [sx, sy] = t.size.map(|s| 0.5 * s.abs());
-            [(cx - sx, cy - sy), (cx + sx, cy + sy)]
-        })
-        .collect();
+    let trees = footprints(data.trees);
 
     let area = captioned(
         root,
@@ -807,37 +853,8 @@ fn fig5_path_xy(root: &Area, data: &FigureData) -> Result<(), BoxError> {
     ];
     let area = panel_with_strip(&area, "", &entries)?;
 
-    let (mut x, mut y) = extents(reference.iter().chain(&flown));
-    for &[(x0, y0), (x1, y1)] in &trees {
-        x.include(x0);
-        x.include(x1);
-        y.include(y0);
-        y.include(y1);
-    }
-    let (x, y) = (x.padded(0.03, 0.0..1.0), y.padded(0.08, -1.0..1.0));
-    // The plotting area's size does not depend on the ranges: measure it on a throwaway chart.
-    let plot_px = chart_builder(&area)
-        .build_cartesian_2d(0.0..1.0, 0.0..1.0)?
-        .plotting_area()
-        .dim_in_pixel();
-    let (x, y) = equal_scaling(x, y, plot_px);
-
-    let (x_labels, y_labels) = (tick_labels(&x), tick_labels(&y));
-    let mut chart = chart_builder(&area).build_cartesian_2d(x, y)?;
-    styled_mesh!(chart, "x [m]", "y [m]")
-        .x_label_formatter(&x_labels)
-        .y_label_formatter(&y_labels)
-        .draw()?;
-    chart.draw_series(
-        trees
-            .iter()
-            .map(|&corners| Rectangle::new(corners, TREE_FILL.mix(0.85).filled())),
-    )?;
-    chart.draw_series(
-        trees
-            .iter()
-            .map(|&corners| Rectangle::new(corners, TREE_EDGE.stroke_width(1))),
-    )?;
+    let (x, y) = extents(reference.iter().chain(&flown));
+    let mut chart = xy_map(&area, x, y, &trees)?;
     draw_lines(&mut chart, &flown, MEASURED)?;
     draw_lines(&mut chart, &reference, REFERENCE)?;
     Ok(())

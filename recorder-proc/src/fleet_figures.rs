@@ -30,10 +30,9 @@
 //! measured quantities solid and references dashed.
 
 use crate::figures::{
-    self, captioned, chart_builder, draw_lines, equal_scaling, extents, panel_with_strip,
-    styled_mesh, text_style, tick_labels, usable, Area, BoxError, Extent, FigureError, Pen, Swatch,
-    Tree, AXIS_DESC_PX, BLUE, GREEN, GREY, ORANGE, PURPLE, RED, REFERENCE, TICKS, TICK_PX,
-    TREE_EDGE, TREE_FILL,
+    self, captioned, chart_builder, draw_lines, extents, panel_with_strip, styled_mesh, text_style,
+    usable, Area, BoxError, Extent, FigureError, Pen, Swatch, Tree, AXIS_DESC_PX, BLUE, GREEN,
+    GREY, ORANGE, PURPLE, RED, REFERENCE, TICKS, TICK_PX, TREE_FILL,
 };
 use crate::flightlog::fleet::{field, names, wire_type};
 use crate::flightlog::read::FleetRead;
@@ -1106,55 +1105,19 @@ fn fleet_fig5(root: &Area, data: &FleetFigures, title: &str) -> Result<(), BoxEr
     ];
     let area = panel_with_strip(&area, "", &entries)?;
 
-    let trees: Vec<[(f64, f64); 2]> = data
-        .trees
-        .iter()
-        .filter(|t| t.centre.iter().chain(&t.size).all(|&v| usable(v)))
-        .map(|t| {
-            let [cx, cy] = t.centre;
-            let [sx, sy] = t.size.map(|s| 0.5 * s.abs());
-            [(cx - sx, cy - sy), (cx + sx, cy + sy)]
-        })
-        .collect();
+    let trees = figures::footprints(&data.trees);
     let references: Vec<&DrawnVehicle> = data
         .drawn
         .iter()
         .filter(|d| refs.contains(&d.vehicle))
         .collect();
-    let (mut x, mut y) = extents(
+    let (x, y) = extents(
         data.drawn
             .iter()
             .map(|d| &d.path)
             .chain(references.iter().map(|d| &d.reference)),
     );
-    for &[(x0, y0), (x1, y1)] in &trees {
-        x.include(x0);
-        x.include(x1);
-        y.include(y0);
-        y.include(y1);
-    }
-    let (x, y) = (x.padded(0.03, 0.0..1.0), y.padded(0.08, -1.0..1.0));
-    let plot_px = chart_builder(&area)
-        .build_cartesian_2d(0.0..1.0, 0.0..1.0)?
-        .plotting_area()
-        .dim_in_pixel();
-    let (x, y) = equal_scaling(x, y, plot_px);
-    let (x_labels, y_labels) = (tick_labels(&x), tick_labels(&y));
-    let mut chart = chart_builder(&area).build_cartesian_2d(x, y)?;
-    styled_mesh!(chart, "x [m]", "y [m]")
-        .x_label_formatter(&x_labels)
-        .y_label_formatter(&y_labels)
-        .draw()?;
-    chart.draw_series(
-        trees
-            .iter()
-            .map(|&corners| Rectangle::new(corners, TREE_FILL.mix(0.85).filled())),
-    )?;
-    chart.draw_series(
-        trees
-            .iter()
-            .map(|&corners| Rectangle::new(corners, TREE_EDGE.stroke_width(1))),
-    )?;
+    let mut chart = figures::xy_map(&area, x, y, &trees)?;
     for (k, d) in data.drawn.iter().enumerate() {
         draw_lines(&mut chart, std::slice::from_ref(&d.path), pen(k))?;
     }
