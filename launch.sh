@@ -30,6 +30,9 @@ Options:
   --plant-core N       CPU of the plant loop      (default: 1 on a machine with 2+ CPUs)
   --controller-core N  CPU of the controller loop (default: same CPU as the plant, measured best)
   --planner-core N     CPU of the planner         (default: 0)
+  --threads N          threads of the plant's and of the controller's loop, 1 or 2 (default:
+                       2 in lockstep from 100 vehicles on a machine with 2+ CPUs, else 1): with
+                       2, a helper thread on the other CPU shares each tick's per-vehicle work
   --poll-us N          busy-poll N us before blocking on an event (default: 0 in real time;
                        200 in lockstep, where plant and controller get a CPU each)
   --no-record          no flight recorder (no flight.mcap, no figures)
@@ -57,7 +60,7 @@ EOF
 }
 
 lockstep=0 duration="" vehicles="" config="" out="" prefix="" rt=auto build=1 poll_us="" record=1 trajectory=1 restarts=3 mlock=on-fault allow_log_loss=0 log_segment=""
-plant_core="" controller_core="" planner_core=""
+plant_core="" controller_core="" planner_core="" threads=""
 need_value() { [ $# -ge 2 ] && [ -n "$2" ] || { echo "launch.sh: $1 needs a value (try --help)" >&2; exit 2; }; }
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -74,6 +77,7 @@ while [ $# -gt 0 ]; do
     --controller-core) need_value "$@"; controller_core=$2; shift ;;
     --planner-core) need_value "$@"; planner_core=$2; shift ;;
     --poll-us) need_value "$@"; poll_us=$2; shift ;;
+    --threads) need_value "$@"; threads=$2; shift ;;
     --no-build) build=0 ;;
     --no-record) record=0 ;;
     --no-trajectory) trajectory=0 ;;
@@ -108,6 +112,10 @@ if [ "$mlock" != all ] && [ "$mlock" != on-fault ]; then
 fi
 if ! [[ $restarts =~ ^[0-9]+$ ]]; then
   echo "launch.sh: --restarts '$restarts' is not a whole number" >&2
+  exit 2
+fi
+if [ -n "$threads" ] && ! [[ $threads =~ ^[12]$ ]]; then
+  echo "launch.sh: --threads '$threads' is not valid: 1 or 2" >&2
   exit 2
 fi
 if [ -n "$poll_us" ] && ! [[ $poll_us =~ ^[0-9]+$ ]]; then
@@ -154,6 +162,16 @@ else
   : "${poll_us:=0}"
   [ "$rt" = auto ] && rt=$([ "$(id -u)" = 0 ] && echo on || echo off)
 fi
+if [ -z "$threads" ]; then
+  threads=$([ "$lockstep" = 1 ] && [ "$cpus" -ge 2 ] && [ "${vehicles:-1}" -ge 100 ] && echo 2 || echo 1)
+fi
+if [ "$threads" = 2 ] && [ "$cpus" -lt 2 ]; then
+  echo "launch.sh: --threads 2 needs 2 CPUs; this machine has $cpus" >&2
+  exit 2
+fi
+# A loop's helper runs on the other CPU than the loop.
+other_cpu() { if [ "${1:-0}" = 0 ]; then echo 1; else echo 0; fi; }
+helper() { [ "$threads" = 2 ] && echo "--helper-core $(other_cpu "$1")"; }
 common=(--prefix "$prefix" --out "$out")
 [ -n "$config" ] && common+=(--config "$config")
 [ -n "$duration" ] && common+=(--duration "$duration")
@@ -244,7 +262,7 @@ start() {
   [ "$line" = "$name ready" ] || fail "unexpected readiness line '$line' while starting $name"
 }
 
-echo "launch.sh: $mode run, output $out, prefix $prefix, rt $rt, poll ${poll_us} us, CPUs plant ${plant_core:--} controller ${controller_core:--} planner ${planner_core:--}" >&2
+echo "launch.sh: $mode run, output $out, prefix $prefix, rt $rt, poll ${poll_us} us, threads $threads, CPUs plant ${plant_core:--} controller ${controller_core:--} planner ${planner_core:--}" >&2
 # shellcheck disable=SC2046
 start planner "$bin/planner-proc" "${common[@]}" --exclusive $(core "$planner_core")
 if [ "$record" = 1 ]; then
@@ -255,14 +273,14 @@ declare -A cmd=() restarted=()
 # shellcheck disable=SC2206
 cmd[planner]="$bin/planner-proc ${common[*]} $(core "$planner_core")"
 # shellcheck disable=SC2046
-start controller "$bin/controller-proc" "${common[@]}" "${controller_rt[@]}" --poll-us "$poll_us" $(core "$controller_core")
-cmd[controller]="$bin/controller-proc ${common[*]} ${controller_rt[*]} --poll-us $poll_us $(core "$controller_core")"
+start controller "$bin/controller-proc" "${common[@]}" "${controller_rt[@]}" --poll-us "$poll_us" $(core "$controller_core") $(helper "$controller_core")
+cmd[controller]="$bin/controller-proc ${common[*]} ${controller_rt[*]} --poll-us $poll_us $(core "$controller_core") $(helper "$controller_core")"
 plant_args=("${common[@]}" "${plant_rt[@]}" --poll-us "$poll_us")
 [ "$trajectory" = 0 ] && plant_args+=(--no-trajectory)
 # The plant's stderr goes through tee (for plant.log): tell it whether a person is watching.
 if [ -t 2 ]; then plant_args+=(--status-line always); else plant_args+=(--status-line never); fi
 # shellcheck disable=SC2046
-start plant "$bin/plant-proc" "${plant_args[@]}" $(core "$plant_core")
+start plant "$bin/plant-proc" "${plant_args[@]}" $(core "$plant_core") $(helper "$plant_core")
 flying=1
 
 # Supervise: the run ends when the plant ends. A dead plant stops everything; a dead controller

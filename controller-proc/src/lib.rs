@@ -85,7 +85,7 @@ impl ControlOutput {
 }
 
 /// A control law: state + reference -> command.
-pub trait ControlLaw {
+pub trait ControlLaw: Send {
     fn compute(&mut self, state: &VehicleState, reference: &ReferenceSample) -> ControlOutput;
     /// Forgets any memory (e.g. when control is handed back after a failsafe).
     fn reset(&mut self);

@@ -89,6 +89,10 @@ fn run() -> Result<()> {
         )?,
         version: cli.common.version(),
         vehicles,
+        crew: cli
+            .common
+            .crew("controller-helper")
+            .context("starting the controller's helper thread")?,
     };
 
     // Start-up: the planner must be there and fill the first window.
@@ -139,7 +143,7 @@ fn run() -> Result<()> {
         let _ = ports.end_of_run();
     }
     let outcome = report::outcome(&run);
-    let fields = report::fields(&node, &run, cli.common.mlock)?;
+    let fields = report::fields(&node, &run, cli.common.mlock, ports.crew.threads())?;
     process::write_report(
         &cli.common.out,
         "controller",

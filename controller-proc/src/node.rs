@@ -16,6 +16,7 @@
 //!    alone; then, off the critical path, the request that keeps the planner ahead.
 
 use crate::ControlLaw;
+use runtime::crew::{pieces, Crew, Split};
 use runtime::fault_injection::{Action, Injector};
 use runtime::inbox::{check_contract, Inbox, Refusal};
 use shared_types::config::Scenario;
@@ -146,6 +147,123 @@ struct Member<L> {
 }
 
 /// The controller process's logic around one [`ControlLaw`] per vehicle.
+/// Chunks of the fleet handed to a [`Crew`] per state (at most; fewer for a small fleet).
+const PIECES: usize = 16;
+/// Fewest vehicles in a chunk.
+const MIN_PIECE: usize = 8;
+
+/// What every vehicle's command for one state sample needs beyond the vehicle.
+#[derive(Clone, Copy)]
+struct AnswerContext {
+    tick: u64,
+    sim_time_ns: u64,
+    flags: u32,
+    /// The command sample's own sequence number.
+    seq: u64,
+    vehicles: u32,
+    /// The reference of the state's own tick, when here.
+    shared: Option<ReferenceSample>,
+    tracking: bool,
+    last_ref: ReferenceSample,
+    /// Fault injection poisons this sample's commands (of the vehicles it names).
+    poison: bool,
+}
+
+/// The node's per-vehicle data for a range of vehicles, from `first` on.
+struct Lanes<'a, L> {
+    first: usize,
+    members: &'a mut [Member<L>],
+    commands: &'a mut [ActuatorCommand],
+    used: &'a mut [ReferenceSample],
+    saturated: u64,
+    rejected: u64,
+}
+
+impl<L: ControlLaw> Split for Lanes<'_, L> {
+    fn len(&self) -> usize {
+        self.members.len()
+    }
+
+    fn split_at(self, mid: usize) -> (Self, Self) {
+        let (m0, m1) = self.members.split_at_mut(mid);
+        let (c0, c1) = self.commands.split_at_mut(mid);
+        let (u0, u1) = self.used.split_at_mut(mid);
+        let part = |first, members, commands, used| Lanes {
+            first,
+            members,
+            commands,
+            used,
+            saturated: 0,
+            rejected: 0,
+        };
+        (
+            part(self.first, m0, c0, u0),
+            part(self.first + mid, m1, c1, u1),
+        )
+    }
+}
+
+impl<L: ControlLaw> Lanes<'_, L> {
+    /// Step 4 for the range: each vehicle's command for its entry of `batch`.
+    fn answer(&mut self, batch: &[VehicleState], c: &AnswerContext, faults: &Injector) {
+        let k = c.tick;
+        let states = batch.get(self.first..).unwrap_or(&[]);
+        for (j, (state, member)) in states.iter().zip(self.members.iter_mut()).enumerate() {
+            let i = self.first + j;
+            let reference = match &c.shared {
+                Some(r) => {
+                    let mut r = *r;
+                    r.position = shifted(r.position, &member.offset);
+                    r
+                }
+                None => {
+                    // Stale or missing reference: hover, no extrapolation: at the last reference
+                    // position, or where the vehicle is when this controller has none yet.
+                    let (position, psi) = if c.tracking {
+                        (
+                            shifted(c.last_ref.position, &member.offset),
+                            c.last_ref.psi[0],
+                        )
+                    } else {
+                        (state.position, state.euler[2])
+                    };
+                    ReferenceSample {
+                        header: state.header,
+                        position,
+                        psi: [psi, 0.0, 0.0],
+                        ..ReferenceSample::default()
+                    }
+                }
+            };
+            let mut command = if state.is_finite() {
+                let out = member.law.compute(state, &reference);
+                if out.saturation != 0 {
+                    self.saturated += 1;
+                }
+                out.to_command(state, &reference)
+            } else {
+                // The plant refuses it for this vehicle alone (its failsafe decides).
+                self.rejected += 1;
+                ActuatorCommand {
+                    header: Header::new(k, c.sim_time_ns),
+                    state_seq: k,
+                    u: [f64::NAN; 4],
+                    ..ActuatorCommand::default()
+                }
+            };
+            command.header.seq = c.seq;
+            command.header.flags = c.flags & FLAG_LOCKSTEP;
+            command.header.vehicle = i as u32;
+            command.header.vehicles = c.vehicles;
+            if c.poison && faults.poisons_vehicle(i as u32) {
+                command.u[0] = f64::NAN;
+            }
+            self.commands[j] = command;
+            self.used[j] = reference;
+        }
+    }
+}
+
 #[derive(Clone)]
 pub struct ControllerNode<L: ControlLaw> {
     members: Vec<Member<L>>,
@@ -311,6 +429,12 @@ impl<L: ControlLaw> ControllerNode<L> {
     /// entry per vehicle), in [`ControllerNode::commands`]; their references in
     /// [`ControllerNode::references`].
     pub fn answer(&mut self, batch: &[VehicleState]) -> Answer {
+        self.answer_on(&mut Crew::alone(), batch)
+    }
+
+    /// [`ControllerNode::answer`], the vehicles' laws computed in chunks shared by `crew` (the
+    /// same commands whatever the crew).
+    pub fn answer_on(&mut self, crew: &mut Crew, batch: &[VehicleState]) -> Answer {
         let Some(first) = batch.first() else {
             return Answer {
                 publish: false,
@@ -336,57 +460,37 @@ impl<L: ControlLaw> ControllerNode<L> {
         // The command sample's own sequence number, over the samples published (consecutive,
         // so recorders find a lost one; a sample dropped by fault injection is not lost).
         let seq = self.counts.commands_computed - self.faults.dropped;
-        for (i, (state, member)) in batch.iter().zip(self.members.iter_mut()).enumerate() {
-            let reference = match &shared {
-                Some(r) => {
-                    let mut r = *r;
-                    r.position = shifted(r.position, &member.offset);
-                    r
-                }
-                None => {
-                    // Stale or missing reference: hover, no extrapolation: at the last reference
-                    // position, or where the vehicle is when this controller has none yet.
-                    let (position, psi) = if self.tracking {
-                        (
-                            shifted(self.last_ref.position, &member.offset),
-                            self.last_ref.psi[0],
-                        )
-                    } else {
-                        (state.position, state.euler[2])
-                    };
-                    ReferenceSample {
-                        header: state.header,
-                        position,
-                        psi: [psi, 0.0, 0.0],
-                        ..ReferenceSample::default()
-                    }
-                }
-            };
-            let mut command = if state.is_finite() {
-                let out = member.law.compute(state, &reference);
-                if out.saturation != 0 {
-                    self.counts.saturated_commands += 1;
-                }
-                out.to_command(state, &reference)
-            } else {
-                // The plant refuses it for this vehicle alone (its failsafe decides).
-                self.counts.vehicle_states_rejected += 1;
-                ActuatorCommand {
-                    header: Header::new(k, h.sim_time_ns),
-                    state_seq: k,
-                    u: [f64::NAN; 4],
-                    ..ActuatorCommand::default()
-                }
-            };
-            command.header.seq = seq;
-            command.header.flags = h.flags & FLAG_LOCKSTEP;
-            command.header.vehicle = i as u32;
-            command.header.vehicles = self.vehicles;
-            if action == Action::Poison && self.faults.poisons_vehicle(i as u32) {
-                command.u[0] = f64::NAN;
+        let context = AnswerContext {
+            tick: k,
+            sim_time_ns: h.sim_time_ns,
+            flags: h.flags,
+            seq,
+            vehicles: self.vehicles,
+            shared,
+            tracking: self.tracking,
+            last_ref: self.last_ref,
+            poison: action == Action::Poison,
+        };
+        let faults = &self.faults;
+        let mut pieces = pieces::<_, PIECES>(
+            Lanes {
+                first: 0,
+                members: &mut self.members,
+                commands: &mut self.commands,
+                used: &mut self.used,
+                saturated: 0,
+                rejected: 0,
+            },
+            MIN_PIECE,
+        );
+        crew.for_each_chunk_mut(&mut pieces, 1, |_, piece| {
+            if let Some(lanes) = &mut piece[0] {
+                lanes.answer(batch, &context, faults);
             }
-            self.commands[i] = command;
-            self.used[i] = reference;
+        });
+        for lanes in pieces.iter().flatten() {
+            self.counts.saturated_commands += lanes.saturated;
+            self.counts.vehicle_states_rejected += lanes.rejected;
         }
         self.counts.commands_computed += 1;
         self.counts.fault_dropped_commands = self.faults.dropped;
@@ -701,5 +805,51 @@ mod tests {
         batch.swap(0, 1);
         n.take_state(&batch).unwrap();
         assert!(matches!(n.next_state(), Some(Taken::Rejected { .. })));
+    }
+
+    #[test]
+    fn answers_on_a_crew_are_bit_identical_to_answers_on_one_thread() {
+        let mut s = scenario();
+        s.fleet.vehicles = 40;
+        s.faults.command.nan_at = Some(3);
+        s.faults.command.vehicles = vec![5];
+        let mut one = crate::fleet_from_scenario(&s).unwrap();
+        let mut two = one.clone();
+        let mut crew = Crew::with_helper("test-helper", || {}).unwrap();
+        for k in 0..200 {
+            let r = reference_of(k, 0.01 * k as f64, 40);
+            one.on_reference(&r).unwrap();
+            two.on_reference(&r).unwrap();
+        }
+        for k in 0..100 {
+            let batch: Vec<_> = (0..40u32)
+                .map(|i| {
+                    let mut st = state_of(k, i, 40);
+                    st.position[1] += 0.1 * f64::from(i);
+                    st.velocity[0] = 1e-3 * (k as f64) * f64::from(i % 5);
+                    if i == 9 && k % 10 == 0 {
+                        st.position[2] = f64::NAN;
+                    }
+                    st
+                })
+                .collect();
+            one.take_state(&batch).unwrap();
+            two.take_state(&batch).unwrap();
+            assert_eq!(one.next_state(), two.next_state());
+            let a = one.answer(&batch);
+            let b = two.answer_on(&mut crew, &batch);
+            assert_eq!(a, b);
+            assert_eq!(
+                format!("{:?}", one.commands()),
+                format!("{:?}", two.commands())
+            );
+            assert_eq!(
+                format!("{:?}", one.references()),
+                format!("{:?}", two.references())
+            );
+        }
+        assert_eq!(one.counts(), two.counts());
+        assert_eq!(one.counts().vehicle_states_rejected, 10);
+        assert!(one.counts().fault_poisoned_commands > 0);
     }
 }

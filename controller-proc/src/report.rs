@@ -19,6 +19,7 @@ pub fn fields<L: ControlLaw>(
     node: &ControllerNode<L>,
     run: &Run,
     mlock: MemoryLock,
+    threads: usize,
 ) -> serde_json::Result<serde_json::Value> {
     let steady = run.steady;
     let arena_end = malloc_arena();
@@ -31,6 +32,7 @@ pub fn fields<L: ControlLaw>(
         "steady_cycles": steady.map(|s| s.cycles),
         "steady_page_faults": steady.map(|s| serde_json::json!({ "minor": s.minor_faults, "major": s.major_faults })),
         "memory_lock": format!("{mlock:?}"),
+        "threads": threads,
         "rss_steady_start_bytes": run.heap.rss_start,
         "heap": {
             "locked_bytes": run.heap.locked,

@@ -6,6 +6,7 @@ use controller::node::{ControllerNode, Taken, Window};
 use controller::ControlLaw;
 use runtime::alloc::malloc_arena;
 use runtime::clock::{monotonic_ns, thread_cpu_ns};
+use runtime::crew::Crew;
 use runtime::histogram::Latency;
 use runtime::inbox::Refusal;
 use runtime::ipc::{self, IpcError, Sender, Svc, Wake};
@@ -38,6 +39,8 @@ pub struct Ports<'n> {
     pub version: u32,
     /// Fleet size N stamped on what this controller publishes.
     pub vehicles: u32,
+    /// Who computes the fleet's commands each tick: the loop's thread, and a helper.
+    pub crew: Crew,
 }
 
 /// Why the loop stopped with an error.
@@ -277,7 +280,7 @@ fn answer_all<L: ControlLaw>(
             // Lockstep is exact: wait for the planner rather than hold a reference.
             return Err(LoopError::PlannerSilent { tick: k });
         }
-        let answer = node.answer(batch.payload());
+        let answer = node.answer_on(&mut ports.crew, batch.payload());
         drop(batch);
         let compute_cpu_ns = if lockstep {
             0

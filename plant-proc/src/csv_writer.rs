@@ -1,7 +1,7 @@
 //! The plant's recorder thread: fed by the 1 kHz loop through a lock-free single-producer ring
 //! (no allocation, no lock, no I/O on the loop), it writes `trajectory.csv` and, on a terminal,
 //! a live status line. In real time a full ring drops records and counts them (nothing is lost
-//! silently); in lockstep the loop waits for room instead ([`CsvWriter::push_waiting`]).
+//! silently); in lockstep the loop waits for room instead ([`CsvWriter::push_tick`]).
 //!
 //! Rows reach the file whole: each row is formatted apart and handed to the buffered writer in
 //! one piece, so every write(2) of the file ends on a row boundary and a killed plant leaves a
@@ -38,7 +38,9 @@ pub struct Live {
     pub loop_misses: AtomicU64,
 }
 
-/// [`CsvWriter::push_waiting`] wakes the writer thread once per this many records.
+/// [`CsvWriter::push_tick`] wakes the writer thread once per this many records, or per
+/// quarter of the ring when that is more (a fleet's ticks: one wake-up per tick would cost the
+/// loop a futex wake per tick).
 pub const WAKE_EVERY: u64 = 1024;
 
 /// The CSV writer took no record within the timeout.
@@ -51,6 +53,9 @@ pub struct CsvWriter {
     producer: rtrb::Producer<CycleRecord>,
     dropped: u64,
     pushed: u64,
+    /// Records since the writer was last woken, and the count that wakes it.
+    unwoken: u64,
+    wake_every: u64,
     waits: u64,
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<std::io::Result<Written>>>,
@@ -172,47 +177,58 @@ impl CsvWriter {
             producer,
             dropped: 0,
             pushed: 0,
+            unwoken: 0,
+            wake_every: WAKE_EVERY.max(capacity as u64 / 4),
             waits: 0,
             stop,
             thread: Some(thread),
         })
     }
 
-    /// Hands a record over (never blocks; a full ring counts a drop).
-    #[inline]
-    pub fn push(&mut self, rec: CycleRecord) {
-        if self.producer.push(rec).is_err() {
-            self.dropped += 1;
-        }
-    }
-
-    /// Hands a record over, waiting while the ring is full (lockstep: no deadline, nothing may
-    /// be dropped). Wakes the writer thread every [`WAKE_EVERY`] records and while it waits.
-    /// `Err(TimedOut)` when the writer took nothing for `timeout`.
-    pub fn push_waiting(
+    /// Hands over the rows of one tick, vehicle i's row at `rows[i]` (vehicle 0's record
+    /// carries the round trip), in chunks of the ring. `wait` (lockstep): waits for room as
+    /// [`CsvWriter::push_tick`]; without, what does not fit is dropped and counted.
+    pub fn push_tick(
         &mut self,
-        mut rec: CycleRecord,
-        timeout: Duration,
+        rows: &[Row],
+        round_trip_ns: u64,
+        wait: Option<Duration>,
     ) -> Result<(), TimedOut> {
-        self.pushed += 1;
-        if self.pushed.is_multiple_of(WAKE_EVERY) {
-            self.wake_writer();
-        }
+        let mut next = 0;
         let mut since: Option<std::time::Instant> = None;
-        loop {
-            match self.producer.push(rec) {
-                Ok(()) => return Ok(()),
-                Err(rtrb::PushError::Full(r)) => rec = r,
+        while next < rows.len() {
+            let room = self.producer.slots().min(rows.len() - next);
+            if room > 0 {
+                if let Ok(chunk) = self.producer.write_chunk_uninit(room) {
+                    let written = chunk.fill_from_iter((next..next + room).map(|i| CycleRecord {
+                        row: rows[i],
+                        vehicle: i as u32,
+                        round_trip_ns: if i == 0 { round_trip_ns } else { 0 },
+                    }));
+                    next += written;
+                    self.pushed += written as u64;
+                    self.unwoken += written as u64;
+                    if self.unwoken >= self.wake_every {
+                        self.unwoken = 0;
+                        self.wake_writer();
+                    }
+                    continue;
+                }
             }
+            let Some(timeout) = wait else {
+                self.dropped += (rows.len() - next) as u64;
+                return Ok(());
+            };
             let start = *since.get_or_insert_with(std::time::Instant::now);
             if start.elapsed() > timeout {
-                self.dropped += 1;
+                self.dropped += (rows.len() - next) as u64;
                 return Err(TimedOut);
             }
             self.waits += 1;
             self.wake_writer();
             std::thread::sleep(Duration::from_micros(50));
         }
+        Ok(())
     }
 
     fn wake_writer(&self) {
@@ -221,7 +237,7 @@ impl CsvWriter {
         }
     }
 
-    /// How many times [`CsvWriter::push_waiting`] found the ring full and waited.
+    /// How many times [`CsvWriter::push_tick`] found the ring full and waited.
     pub fn waits(&self) -> u64 {
         self.waits
     }

@@ -69,6 +69,10 @@ fn run() -> Result<()> {
             vehicles,
         )?,
         command_event: ipc::listener(&ipc_node, services::COMMAND_EVENT)?,
+        crew: cli
+            .common
+            .crew("plant-helper")
+            .context("starting the plant's helper thread")?,
     };
     let timeout = Duration::from_secs_f64(cli.startup_timeout);
     let controller_up = ipc::wait_until(timeout, || {
@@ -160,6 +164,7 @@ fn run() -> Result<()> {
         cli_late_policy: settings.late_policy,
         stall_threshold_us: cli.stall_threshold_us,
         mlock: cli.common.mlock,
+        threads: ports.crew.threads(),
     });
     process::write_report(&cli.common.out, "plant", fields, &run.histograms.all())?;
     eprintln!("plant-proc: {}", report::line(&node, &run));

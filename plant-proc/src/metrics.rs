@@ -226,6 +226,11 @@ impl Metrics {
             // Signed distance to the footprint (as planner::Tree::signed_distance).
             let dx = (row.position[0] - cx).abs() - hx;
             let dy = (row.position[1] - cy).abs() - hy;
+            // The distance is at least max(dx, dy): a tree no closer than the closest so far by
+            // that bound needs no hypot (the same minimum, a fraction of the work for a fleet).
+            if self.min_tree_distance.is_some_and(|m| dx.max(dy) >= m) {
+                continue;
+            }
             let d = dx.max(0.0).hypot(dy.max(0.0)) + dx.max(dy).min(0.0);
             if self.min_tree_distance.is_some_and(|m| d < m) {
                 self.min_tree_distance = Some(d);

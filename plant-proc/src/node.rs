@@ -22,6 +22,7 @@ use crate::dynamics::euler_rates;
 use crate::failsafe::{Policy, SafeDescent, Supervisor, Transition};
 use crate::trajectory::Row;
 use crate::{Plant, PlantError};
+use runtime::crew::{pieces, Crew, Split};
 use runtime::fault_injection::{Action, Injector};
 use runtime::inbox::{check_contract, Refusal};
 use shared_types::config::Scenario;
@@ -110,6 +111,222 @@ struct Vehicle {
     heard: bool,
     failsafe_cycles: u64,
     last_timely: u64,
+    /// Its failsafe transition of the tick just settled, for the node's list.
+    transition: Option<FailsafeTransition>,
+}
+
+/// Chunks of the fleet handed to a [`Crew`] per tick (at most; fewer for a small fleet).
+const PIECES: usize = 16;
+/// Fewest vehicles in a chunk: below this, handing a chunk over costs more than it saves.
+const MIN_PIECE: usize = 8;
+
+/// The fleet-wide values each vehicle's settling needs (taken once per tick).
+#[derive(Debug, Clone, Copy)]
+struct SettleContext {
+    tick: u64,
+    lockstep: bool,
+    deadline: u64,
+    controller_dead: bool,
+    report_flags: u32,
+    sim_time_ns: u64,
+    vehicles: u32,
+    round_trip_ns: u64,
+    wake_jitter_ns: u64,
+    deadline_slack_ns: u64,
+    not_our_code: u64,
+    loop_misses: u64,
+    slips: u64,
+}
+
+/// The fleet-wide values each vehicle's outgoing state needs.
+#[derive(Debug, Clone, Copy)]
+struct PrepareContext {
+    flags: u32,
+    version: u32,
+    vehicles: u32,
+    /// Fault injection poisons this tick's states (of the vehicles it names).
+    poison: bool,
+}
+
+/// The node's per-vehicle data for a range of vehicles, from `first` on: what one pass of
+/// the tick works on (the whole fleet, or one chunk of it on a [`Crew`]).
+struct Lanes<'a> {
+    first: usize,
+    fleet: &'a mut [Vehicle],
+    measured: &'a mut [VehicleState],
+    truth: &'a mut [VehicleState],
+    reports: &'a mut [CycleReport],
+    rows: &'a mut [Row],
+    applied: &'a mut [ActuatorCommand],
+    actuator_flags: &'a mut [u32],
+    /// Failsafe transitions of this range in the tick just settled.
+    transitions: u32,
+    /// The first error of this range in the pass.
+    error: Option<PlantError>,
+}
+
+/// The node's lanes, borrowed field by field (the node's other fields stay usable).
+macro_rules! lanes {
+    ($node:expr) => {
+        Lanes {
+            first: 0,
+            fleet: &mut $node.fleet,
+            measured: &mut $node.measured,
+            truth: &mut $node.truth,
+            reports: &mut $node.reports,
+            rows: &mut $node.rows,
+            applied: &mut $node.applied,
+            actuator_flags: &mut $node.actuator_flags,
+            transitions: 0,
+            error: None,
+        }
+    };
+}
+
+impl<'a> Split for Lanes<'a> {
+    fn len(&self) -> usize {
+        self.fleet.len()
+    }
+
+    fn split_at(self, mid: usize) -> (Self, Self) {
+        let (f0, f1) = self.fleet.split_at_mut(mid);
+        let (m0, m1) = self.measured.split_at_mut(mid);
+        let (t0, t1) = self.truth.split_at_mut(mid);
+        let (r0, r1) = self.reports.split_at_mut(mid);
+        let (w0, w1) = self.rows.split_at_mut(mid);
+        let (a0, a1) = self.applied.split_at_mut(mid);
+        let (s0, s1) = self.actuator_flags.split_at_mut(mid);
+        let part = |first, fleet, measured, truth, reports, rows, applied, actuator_flags| Lanes {
+            first,
+            fleet,
+            measured,
+            truth,
+            reports,
+            rows,
+            applied,
+            actuator_flags,
+            transitions: 0,
+            error: None,
+        };
+        (
+            part(self.first, f0, m0, t0, r0, w0, a0, s0),
+            part(self.first + mid, f1, m1, t1, r1, w1, a1, s1),
+        )
+    }
+}
+
+impl Lanes<'_> {
+    /// Tick k, step 3, per vehicle: who flies it (its failsafe policy), the command applied,
+    /// its cycle report and trajectory row.
+    fn settle(&mut self, c: &SettleContext) -> Result<(), PlantError> {
+        let in_time = |publish_ns: u64| c.lockstep || publish_ns <= c.deadline;
+        let k = c.tick;
+        for (j, v) in self.fleet.iter_mut().enumerate() {
+            let i = self.first + j;
+            let answer = v.answer.filter(|a| in_time(a.header.publish_time_ns));
+            let vehicle_timely = answer.is_some();
+            let entered = match v.supervisor.cycle(vehicle_timely, c.controller_dead) {
+                Transition::Tripped => Some(true),
+                Transition::HandedBack => Some(false),
+                Transition::None => None,
+            };
+            if let Some(entered) = entered {
+                self.transitions += 1;
+                v.transition = Some(FailsafeTransition {
+                    vehicle: i as u32,
+                    tick: k,
+                    last_timely_tick: v.last_timely,
+                    entered,
+                });
+            }
+            let mut actuator_flags = 0;
+            if let Some(a) = answer {
+                v.last_timely = k;
+                if !v.supervisor.in_failsafe() {
+                    actuator_flags = v.plant.set_command(&a.u)?;
+                    v.held = a;
+                }
+            }
+            if v.supervisor.in_failsafe() {
+                v.failsafe_cycles += 1;
+                let s = v.plant.state();
+                let rates = euler_rates(&s.euler, &s.body_rates);
+                let (u, flags) =
+                    v.safe_descent
+                        .command(s.position[2], s.velocity[2], &s.euler, &rates);
+                actuator_flags = v.plant.set_command(&u)?;
+                v.held = ActuatorCommand {
+                    u,
+                    saturation: flags,
+                    state_seq: k,
+                    ..v.held
+                };
+            }
+            let mut header = Header::new(k, c.sim_time_ns);
+            header.flags = c.report_flags;
+            header.vehicle = i as u32;
+            header.vehicles = c.vehicles;
+            self.reports[j] = CycleReport {
+                header,
+                round_trip_ns: c.round_trip_ns,
+                wake_jitter_ns: c.wake_jitter_ns,
+                deadline_slack_ns: c.deadline_slack_ns,
+                outcome: if vehicle_timely {
+                    OUTCOME_ON_TIME
+                } else {
+                    OUTCOME_HELD
+                },
+                _reserved: 0,
+                // On the wire: misses not caused by our code (host stall, controller late or
+                // descheduled), and true loop misses.
+                host_stalls: c.not_our_code,
+                loop_misses: c.loop_misses,
+                slips: c.slips,
+                applied_u: v.held.u,
+            };
+            self.rows[j] = Row::new(&self.truth[j], &v.held);
+            self.applied[j] = v.held;
+            self.actuator_flags[j] = actuator_flags;
+        }
+        Ok(())
+    }
+
+    /// Tick k, step 4: x_{k+1} = RK4(x_k, u_k, dt) for every vehicle of the range.
+    fn step(&mut self) -> Result<(), PlantError> {
+        for v in self.fleet.iter_mut() {
+            v.plant.step()?;
+        }
+        Ok(())
+    }
+
+    /// Tick k, step 1, per vehicle: its true state and the state the controller sees.
+    fn prepare(&mut self, c: &PrepareContext, faults: &Injector) {
+        for (j, v) in self.fleet.iter().enumerate() {
+            let i = (self.first + j) as u32;
+            let truth = &mut self.truth[j];
+            *truth = v.plant.sample();
+            truth.header.vehicle = i;
+            truth.header.vehicles = c.vehicles;
+            let mut state = v.plant.measured_sample();
+            state.header.flags = c.flags;
+            state.header.version = c.version;
+            state.header.vehicle = i;
+            state.header.vehicles = c.vehicles;
+            if c.poison && faults.poisons_vehicle(i) {
+                state.position = [f64::NAN; 3];
+            }
+            self.measured[j] = state;
+        }
+    }
+
+    /// [`Lanes::settle`], [`Lanes::step`], [`Lanes::prepare`]; the first error kept.
+    fn advance(&mut self, settle: &SettleContext, prepare: &PrepareContext, faults: &Injector) {
+        let result = self.settle(settle).and_then(|()| self.step());
+        match result {
+            Ok(()) => self.prepare(prepare, faults),
+            Err(e) => self.error = Some(e),
+        }
+    }
 }
 
 /// Counts over the fleet of the vehicles' failsafes.
@@ -154,6 +371,8 @@ pub struct PlantNode {
     slipped_ns: u64,
     transitions: Vec<FailsafeTransition>,
     fault_dropped_states: u64,
+    /// Fault injection poisons the states of the current tick.
+    poison: bool,
     measured: Vec<VehicleState>,
     truth: Vec<VehicleState>,
     reports: Vec<CycleReport>,
@@ -183,6 +402,7 @@ impl PlantNode {
                     heard: false,
                     failsafe_cycles: 0,
                     last_timely: 0,
+                    transition: None,
                 })
             })
             .collect::<Result<Vec<_>, PlantError>>()?;
@@ -208,6 +428,7 @@ impl PlantNode {
             slipped_ns: 0,
             transitions: Vec::with_capacity(TRANSITIONS),
             fault_dropped_states: 0,
+            poison: false,
             measured: vec![VehicleState::default(); n],
             truth: vec![VehicleState::default(); n],
             reports: vec![CycleReport::default(); n],
@@ -306,29 +527,34 @@ impl PlantNode {
     /// ([`PlantNode::stamp_states`]), then calls [`PlantNode::state_sent`]). `false`: the
     /// sample is dropped by fault injection (counted, not a loss of the log).
     pub fn prepare_states(&mut self, version: u32) -> bool {
-        let k = self.tick();
-        let flags = self.flags();
-        let action = self.state_faults.before_publish(k);
-        for (i, v) in self.fleet.iter().enumerate() {
-            self.truth[i] = v.plant.sample();
-            let mut state = v.plant.measured_sample();
-            state.header.flags = flags;
-            state.header.version = version;
-            state.header.vehicle = i as u32;
-            state.header.vehicles = self.vehicles;
-            self.truth[i].header.vehicle = i as u32;
-            self.truth[i].header.vehicles = self.vehicles;
-            if action == Action::Poison && self.state_faults.poisons_vehicle(i as u32) {
-                state.position = [f64::NAN; 3];
-            }
-            self.measured[i] = state;
-        }
+        let publish = self.state_faults_decide();
+        let context = self.prepare_context(version);
+        let mut lanes = lanes!(self);
+        lanes.prepare(&context, &self.state_faults);
         self.sim_time_ns = self.measured[0].header.sim_time_ns;
+        publish
+    }
+
+    /// The fault decision for the states of the current tick, taken once: `false`, they are
+    /// dropped.
+    fn state_faults_decide(&mut self) -> bool {
+        let action = self.state_faults.before_publish(self.tick());
+        self.poison = action == Action::Poison;
         if action == Action::Drop {
             self.fault_dropped_states += 1;
             false
         } else {
             true
+        }
+    }
+
+    /// What preparing the states of the current tick needs beyond each vehicle.
+    fn prepare_context(&self, version: u32) -> PrepareContext {
+        PrepareContext {
+            flags: self.flags(),
+            version,
+            vehicles: self.vehicles,
+            poison: self.poison,
         }
     }
 
@@ -450,6 +676,56 @@ impl PlantNode {
     /// Settles tick k at `woke_ns` (when the plant looked, at or after the deadline; lockstep:
     /// any time). `controller_dead`: the controller's node is known dead or gone.
     pub fn settle(&mut self, woke_ns: u64, controller_dead: bool) -> Result<Settled, PlantError> {
+        let (settled, context) = self.settle_context(woke_ns, controller_dead);
+        let mut lanes = lanes!(self);
+        let result = lanes.settle(&context);
+        let transitions = lanes.transitions;
+        self.collect_transitions(transitions);
+        result.map(|()| settled)
+    }
+
+    /// Steps 3 and 4 of tick k and step 1 of tick k + 1 in one pass over the fleet, its chunks
+    /// shared by `crew`: settles tick k at `woke_ns` ([`PlantNode::settle`]), steps every
+    /// vehicle ([`PlantNode::step`]) and prepares the states of tick k + 1, stamped `version`
+    /// ([`PlantNode::prepare_states`]). The same values as those three calls, whatever the
+    /// crew. Returns the settled tick and whether the new states are to be published.
+    pub fn advance(
+        &mut self,
+        crew: &mut Crew,
+        woke_ns: u64,
+        controller_dead: bool,
+        version: u32,
+    ) -> Result<(Settled, bool), PlantError> {
+        let (settled, settle) = self.settle_context(woke_ns, controller_dead);
+        self.tick += 1;
+        let publish = self.state_faults_decide();
+        let prepare = self.prepare_context(version);
+        let faults = &self.state_faults;
+        let mut pieces = pieces::<_, PIECES>(lanes!(self), MIN_PIECE);
+        crew.for_each_chunk_mut(&mut pieces, 1, |_, piece| {
+            if let Some(lanes) = &mut piece[0] {
+                lanes.advance(&settle, &prepare, faults);
+            }
+        });
+        let mut transitions = 0;
+        let mut error = None;
+        for lanes in pieces.iter_mut().flatten() {
+            transitions += lanes.transitions;
+            if error.is_none() {
+                error = lanes.error.take();
+            }
+        }
+        self.collect_transitions(transitions);
+        self.sim_time_ns = self.measured[0].header.sim_time_ns;
+        match error {
+            Some(e) => Err(e),
+            None => Ok((settled, publish)),
+        }
+    }
+
+    /// The fleet-wide part of settling tick k at `woke_ns`: the schedule, the deadline book;
+    /// what each vehicle's part needs.
+    fn settle_context(&mut self, woke_ns: u64, controller_dead: bool) -> (Settled, SettleContext) {
         let k = self.tick();
         let lockstep = self.settings.lockstep;
         let scheduled = self.deadline();
@@ -486,82 +762,46 @@ impl PlantNode {
         let slack = (timely && !lockstep).then(|| scheduled.saturating_sub(self.answer_publish_ns));
         let counts = *self.book.counts();
         let round_trip = (self.round_trip_ns > 0).then_some(self.round_trip_ns);
-        let report_flags = self.flags() & FLAG_LOCKSTEP;
-        for (i, v) in self.fleet.iter_mut().enumerate() {
-            let answer = v.answer.filter(|c| in_time(c.header.publish_time_ns));
-            let vehicle_timely = answer.is_some();
-            let entered = match v.supervisor.cycle(vehicle_timely, controller_dead) {
-                Transition::Tripped => Some(true),
-                Transition::HandedBack => Some(false),
-                Transition::None => None,
-            };
-            if let Some(entered) = entered {
-                if self.transitions.len() < self.transitions.capacity() {
-                    self.transitions.push(FailsafeTransition {
-                        vehicle: i as u32,
-                        tick: k,
-                        last_timely_tick: v.last_timely,
-                        entered,
-                    });
-                }
-            }
-            let mut actuator_flags = 0;
-            if let Some(c) = answer {
-                v.last_timely = k;
-                if !v.supervisor.in_failsafe() {
-                    actuator_flags = v.plant.set_command(&c.u)?;
-                    v.held = c;
-                }
-            }
-            if v.supervisor.in_failsafe() {
-                v.failsafe_cycles += 1;
-                let s = v.plant.state();
-                let rates = euler_rates(&s.euler, &s.body_rates);
-                let (u, flags) =
-                    v.safe_descent
-                        .command(s.position[2], s.velocity[2], &s.euler, &rates);
-                actuator_flags = v.plant.set_command(&u)?;
-                v.held = ActuatorCommand {
-                    u,
-                    saturation: flags,
-                    state_seq: k,
-                    ..v.held
-                };
-            }
-            let mut header = Header::new(k, self.sim_time_ns);
-            header.flags = report_flags;
-            header.vehicle = i as u32;
-            header.vehicles = self.vehicles;
-            self.reports[i] = CycleReport {
-                header,
-                round_trip_ns: round_trip.unwrap_or(NO_DURATION),
-                wake_jitter_ns: if lockstep { NO_DURATION } else { lateness },
-                deadline_slack_ns: slack.unwrap_or(NO_DURATION),
-                outcome: if vehicle_timely {
-                    OUTCOME_ON_TIME
-                } else {
-                    OUTCOME_HELD
-                },
-                _reserved: 0,
-                // On the wire: misses not caused by our code (host stall, controller late or
-                // descheduled), and true loop misses.
-                host_stalls: counts.not_our_code(),
-                loop_misses: counts.loop_misses,
-                slips: self.slips,
-                applied_u: v.held.u,
-            };
-            self.rows[i] = Row::new(&self.truth[i], &v.held);
-            self.applied[i] = v.held;
-            self.actuator_flags[i] = actuator_flags;
-        }
         self.nominal_ns = deadline;
-        Ok(Settled {
+        let settled = Settled {
             tick: k,
             timely,
             round_trip_ns: round_trip,
             lateness_ns: (!lockstep).then_some(lateness),
             slack_ns: slack,
-        })
+        };
+        let context = SettleContext {
+            tick: k,
+            lockstep,
+            deadline,
+            controller_dead,
+            report_flags: self.flags() & FLAG_LOCKSTEP,
+            sim_time_ns: self.sim_time_ns,
+            vehicles: self.vehicles,
+            round_trip_ns: round_trip.unwrap_or(NO_DURATION),
+            wake_jitter_ns: if lockstep { NO_DURATION } else { lateness },
+            deadline_slack_ns: slack.unwrap_or(NO_DURATION),
+            not_our_code: counts.not_our_code(),
+            loop_misses: counts.loop_misses,
+            slips: self.slips,
+        };
+        (settled, context)
+    }
+
+    /// Moves the failsafe transitions of the tick just settled (`pending` of them) into the
+    /// node's list, in vehicle order.
+    fn collect_transitions(&mut self, pending: u32) {
+        if pending == 0 {
+            return;
+        }
+        for v in &mut self.fleet {
+            if let Some(t) = v.transition.take() {
+                // The bound, not the capacity: a cloned node's list has none.
+                if self.transitions.len() < TRANSITIONS {
+                    self.transitions.push(t);
+                }
+            }
+        }
     }
 
     /// Each vehicle's cycle report of the last settled tick (publish time left to the caller).
@@ -593,11 +833,9 @@ impl PlantNode {
 
     /// x_{k+1} = RK4(x_k, u_k, dt) for every vehicle: the next tick.
     pub fn step(&mut self) -> Result<(), PlantError> {
-        for v in &mut self.fleet {
-            v.plant.step()?;
-        }
+        let result = lanes!(self).step();
         self.tick += 1;
-        Ok(())
+        result
     }
 
     /// A command sample that arrived after the last tick (the run's grace period): late when
@@ -1018,5 +1256,89 @@ mod tests {
         // came as evidence).
         n.close();
         assert_eq!(n.counts().misses(), 5);
+    }
+
+    /// The fleet's commands for the current states: hover, but vehicle 3 gets NaN from tick
+    /// 20 to 29 (its failsafe trips and hands back) and vehicle 17 is silent from tick 50.
+    fn fleet_answer(n: &PlantNode, states: &[VehicleState], t: u64) -> Vec<ActuatorCommand> {
+        let hover = hover(n);
+        states
+            .iter()
+            .filter(|s| !(s.header.vehicle == 17 && s.header.seq >= 50))
+            .map(|s| {
+                let k = s.header.seq;
+                let u = if s.header.vehicle == 3 && (20..30).contains(&k) {
+                    [f64::NAN; 4]
+                } else {
+                    let w = 1.0 + 1e-3 * f64::from(s.header.vehicle) * ((k % 7) as f64);
+                    hover.map(|h| h * w)
+                };
+                let mut c = answer(s, u, t, t);
+                c.header.vehicle = s.header.vehicle;
+                c.header.vehicles = n.vehicles();
+                c
+            })
+            .collect()
+    }
+
+    #[test]
+    fn advance_on_a_crew_is_bit_identical_to_settle_step_and_prepare() {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../scenarios/realistic-wind.toml"
+        );
+        let mut sc = Scenario::load_or_paper(Some(std::path::Path::new(path))).unwrap();
+        sc.run.duration = 0.2;
+        sc.fleet.vehicles = 40;
+        let settings = Settings {
+            lockstep: true,
+            ..Settings::default()
+        };
+        let mut one = PlantNode::new(&sc, settings).unwrap();
+        let mut two = one.clone();
+        let mut crew = Crew::with_helper("test-helper", || {}).unwrap();
+        assert_eq!(crew.threads(), 2);
+        one.start(0);
+        two.start(0);
+        let bits = |s: &[VehicleState]| format!("{s:?}");
+        assert!(two.prepare_states(CONTRACT_VERSION));
+        let mut t = 1_000;
+        while !one.done() {
+            t += 1_000;
+            let states = one.outgoing_states(t, CONTRACT_VERSION).unwrap().to_vec();
+            two.stamp_states(t);
+            two.state_sent(t);
+            assert_eq!(bits(&states), bits(two.states()), "tick {}", one.tick());
+            assert_eq!(bits(one.true_states()), bits(two.true_states()));
+            let batch = fleet_answer(&one, &states, t);
+            one.on_commands(&batch, t).unwrap();
+            two.on_commands(&batch, t).unwrap();
+            let a = one.settle(t, false).unwrap();
+            let (b, publish) = two.advance(&mut crew, t, false, CONTRACT_VERSION).unwrap();
+            assert!(publish);
+            assert_eq!(a, b);
+            assert_eq!(format!("{:?}", one.rows()), format!("{:?}", two.rows()));
+            assert_eq!(
+                format!("{:?}", one.reports()),
+                format!("{:?}", two.reports())
+            );
+            assert_eq!(
+                format!("{:?}", one.applied()),
+                format!("{:?}", two.applied())
+            );
+            one.step().unwrap();
+        }
+        assert!(two.done());
+        assert_eq!(one.transitions(), two.transitions());
+        assert!(one
+            .transitions()
+            .iter()
+            .any(|t| t.vehicle == 3 && !t.entered));
+        assert!(one
+            .transitions()
+            .iter()
+            .any(|t| t.vehicle == 17 && t.entered));
+        assert_eq!(one.failsafe_counts(), two.failsafe_counts());
+        assert_eq!(one.counts(), two.counts());
     }
 }

@@ -30,6 +30,8 @@ pub struct Inputs<'a> {
     pub cli_late_policy: LatePolicy,
     pub stall_threshold_us: u64,
     pub mlock: MemoryLock,
+    /// Threads that computed the fleet's ticks (the loop's, and a helper's).
+    pub threads: usize,
 }
 
 /// "completed", "interrupted" or "failed".
@@ -84,6 +86,7 @@ pub fn fields(i: &Inputs<'_>) -> serde_json::Value {
             "live_bytes": live_heap_bytes(),
         },
         "vehicles": node.vehicles(),
+        "threads": i.threads,
         "max_touchdown_speed": node.max_touchdown_speed(),
         "failsafe": {
             "trips": failsafe.trips,

@@ -2,10 +2,11 @@
 //! a tick is the node's; here is only when (absolute deadlines, waiting on the command event,
 //! lockstep's wait for every command) and through which ports.
 
-use crate::csv_writer::{CsvWriter, CycleRecord, Live, TimedOut};
+use crate::csv_writer::{CsvWriter, Live, TimedOut};
 use plant::node::PlantNode;
 use plant::PlantError;
 use runtime::clock::{monotonic_ns, sleep_until};
+use runtime::crew::Crew;
 use runtime::histogram::Latency;
 use runtime::inbox::Refusal;
 use runtime::ipc::{self, IpcError, Sender, Svc, Wake};
@@ -24,6 +25,8 @@ pub struct Ports<'n> {
     pub cycles: Sender<'n, CycleReport>,
     pub commands: iceoryx2::port::subscriber::Subscriber<Svc, [ActuatorCommand], ()>,
     pub command_event: iceoryx2::port::listener::Listener<Svc>,
+    /// Who computes the fleet's chunks each tick: the loop's thread, and a helper.
+    pub crew: Crew,
 }
 
 /// How the loop waits.
@@ -107,7 +110,8 @@ pub fn run(
     let mut mark: Option<Mark> = None;
     let mut interrupted = false;
     let failure = (|| -> Result<(), LoopError> {
-        publish_state(node, ports, options.version)?;
+        let publish = node.prepare_states(options.version);
+        send_state(node, ports, publish)?;
         while !node.done() {
             if !wait_for_answer(node, ports, options, &mut h)? {
                 interrupted = true;
@@ -118,7 +122,9 @@ pub fn run(
                 sleep_until(deadline);
             }
             let looked = monotonic_ns();
-            let settled = node.settle(looked, watchdog.gone())?;
+            // Settle tick k, step, and prepare the states of k + 1, in one pass over the fleet.
+            let (settled, publish) =
+                node.advance(&mut ports.crew, looked, watchdog.gone(), options.version)?;
             let k = settled.tick;
             if let Some(l) = settled.lateness_ns {
                 h.wake.record(l);
@@ -127,21 +133,10 @@ pub fn run(
                 h.slack.record(s);
             }
             let round_trip_ns = settled.round_trip_ns.unwrap_or(0);
-            for (i, row) in node.rows().iter().enumerate() {
-                let record = CycleRecord {
-                    row: *row,
-                    vehicle: i as u32,
-                    round_trip_ns: if i == 0 { round_trip_ns } else { 0 },
-                };
-                if options.lockstep {
-                    // No deadline in lockstep: the loop waits for the CSV writer, so no row is
-                    // lost.
-                    csv.push_waiting(record, ipc::LOSSLESS_TIMEOUT)
-                        .map_err(|source| LoopError::CsvWriter { tick: k, source })?;
-                } else {
-                    csv.push(record);
-                }
-            }
+            // Lockstep has no deadline: the loop waits for the CSV writer, so no row is lost.
+            let wait = options.lockstep.then_some(ipc::LOSSLESS_TIMEOUT);
+            csv.push_tick(node.rows(), round_trip_ns, wait)
+                .map_err(|source| LoopError::CsvWriter { tick: k, source })?;
             let counts = node.counts();
             live.host_stalls
                 .store(counts.not_our_code(), Ordering::Relaxed);
@@ -162,8 +157,7 @@ pub fn run(
                     what: "cycle report",
                     source,
                 })?;
-            node.step()?;
-            let sent = publish_state(node, ports, options.version)?;
+            let sent = send_state(node, ports, publish)?;
             h.compute.record(sent.saturating_sub(looked));
             if node.tick() == WARMUP {
                 mark = Some(Mark::take(loans(ports), node.tick()));
@@ -188,14 +182,13 @@ fn loans(ports: &Ports<'_>) -> u64 {
     ports.states.sent + ports.cycles.sent
 }
 
-/// Publishes the node's current states (unless fault injection drops them), stamped right
-/// before the send; returns that time.
-fn publish_state(
+/// Publishes the node's prepared states (unless fault injection dropped them, `publish`
+/// false), stamped right before the send; returns that time.
+fn send_state(
     node: &mut PlantNode,
     ports: &mut Ports<'_>,
-    version: u32,
+    publish: bool,
 ) -> Result<u64, LoopError> {
-    let publish = node.prepare_states(version);
     let t = monotonic_ns();
     if publish {
         node.stamp_states(t);

@@ -41,12 +41,46 @@ pub struct CommonArgs {
     /// ever lost: a publisher waits for a full subscriber (give every process of a run the same).
     #[arg(long)]
     pub lockstep: bool,
+    /// A helper thread on this CPU shares the fleet's per-vehicle work of every tick with the
+    /// loop (same scheduling as the loop; worth it from about 100 vehicles); default: none.
+    #[arg(long, value_name = "CPU")]
+    pub helper_core: Option<usize>,
     /// Testing only: stamp published samples with this contract version (peers must refuse it).
     #[arg(long, value_name = "N", hide = true)]
     pub contract_version: Option<u32>,
 }
 
 impl CommonArgs {
+    /// The loop's crew: a helper thread named `name` on `--helper-core`, scheduled like the
+    /// loop, or the loop's thread alone.
+    pub fn crew(&self, name: &str) -> std::io::Result<crate::crew::Crew> {
+        match self.helper_core {
+            None => Ok(crate::crew::Crew::alone()),
+            Some(core) => {
+                let cpus = crate::realtime::online_cpus();
+                if core >= cpus {
+                    return Err(std::io::Error::new(
+                        std::io::ErrorKind::InvalidInput,
+                        format!(
+                            "--helper-core {core}: this machine has CPUs 0..{}",
+                            cpus - 1
+                        ),
+                    ));
+                }
+                let settings = crate::realtime::RtSettings {
+                    core: Some(core),
+                    fifo_priority: self.fifo,
+                    ..Default::default()
+                };
+                crate::crew::Crew::with_helper(name, move || {
+                    for w in crate::realtime::apply(&settings) {
+                        eprintln!("{w}");
+                    }
+                })
+            }
+        }
+    }
+
     /// The scenario file (or the paper's scenario) with `--duration` and `--vehicles` applied
     /// and validated.
     pub fn scenario(&self) -> Result<Scenario, ConfigError> {

@@ -3,6 +3,7 @@
 //! (`shared-types`), and nothing here knows the paper's equations.
 //!
 //! * [`clock`]: CLOCK_MONOTONIC and the thread CPU clock, absolute sleeps.
+//! * [`crew`]: the caller and a helper thread sharing a tick's per-vehicle work.
 //! * [`realtime`]: scheduling, affinity, memory locking, /proc readings.
 //! * [`alloc`]: the counting allocator behind "no allocation of ours in the loop".
 //! * [`histogram`]: latency histograms (HdrHistogram) and their summaries.
@@ -16,6 +17,7 @@
 pub mod alloc;
 pub mod cli;
 pub mod clock;
+pub mod crew;
 pub mod fault_injection;
 pub mod histogram;
 pub mod inbox;

@@ -22,6 +22,7 @@ use plant::separation::Separation;
 use plant::trajectory::Row;
 use plant::{Plant, PlantError};
 use recorder::flightlog::{FlightLog, LogError, FLEET_SCENE_EVERY};
+use runtime::crew::Crew;
 use runtime::inbox::Refusal;
 use shared_types::config::{FaultsConfig, Scenario};
 use shared_types::{
@@ -82,6 +83,8 @@ pub struct ClosedLoop {
     measured: Vec<VehicleState>,
     commands: Vec<ActuatorCommand>,
     positions: Vec<[f64; 3]>,
+    /// The states of the next tick are prepared (and to be published: `Some(true)`).
+    next_published: Option<bool>,
 }
 
 impl ClosedLoop {
@@ -117,6 +120,7 @@ impl ClosedLoop {
             measured: vec![VehicleState::default(); n],
             commands: vec![ActuatorCommand::default(); n],
             positions: vec![[0.0; 3]; n],
+            next_published: None,
         };
         sim.serve(first)?;
         Ok(sim)
@@ -150,7 +154,17 @@ impl ClosedLoop {
     /// [`ClosedLoop::measured`], [`ClosedLoop::references`], [`ClosedLoop::commands`] and
     /// [`ClosedLoop::rows`].
     pub fn advance(&mut self) -> Result<(), SimError> {
-        let published = self.plant.outgoing_states(0, CONTRACT_VERSION).is_some();
+        let published = match self.next_published.take() {
+            Some(p) => {
+                // Prepared by the last tick's [`PlantNode::advance`]: now sent.
+                if p {
+                    self.plant.stamp_states(0);
+                }
+                self.plant.state_sent(0);
+                p
+            }
+            None => self.plant.outgoing_states(0, CONTRACT_VERSION).is_some(),
+        };
         self.truth.copy_from_slice(self.plant.true_states());
         self.measured.copy_from_slice(self.plant.states());
         let k = self.plant.tick();
@@ -167,7 +181,11 @@ impl ClosedLoop {
                 self.serve(w)?;
             }
         }
-        self.plant.settle(0, false)?;
+        // Settle tick k, step, prepare the states of k + 1: the plant process's pass.
+        let (_, next) = self
+            .plant
+            .advance(&mut Crew::alone(), 0, false, CONTRACT_VERSION)?;
+        self.next_published = Some(next);
         for (i, (c, flags)) in self
             .plant
             .applied()
@@ -189,7 +207,6 @@ impl ClosedLoop {
             let t = self.plant.rows()[0].t;
             self.separation.add(t, &self.positions);
         }
-        self.plant.step()?;
         Ok(())
     }
 

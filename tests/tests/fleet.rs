@@ -33,13 +33,23 @@ fn rows_by_vehicle(path: &Path) -> BTreeMap<u32, Vec<String>> {
 }
 
 #[test]
-fn sixteen_vehicles_in_lockstep_through_the_processes_equal_the_in_process_fleet() {
+fn sixteen_vehicles_in_lockstep_on_two_threads_each_equal_the_in_process_fleet() {
     let out = fresh_dir("fleet16");
     let prefix = unique_prefix("f16");
     let o = launch_into(
         &out,
         &prefix,
-        &["--lockstep", "--vehicles", "16", "--duration", "10"],
+        // A helper thread each for the plant and the controller: chunks of the fleet on two
+        // threads change nothing in the numbers.
+        &[
+            "--lockstep",
+            "--vehicles",
+            "16",
+            "--duration",
+            "10",
+            "--threads",
+            "2",
+        ],
     );
     assert!(o.status.success(), "{}", describe(&o));
     let sim = out.join("sim");
@@ -53,11 +63,13 @@ fn sixteen_vehicles_in_lockstep_through_the_processes_equal_the_in_process_fleet
     let plant = report(&out, "plant");
     assert_eq!(num(&plant, "/ticks"), 10_000);
     assert_eq!(num(&plant, "/vehicles"), 16);
+    assert_eq!(num(&plant, "/threads"), 2);
     assert_eq!(num(&plant, "/misses"), 0);
     assert_eq!(num(&plant, "/rows_written"), 160_000);
     // One state sample per tick carried all 16 vehicles: the controller received 10 001.
     let ctrl = report(&out, "controller");
     assert_eq!(num(&ctrl, "/states_received"), 10_001);
+    assert_eq!(num(&ctrl, "/threads"), 2);
     assert_eq!(num(&ctrl, "/commands_sent"), 10_000);
     // The outcome table has a row per vehicle.
     let table = std::fs::read_to_string(out.join("outcomes.csv")).unwrap();
