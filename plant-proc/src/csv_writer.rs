@@ -8,8 +8,6 @@
 //! file of complete rows (but for a kill inside a write(2) itself, which the launch script's
 //! summary repairs and reports).
 
-use plant::metrics::Metrics;
-use plant::separation::Separation;
 use plant::trajectory::{csv_header, Row};
 use runtime::histogram::Latency;
 use std::fs::File;
@@ -50,6 +48,8 @@ pub struct TimedOut;
 
 /// Handle of the recorder thread.
 pub struct CsvWriter {
+    /// trajectory.csv is written (every row goes to the thread; else vehicle 0's alone).
+    csv: bool,
     producer: rtrb::Producer<CycleRecord>,
     dropped: u64,
     pushed: u64,
@@ -61,33 +61,29 @@ pub struct CsvWriter {
     thread: Option<JoinHandle<std::io::Result<Written>>>,
 }
 
-/// What the thread wrote and measured.
+/// What the thread wrote.
 pub struct Written {
     pub rows: u64,
-    /// Each vehicle's metrics, in index order.
-    pub metrics: Vec<Metrics>,
-    pub separation: Separation,
 }
 
 impl CsvWriter {
     /// Starts the thread; `capacity` records of buffer (4 s at 1 kHz for 4096 records of one
-    /// vehicle; the thread drains it every 20 ms). `metrics`: one per vehicle; `separation`
-    /// sees every complete tick of the fleet.
+    /// vehicle; the thread drains it every 20 ms) for a fleet of `vehicles`. Without `csv`,
+    /// only vehicle 0's record of each tick comes, for the status line.
     pub fn start(
         csv: Option<&Path>,
         capacity: usize,
         total_ticks: u64,
-        mut metrics: Vec<Metrics>,
-        mut separation: Separation,
+        vehicles: usize,
         live: Arc<Live>,
         status_line: Option<bool>,
     ) -> std::io::Result<Self> {
-        let vehicles = metrics.len();
         let (mut producer, mut consumer) = rtrb::RingBuffer::<CycleRecord>::new(capacity);
         // Writes every slot once before the loop starts, so that no page of the ring faults in
         // on the loop (under mlockall(MCL_ONFAULT) an allocation is resident only once written).
         while producer.push(CycleRecord::default()).is_ok() {}
         while consumer.pop().is_ok() {}
+        let csv_on = csv.is_some();
         let file = csv.map(File::create).transpose()?;
         let stop = Arc::new(AtomicBool::new(false));
         let stop_thread = stop.clone();
@@ -102,8 +98,7 @@ impl CsvWriter {
                 writeln!(out, "{}", csv_header(vehicles as u32))?;
             }
             let fleet = vehicles > 1;
-            let mut positions = vec![[0.0; 3]; vehicles];
-            let mut complete = 0usize;
+            let per_tick = if out.is_some() { vehicles.max(1) } else { 1 } as u64;
             let tty = status_line.unwrap_or_else(|| std::io::stderr().is_terminal());
             let mut rtt = Latency::new("status_round_trip");
             let mut written = 0u64;
@@ -120,23 +115,6 @@ impl CsvWriter {
                         out.write_all(&line)?;
                         written += 1;
                     }
-                    let i = rec.vehicle as usize;
-                    if let Some(m) = metrics.get_mut(i) {
-                        m.add(&rec.row);
-                    }
-                    if fleet && i < vehicles {
-                        // A tick is complete when its rows came in order 0..N (none dropped).
-                        complete = if i == complete {
-                            complete + 1
-                        } else {
-                            usize::from(i == 0)
-                        };
-                        positions[i] = rec.row.position;
-                        if complete == vehicles {
-                            separation.add(rec.row.t, &positions);
-                            complete = 0;
-                        }
-                    }
                     if rec.round_trip_ns > 0 {
                         rtt.record(rec.round_trip_ns);
                     }
@@ -148,7 +126,7 @@ impl CsvWriter {
                     let _ = write!(
                         err,
                         "\r[plant] cycle {}/{total_ticks}  misses: host/scheduler {}  loop {}  round trip p99 {:.1} us   ",
-                        seen / vehicles.max(1) as u64,
+                        seen / per_tick,
                         live.host_stalls.load(Ordering::Relaxed),
                         live.loop_misses.load(Ordering::Relaxed),
                         rtt.quantile_us(0.99)
@@ -167,13 +145,10 @@ impl CsvWriter {
             if let Some(out) = out.as_mut() {
                 out.flush()?;
             }
-            Ok(Written {
-                rows: written,
-                metrics: metrics.into_iter().map(Metrics::finish).collect(),
-                separation,
-            })
+            Ok(Written { rows: written })
         })?;
         Ok(Self {
+            csv: csv_on,
             producer,
             dropped: 0,
             pushed: 0,
@@ -194,6 +169,11 @@ impl CsvWriter {
         round_trip_ns: u64,
         wait: Option<Duration>,
     ) -> Result<(), TimedOut> {
+        let rows = if self.csv {
+            rows
+        } else {
+            &rows[..rows.len().min(1)]
+        };
         let mut next = 0;
         let mut since: Option<std::time::Instant> = None;
         while next < rows.len() {

@@ -13,9 +13,7 @@ use anyhow::{bail, Context, Result};
 use args::Cli;
 use clap::Parser;
 use csv_writer::{CsvWriter, Live};
-use plant::metrics::Metrics;
 use plant::node::PlantNode;
-use plant::separation::Separation;
 use runtime::alloc::CountingAlloc;
 use runtime::ipc::{self, Sender};
 use runtime::liveness::Watchdog;
@@ -36,7 +34,7 @@ fn run() -> Result<()> {
     let scenario = cli.common.scenario()?;
     let lockstep = cli.common.lockstep;
     let settings = cli.settings();
-    let mut node = PlantNode::new(&scenario, settings).context("building the plant")?;
+    let node = PlantNode::new(&scenario, settings).context("building the plant")?;
     let vehicles = node.vehicles();
     let buffers = ipc::Buffers::for_fleet(vehicles);
     std::fs::create_dir_all(&cli.common.out)
@@ -98,19 +96,15 @@ fn run() -> Result<()> {
     let specs = scenario
         .vehicle_specs()
         .context("expanding the fleet for the metrics")?;
-    let metrics = specs
-        .iter()
-        .map(|v| Metrics::new(&v.scenario).with_trees(&trees.geometry().trees))
-        .collect();
-    let separation = Separation::new(vehicles as usize, scenario.fleet.min_separation);
+    // Each vehicle's metrics (its clearance of the trees) are the node's, every tick.
+    let mut node = node.with_trees(&trees.geometry().trees);
     let csv = cli.common.out.join("trajectory.csv");
     let status_line = cli.status_line();
     let mut csv_writer = CsvWriter::start(
         (!cli.no_trajectory).then_some(csv.as_path()),
         (1usize << 12).max(64 * vehicles as usize),
         node.ticks(),
-        metrics,
-        separation,
+        vehicles as usize,
         live.clone(),
         status_line,
     )
@@ -142,12 +136,13 @@ fn run() -> Result<()> {
         waits: csv_writer.waits(),
     };
     let written = csv_writer.finish().context("writing trajectory.csv")?;
+    let metrics = node.metrics();
     let fleet = plant::outcomes::fleet_report(
         &node,
         &scenario,
         &specs,
-        &written.metrics,
-        &written.separation,
+        &metrics,
+        &node.separation(),
         &cli.common.out,
     )
     .context("writing outcomes.csv")?;
@@ -157,7 +152,7 @@ fn run() -> Result<()> {
         rows: written.rows,
         trajectory: !cli.no_trajectory,
         csv: csv_rows,
-        metrics: written.metrics[0],
+        metrics: metrics[0],
         fleet,
         steal_start,
         warnings,

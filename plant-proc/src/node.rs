@@ -20,6 +20,8 @@
 use crate::deadline::{Counts, DeadlineBook, Evidence};
 use crate::dynamics::euler_rates;
 use crate::failsafe::{Policy, SafeDescent, Supervisor, Transition};
+use crate::metrics::Metrics;
+use crate::separation::Separation;
 use crate::trajectory::Row;
 use crate::{Plant, PlantError};
 use runtime::crew::{pieces, Crew, Split};
@@ -113,6 +115,8 @@ struct Vehicle {
     last_timely: u64,
     /// Its failsafe transition of the tick just settled, for the node's list.
     transition: Option<FailsafeTransition>,
+    /// Its tracking metrics over every settled tick.
+    metrics: Metrics,
 }
 
 /// Chunks of the fleet handed to a [`Crew`] per tick (at most; fewer for a small fleet).
@@ -163,6 +167,18 @@ struct Lanes<'a> {
     transitions: u32,
     /// The first error of this range in the pass.
     error: Option<PlantError>,
+}
+
+/// One job of a tick's pass on a [`Crew`].
+enum Job<'a> {
+    /// Settle, step and prepare a chunk of the fleet.
+    Lanes(Lanes<'a>),
+    /// The closest approach of the tick before.
+    Separation {
+        separation: &'a mut Separation,
+        t: f64,
+        positions: &'a [[f64; 3]],
+    },
 }
 
 /// The node's lanes, borrowed field by field (the node's other fields stay usable).
@@ -285,6 +301,7 @@ impl Lanes<'_> {
                 applied_u: v.held.u,
             };
             self.rows[j] = Row::new(&self.truth[j], &v.held);
+            v.metrics.add(&self.rows[j]);
             self.applied[j] = v.held;
             self.actuator_flags[j] = actuator_flags;
         }
@@ -373,6 +390,12 @@ pub struct PlantNode {
     fault_dropped_states: u64,
     /// Fault injection poisons the states of the current tick.
     poison: bool,
+    /// The fleet's closest approach over the settled ticks but the last.
+    separation: Separation,
+    /// The positions of the last settled tick (a fleet), and its time: the separation's next
+    /// tick, computed during the next pass.
+    positions: Vec<[f64; 3]>,
+    positions_t: Option<f64>,
     measured: Vec<VehicleState>,
     truth: Vec<VehicleState>,
     reports: Vec<CycleReport>,
@@ -403,6 +426,7 @@ impl PlantNode {
                     failsafe_cycles: 0,
                     last_timely: 0,
                     transition: None,
+                    metrics: Metrics::new(v),
                 })
             })
             .collect::<Result<Vec<_>, PlantError>>()?;
@@ -429,6 +453,9 @@ impl PlantNode {
             transitions: Vec::with_capacity(TRANSITIONS),
             fault_dropped_states: 0,
             poison: false,
+            separation: Separation::new(n, scenario.fleet.min_separation),
+            positions: vec![[0.0; 3]; if n > 1 { n } else { 0 }],
+            positions_t: None,
             measured: vec![VehicleState::default(); n],
             truth: vec![VehicleState::default(); n],
             reports: vec![CycleReport::default(); n],
@@ -681,6 +708,10 @@ impl PlantNode {
         let result = lanes.settle(&context);
         let transitions = lanes.transitions;
         self.collect_transitions(transitions);
+        if let Some(t) = self.positions_t.take() {
+            self.separation.add(t, &self.positions);
+        }
+        self.keep_positions();
         result.map(|()| settled)
     }
 
@@ -701,21 +732,39 @@ impl PlantNode {
         let publish = self.state_faults_decide();
         let prepare = self.prepare_context(version);
         let faults = &self.state_faults;
-        let mut pieces = pieces::<_, PIECES>(lanes!(self), MIN_PIECE);
-        crew.for_each_chunk_mut(&mut pieces, 1, |_, piece| {
-            if let Some(lanes) = &mut piece[0] {
-                lanes.advance(&settle, &prepare, faults);
-            }
+        // The separation of the tick before (a sweep over the fleet) is one more job of the
+        // pass, the first taken; the vehicles' chunks follow.
+        let mut jobs: [Option<Job<'_>>; PIECES + 1] = [const { None }; PIECES + 1];
+        jobs[0] = self.positions_t.take().map(|t| Job::Separation {
+            separation: &mut self.separation,
+            t,
+            positions: &self.positions,
+        });
+        let lanes = pieces::<_, PIECES>(lanes!(self), MIN_PIECE);
+        for (slot, piece) in jobs[1..].iter_mut().zip(lanes) {
+            *slot = piece.map(Job::Lanes);
+        }
+        crew.for_each_chunk_mut(&mut jobs, 1, |_, job| match &mut job[0] {
+            Some(Job::Lanes(lanes)) => lanes.advance(&settle, &prepare, faults),
+            Some(Job::Separation {
+                separation,
+                t,
+                positions,
+            }) => separation.add(*t, positions),
+            None => {}
         });
         let mut transitions = 0;
         let mut error = None;
-        for lanes in pieces.iter_mut().flatten() {
-            transitions += lanes.transitions;
-            if error.is_none() {
-                error = lanes.error.take();
+        for job in jobs.iter_mut() {
+            if let Some(Job::Lanes(lanes)) = job {
+                transitions += lanes.transitions;
+                if error.is_none() {
+                    error = lanes.error.take();
+                }
             }
         }
         self.collect_transitions(transitions);
+        self.keep_positions();
         self.sim_time_ns = self.measured[0].header.sim_time_ns;
         match error {
             Some(e) => Err(e),
@@ -786,6 +835,44 @@ impl PlantNode {
             slips: self.slips,
         };
         (settled, context)
+    }
+
+    /// Keeps the positions of the tick just settled for the separation (a fleet).
+    fn keep_positions(&mut self) {
+        if self.positions.is_empty() {
+            return;
+        }
+        for (p, row) in self.positions.iter_mut().zip(&self.rows) {
+            *p = row.position;
+        }
+        self.positions_t = Some(self.rows[0].t);
+    }
+
+    /// Each vehicle's tracking metrics over the settled ticks, completed, in index order.
+    pub fn metrics(&self) -> Vec<Metrics> {
+        self.fleet.iter().map(|v| v.metrics.finish()).collect()
+    }
+
+    /// Vehicle `i`'s tracking metrics so far (not completed).
+    pub fn metrics_of(&self, i: usize) -> &Metrics {
+        &self.fleet[i].metrics
+    }
+
+    /// Gives every vehicle's metrics the trees of the scene (the clearance).
+    pub fn with_trees(mut self, trees: &[planner::Tree]) -> Self {
+        for v in &mut self.fleet {
+            v.metrics = v.metrics.with_trees(trees);
+        }
+        self
+    }
+
+    /// The fleet's closest approach over every settled tick.
+    pub fn separation(&self) -> Separation {
+        let mut s = self.separation.clone();
+        if let Some(t) = self.positions_t {
+            s.add(t, &self.positions);
+        }
+        s
     }
 
     /// Moves the failsafe transitions of the tick just settled (`pending` of them) into the
@@ -1340,5 +1427,11 @@ mod tests {
             .any(|t| t.vehicle == 17 && t.entered));
         assert_eq!(one.failsafe_counts(), two.failsafe_counts());
         assert_eq!(one.counts(), two.counts());
+        // The metrics and the closest approach (computed a tick late on the crew) agree too.
+        assert_eq!(format!("{:?}", one.metrics()), format!("{:?}", two.metrics()));
+        let (a, b) = (one.separation(), two.separation());
+        assert_eq!(a.ticks(), one.ticks());
+        assert_eq!((a.ticks(), a.closest()), (b.ticks(), b.closest()));
+        assert!(a.closest().is_some());
     }
 }

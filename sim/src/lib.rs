@@ -77,12 +77,9 @@ pub struct ClosedLoop {
     plant: PlantNode,
     controller: ControllerNode<Backstepping>,
     planner: PlannerNode,
-    metrics: Vec<Metrics>,
-    separation: Separation,
     truth: Vec<VehicleState>,
     measured: Vec<VehicleState>,
     commands: Vec<ActuatorCommand>,
-    positions: Vec<[f64; 3]>,
     /// The states of the next tick are prepared (and to be published: `Some(true)`).
     next_published: Option<bool>,
 }
@@ -97,29 +94,20 @@ impl ClosedLoop {
             lockstep: true,
             ..Settings::default()
         };
-        let mut plant = PlantNode::new(&scenario, settings)?;
+        let planner = PlannerNode::new(&scenario)?;
+        let mut plant =
+            PlantNode::new(&scenario, settings)?.with_trees(&planner.planner().geometry().trees);
         plant.start(0);
         let mut controller = controller::fleet_from_scenario(&scenario)?;
-        let planner = PlannerNode::new(&scenario)?;
-        let trees = &planner.planner().geometry().trees;
-        let metrics = scenario
-            .vehicle_specs()
-            .map_err(PlantError::from)?
-            .iter()
-            .map(|v| Metrics::new(&v.scenario).with_trees(trees))
-            .collect();
         let n = plant.vehicles() as usize;
         let first = controller.first_request();
         let mut sim = Self {
             plant,
             controller,
             planner,
-            metrics,
-            separation: Separation::new(n, scenario.fleet.min_separation),
             truth: vec![VehicleState::default(); n],
             measured: vec![VehicleState::default(); n],
             commands: vec![ActuatorCommand::default(); n],
-            positions: vec![[0.0; 3]; n],
             next_published: None,
         };
         sim.serve(first)?;
@@ -198,15 +186,6 @@ impl ClosedLoop {
                 ..*c
             };
         }
-        let fleet = self.plant.vehicles() > 1;
-        for (i, row) in self.plant.rows().iter().enumerate() {
-            self.metrics[i].add(row);
-            self.positions[i] = row.position;
-        }
-        if fleet {
-            let t = self.plant.rows()[0].t;
-            self.separation.add(t, &self.positions);
-        }
         Ok(())
     }
 
@@ -280,7 +259,7 @@ impl ClosedLoop {
                 row: &s.row,
             });
         }
-        Ok(self.metrics[0].finish())
+        Ok(self.plant.metrics_of(0).finish())
     }
 
     /// Runs the scenario; `observe` sees the loop after every tick. Returns every vehicle's
@@ -293,12 +272,12 @@ impl ClosedLoop {
             self.advance()?;
             observe(self);
         }
-        Ok(self.metrics.iter().map(|m| m.finish()).collect())
+        Ok(self.plant.metrics())
     }
 
     /// The closest approach of two vehicles so far.
-    pub fn separation(&self) -> &Separation {
-        &self.separation
+    pub fn separation(&self) -> Separation {
+        self.plant.separation()
     }
 
     /// The plant node (every vehicle's failsafe, the deadline book).

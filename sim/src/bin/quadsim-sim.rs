@@ -79,7 +79,7 @@ fn run() -> Result<()> {
         &scenario,
         &specs,
         &flown.metrics,
-        flown.sim.separation(),
+        &flown.sim.separation(),
         &cli.out,
     )
     .context("writing outcomes.csv")?;
