@@ -4,7 +4,7 @@
 //! `recorder-proc/schemas/quadsim/`, Foxglove's well-known `FrameTransform` and `SceneUpdate` in
 //! `recorder-proc/schemas/foxglove/`, vendored, MIT). Log time is the simulation time. The same
 //! writer serves the in-process run and the recorder process, so every run leaves the same kind
-//! of file. Chunks are lz4-compressed; [`FlightLog::flush`] closes the open chunk so that a
+//! of file. Chunks are zstd-compressed; [`FlightLog::flush`] closes the open chunk so that a
 //! writer killed afterwards leaves a file whose flushed part a streaming reader still reads.
 //!
 //! Nothing here is on a 1 kHz path: the recorder process drains iceoryx2 buffers into it.
