@@ -31,7 +31,7 @@ Options:
   --controller-core N  CPU of the controller loop (default: same CPU as the plant, measured best)
   --planner-core N     CPU of the planner         (default: 0)
   --threads N          threads of the plant's and of the controller's loop, 1 or 2 (default:
-                       2 from 100 vehicles (--vehicles) on a machine with 2+ CPUs, else 1): with
+                       2 from 500 vehicles (--vehicles) on a machine with 2+ CPUs, else 1): with
                        2, a helper thread on the other CPU shares each tick's per-vehicle work
   --poll-us N          busy-poll N us before blocking on an event (default: 0 in real time;
                        200 in lockstep, where plant and controller get a CPU each)
@@ -163,7 +163,7 @@ else
   [ "$rt" = auto ] && rt=$([ "$(id -u)" = 0 ] && echo on || echo off)
 fi
 if [ -z "$threads" ]; then
-  threads=$([ "$cpus" -ge 2 ] && [ "${vehicles:-1}" -ge 100 ] && echo 2 || echo 1)
+  threads=$([ "$cpus" -ge 2 ] && [ "${vehicles:-1}" -ge 500 ] && echo 2 || echo 1)
 fi
 if [ "$threads" = 2 ] && [ "$cpus" -lt 2 ]; then
   echo "launch.sh: --threads 2 needs 2 CPUs; this machine has $cpus" >&2

@@ -472,26 +472,32 @@ impl<L: ControlLaw> ControllerNode<L> {
             poison: action == Action::Poison,
         };
         let faults = &self.faults;
-        let mut pieces = pieces::<_, PIECES>(
-            Lanes {
-                first: 0,
-                members: &mut self.members,
-                commands: &mut self.commands,
-                used: &mut self.used,
-                saturated: 0,
-                rejected: 0,
-            },
-            MIN_PIECE,
-        );
-        crew.for_each_chunk_mut(&mut pieces, 1, |_, piece| {
-            if let Some(lanes) = &mut piece[0] {
-                lanes.answer(batch, &context, faults);
-            }
-        });
-        for lanes in pieces.iter().flatten() {
-            self.counts.saturated_commands += lanes.saturated;
-            self.counts.vehicle_states_rejected += lanes.rejected;
-        }
+        let whole = Lanes {
+            first: 0,
+            members: &mut self.members,
+            commands: &mut self.commands,
+            used: &mut self.used,
+            saturated: 0,
+            rejected: 0,
+        };
+        let (saturated, rejected) = if crew.threads() == 1 || whole.len() <= MIN_PIECE {
+            // One thread: the fleet in one piece.
+            let mut lanes = whole;
+            lanes.answer(batch, &context, faults);
+            (lanes.saturated, lanes.rejected)
+        } else {
+            let mut pieces = pieces::<_, PIECES>(whole, MIN_PIECE);
+            crew.for_each_chunk_mut(&mut pieces, 1, |_, piece| {
+                if let Some(lanes) = &mut piece[0] {
+                    lanes.answer(batch, &context, faults);
+                }
+            });
+            pieces.iter().flatten().fold((0, 0), |(s, r), lanes| {
+                (s + lanes.saturated, r + lanes.rejected)
+            })
+        };
+        self.counts.saturated_commands += saturated;
+        self.counts.vehicle_states_rejected += rejected;
         self.counts.commands_computed += 1;
         self.counts.fault_dropped_commands = self.faults.dropped;
         self.counts.fault_poisoned_commands = self.faults.poisoned;

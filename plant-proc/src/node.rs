@@ -732,37 +732,48 @@ impl PlantNode {
         let publish = self.state_faults_decide();
         let prepare = self.prepare_context(version);
         let faults = &self.state_faults;
-        // The separation of the tick before (a sweep over the fleet) is one more job of the
-        // pass, the first taken; the vehicles' chunks follow.
-        let mut jobs: [Option<Job<'_>>; PIECES + 1] = [const { None }; PIECES + 1];
-        jobs[0] = self.positions_t.take().map(|t| Job::Separation {
-            separation: &mut self.separation,
-            t,
-            positions: &self.positions,
-        });
-        let lanes = pieces::<_, PIECES>(lanes!(self), MIN_PIECE);
-        for (slot, piece) in jobs[1..].iter_mut().zip(lanes) {
-            *slot = piece.map(Job::Lanes);
-        }
-        crew.for_each_chunk_mut(&mut jobs, 1, |_, job| match &mut job[0] {
-            Some(Job::Lanes(lanes)) => lanes.advance(&settle, &prepare, faults),
-            Some(Job::Separation {
-                separation,
+        let (transitions, error) = if crew.threads() == 1 || self.fleet.len() <= MIN_PIECE {
+            // One thread: the same jobs in the same order, without cutting the fleet.
+            if let Some(t) = self.positions_t.take() {
+                self.separation.add(t, &self.positions);
+            }
+            let mut lanes = lanes!(self);
+            lanes.advance(&settle, &prepare, faults);
+            (lanes.transitions, lanes.error.take())
+        } else {
+            // The separation of the tick before (a sweep over the fleet) is one more job of the
+            // pass, the first taken; the vehicles' chunks follow.
+            let mut jobs: [Option<Job<'_>>; PIECES + 1] = [const { None }; PIECES + 1];
+            jobs[0] = self.positions_t.take().map(|t| Job::Separation {
+                separation: &mut self.separation,
                 t,
-                positions,
-            }) => separation.add(*t, positions),
-            None => {}
-        });
-        let mut transitions = 0;
-        let mut error = None;
-        for job in jobs.iter_mut() {
-            if let Some(Job::Lanes(lanes)) = job {
-                transitions += lanes.transitions;
-                if error.is_none() {
-                    error = lanes.error.take();
+                positions: &self.positions,
+            });
+            let lanes = pieces::<_, PIECES>(lanes!(self), MIN_PIECE);
+            for (slot, piece) in jobs[1..].iter_mut().zip(lanes) {
+                *slot = piece.map(Job::Lanes);
+            }
+            crew.for_each_chunk_mut(&mut jobs, 1, |_, job| match &mut job[0] {
+                Some(Job::Lanes(lanes)) => lanes.advance(&settle, &prepare, faults),
+                Some(Job::Separation {
+                    separation,
+                    t,
+                    positions,
+                }) => separation.add(*t, positions),
+                None => {}
+            });
+            let mut transitions = 0;
+            let mut error = None;
+            for job in jobs.iter_mut() {
+                if let Some(Job::Lanes(lanes)) = job {
+                    transitions += lanes.transitions;
+                    if error.is_none() {
+                        error = lanes.error.take();
+                    }
                 }
             }
-        }
+            (transitions, error)
+        };
         self.collect_transitions(transitions);
         self.keep_positions();
         self.sim_time_ns = self.measured[0].header.sim_time_ns;
@@ -1428,7 +1439,10 @@ mod tests {
         assert_eq!(one.failsafe_counts(), two.failsafe_counts());
         assert_eq!(one.counts(), two.counts());
         // The metrics and the closest approach (computed a tick late on the crew) agree too.
-        assert_eq!(format!("{:?}", one.metrics()), format!("{:?}", two.metrics()));
+        assert_eq!(
+            format!("{:?}", one.metrics()),
+            format!("{:?}", two.metrics())
+        );
         let (a, b) = (one.separation(), two.separation());
         assert_eq!(a.ticks(), one.ticks());
         assert_eq!((a.ticks(), a.closest()), (b.ticks(), b.closest()));

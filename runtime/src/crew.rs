@@ -434,7 +434,15 @@ mod tests {
 
     #[test]
     fn pieces_cover_the_range_in_order_with_at_least_min_items() {
-        for (n, expect) in [(0, 1), (1, 1), (8, 1), (9, 2), (100, 13), (1000, 16), (4096, 16)] {
+        for (n, expect) in [
+            (0, 1),
+            (1, 1),
+            (8, 1),
+            (9, 2),
+            (100, 13),
+            (1000, 16),
+            (4096, 16),
+        ] {
             let p = pieces::<_, 16>(Range(0..n), 8);
             let got: Vec<_> = p.iter().flatten().map(|r| r.0.clone()).collect();
             assert_eq!(got.len(), expect, "n = {n}");
