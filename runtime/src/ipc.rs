@@ -167,7 +167,16 @@ fn service_name(name: &str) -> Result<ServiceName, IpcError> {
 }
 
 /// The service attribute holding the fleet size N of the run that created a service.
-const VEHICLES_KEY: &str = "quadsim.vehicles";
+pub const VEHICLES_KEY: &str = "quadsim.vehicles";
+/// Publishers per service (a restarted one while the registry still holds its predecessor).
+pub const MAX_PUBLISHERS: usize = 4;
+/// Nodes per service.
+pub const MAX_NODES: usize = 16;
+/// Samples a subscriber may hold at once.
+pub const MAX_BORROWED_SAMPLES: usize = 4;
+/// Listeners and notifiers per event service.
+pub const EVENT_MAX_LISTENERS: usize = 8;
+pub const EVENT_MAX_NOTIFIERS: usize = 8;
 
 fn vehicles_key() -> AttributeKey {
     // A short constant ASCII key: always a valid attribute key.
@@ -206,11 +215,11 @@ pub fn pubsub<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
     node.service_builder(&service_name(name)?)
         .publish_subscribe::<[T]>()
         .subscriber_max_buffer_size(buffer)
-        .subscriber_max_borrowed_samples(4)
+        .subscriber_max_borrowed_samples(MAX_BORROWED_SAMPLES)
         .history_size(0)
-        .max_publishers(4)
+        .max_publishers(MAX_PUBLISHERS)
         .max_subscribers(MAX_SUBSCRIBERS)
-        .max_nodes(16)
+        .max_nodes(MAX_NODES)
         .open_or_create_with_attributes(&verifier)
         .map_err(|e| {
             use iceoryx2::service::builder::publish_subscribe::{
@@ -262,9 +271,9 @@ pub fn event(
 ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Svc>, IpcError> {
     node.service_builder(&service_name(name)?)
         .event()
-        .max_listeners(8)
-        .max_notifiers(8)
-        .max_nodes(16)
+        .max_listeners(EVENT_MAX_LISTENERS)
+        .max_notifiers(EVENT_MAX_NOTIFIERS)
+        .max_nodes(MAX_NODES)
         .open_or_create()
         .map_err(|e| setup(format!("opening event service {name}"), e))
 }

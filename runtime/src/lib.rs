@@ -13,12 +13,14 @@
 //! * [`process`]: start-up (common CLI, real-time settings, readiness) and the report writer.
 //! * [`steady`]: the steady-state probe (allocations, loans, page faults of the loop thread).
 //! * [`fault_injection`]: drops and poisons of `[faults]` at publish time.
+//! * [`foreign`]: the wire contract for C and Python, written from the Rust definitions.
 
 pub mod alloc;
 pub mod cli;
 pub mod clock;
 pub mod crew;
 pub mod fault_injection;
+pub mod foreign;
 pub mod histogram;
 pub mod inbox;
 pub mod ipc;

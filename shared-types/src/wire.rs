@@ -16,25 +16,192 @@ pub const FLAG_END_OF_RUN: u32 = 1 << 0;
 /// [`Header::flags`]: the sample was produced in lockstep mode.
 pub const FLAG_LOCKSTEP: u32 = 1 << 1;
 
-/// Common header of every sample.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("quadsim::Header")]
-pub struct Header {
-    /// Sequence number; for state and reference samples it equals the tick index k.
-    pub seq: u64,
-    /// Simulation time of the sample, ns (t_k = k * dt).
-    pub sim_time_ns: u64,
-    /// CLOCK_MONOTONIC at publication, ns (same clock in every process of the machine).
-    pub publish_time_ns: u64,
-    /// [`CONTRACT_VERSION`] of the publisher.
-    pub version: u32,
-    /// Bit set of `FLAG_*`.
-    pub flags: u32,
-    /// Index of the vehicle this entry is for, 0..vehicles (0 for samples of the whole fleet).
-    pub vehicle: u32,
-    /// Fleet size N of the publisher (peers sized for another N refuse each other).
-    pub vehicles: u32,
+/// The layout of a wire type, for its mirrors in other languages (`quadsim-contract` writes the
+/// C header and the Python module from these): every field's name, Rust type, offset and size,
+/// and the doc comments (units) of the definitions below, which are the one source.
+#[derive(Debug, Clone, Copy)]
+pub struct Layout {
+    /// The Rust type's name.
+    pub name: &'static str,
+    /// The iceoryx2 type name that peers of every language must use.
+    pub type_name: &'static str,
+    pub doc: &'static [&'static str],
+    pub size: usize,
+    pub align: usize,
+    pub fields: &'static [FieldLayout],
+}
+
+/// One field of a [`Layout`].
+#[derive(Debug, Clone, Copy)]
+pub struct FieldLayout {
+    pub name: &'static str,
+    /// The Rust type as written (`u64`, `[f64; 3]`, `Header`).
+    pub ty: &'static str,
+    pub offset: usize,
+    pub size: usize,
+    pub doc: &'static [&'static str],
+}
+
+/// A wire type that knows its [`Layout`].
+pub trait Described {
+    const LAYOUT: Layout;
+}
+
+/// Defines the wire types (`#[repr(C)]`, plain data, an iceoryx2 type name each) and, from the
+/// same tokens, their [`Layout`]s: a field added, removed or moved changes both at once.
+macro_rules! wire_types {
+    ($(
+        $(#[doc = $doc:literal])*
+        #[type_name($type_name:literal)]
+        pub struct $name:ident {
+            $( $(#[doc = $field_doc:literal])* pub $field:ident : $ty:ty ),* $(,)?
+        }
+    )*) => {
+        $(
+            $(#[doc = $doc])*
+            #[repr(C)]
+            #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+            #[type_name($type_name)]
+            pub struct $name {
+                $( $(#[doc = $field_doc])* pub $field: $ty, )*
+            }
+
+            impl Described for $name {
+                const LAYOUT: Layout = Layout {
+                    name: stringify!($name),
+                    type_name: $type_name,
+                    doc: &[$($doc),*],
+                    size: core::mem::size_of::<$name>(),
+                    align: core::mem::align_of::<$name>(),
+                    fields: &[$(FieldLayout {
+                        name: stringify!($field),
+                        ty: stringify!($ty),
+                        offset: core::mem::offset_of!($name, $field),
+                        size: core::mem::size_of::<$ty>(),
+                        doc: &[$($field_doc),*],
+                    }),*],
+                };
+            }
+        )*
+
+        /// Every wire type's layout, in the order of their definitions.
+        pub const LAYOUTS: &[Layout] = &[$(<$name as Described>::LAYOUT),*];
+    };
+}
+
+wire_types! {
+    /// Common header of every sample.
+    #[type_name("quadsim::Header")]
+    pub struct Header {
+        /// Sequence number; for state and reference samples it equals the tick index k.
+        pub seq: u64,
+        /// Simulation time of the sample, ns (t_k = k * dt).
+        pub sim_time_ns: u64,
+        /// CLOCK_MONOTONIC at publication, ns (same clock in every process of the machine).
+        pub publish_time_ns: u64,
+        /// [`CONTRACT_VERSION`] of the publisher.
+        pub version: u32,
+        /// Bit set of `FLAG_*`.
+        pub flags: u32,
+        /// Index of the vehicle this entry is for, 0..vehicles (0 for samples of the whole fleet).
+        pub vehicle: u32,
+        /// Fleet size N of the publisher (peers sized for another N refuse each other).
+        pub vehicles: u32,
+    }
+
+    /// Vehicle state, published by the plant every tick.
+    #[type_name("quadsim::VehicleState")]
+    pub struct VehicleState {
+        pub header: Header,
+        /// p = (x, y, z), earth frame RC, m (z up).
+        pub position: [f64; 3],
+        /// v = (v_x, v_y, v_z), earth frame, m/s.
+        pub velocity: [f64; 3],
+        /// alpha = (phi, theta, psi), ZYX (3-2-1) Euler angles, rad.
+        pub euler: [f64; 3],
+        /// omega = (omega_1, omega_2, omega_3) = (p, q, r), body frame RGamma, rad/s.
+        pub body_rates: [f64; 3],
+        /// Rotor speeds omega_{p,i} >= 0 of rotors 1..4, rad/s (signed only for reversed ideal rotors).
+        pub rotor_speeds: [f64; 4],
+    }
+
+    /// Actuator command, published by the controller in answer to one state sample.
+    #[type_name("quadsim::ActuatorCommand")]
+    pub struct ActuatorCommand {
+        pub header: Header,
+        /// Sequence number of the [`VehicleState`] this command answers.
+        pub state_seq: u64,
+        /// CLOCK_MONOTONIC when the controller took that state, ns (lets the plant tell a late
+        /// wake-up of the controller from a slow computation).
+        pub state_received_ns: u64,
+        /// CPU time the controller's thread spent from taking that state to publishing this command,
+        /// ns (CLOCK_THREAD_CPUTIME_ID); 0 when not measured. With `header.publish_time_ns -
+        /// state_received_ns` it tells a controller that was descheduled (or whose vCPU stalled)
+        /// during its compute from code that ran long on the CPU.
+        pub compute_cpu_ns: u64,
+        /// (u1, u2, u3, u4) of eq. (3): u1 = sum F_i [N], u2 = F3 - F1 [N], u3 = F2 - F4 [N],
+        /// u4 = c (F1 - F2 + F3 - F4) [N m].
+        pub u: [f64; 4],
+        /// Bit set of [`saturation`] flags.
+        pub saturation: u32,
+        pub _reserved: u32,
+        /// Lyapunov values V_z, V_x (x and theta), V_y (y and phi), V_psi of the four subsystems.
+        pub lyapunov: [f64; 4],
+        /// The reference the command was computed for: (x_ref, y_ref, z_ref, psi_ref), echoed for logs.
+        pub reference: [f64; 4],
+    }
+
+    /// One reference sample for tick k, published ahead of time by the planner.
+    #[type_name("quadsim::ReferenceSample")]
+    pub struct ReferenceSample {
+        pub header: Header,
+        /// p_ref, m.
+        pub position: [f64; 3],
+        /// dp_ref/dt, m/s.
+        pub velocity: [f64; 3],
+        /// d2p_ref/dt2, m/s^2.
+        pub acceleration: [f64; 3],
+        /// d3p_ref/dt3, m/s^3.
+        pub jerk: [f64; 3],
+        /// d4p_ref/dt4, m/s^4.
+        pub snap: [f64; 3],
+        /// (psi_ref, psi_ref_dot, psi_ref_ddot), rad, rad/s, rad/s^2.
+        pub psi: [f64; 3],
+    }
+
+    /// A request to the planner, controller -> planner: publish every tick in [from, horizon).
+    #[type_name("quadsim::ReferenceRequest")]
+    pub struct ReferenceRequest {
+        pub header: Header,
+        /// First tick wanted (a controller that joins in flight asks from the current tick; ticks
+        /// already published before it subscribed are published again).
+        pub from: u64,
+        /// First tick index the planner need not publish yet.
+        pub horizon: u64,
+    }
+
+    /// What happened in one cycle, plant -> recorders, published when the deadline of state k is
+    /// settled (off the critical path).
+    #[type_name("quadsim::CycleReport")]
+    pub struct CycleReport {
+        /// seq = k, the state whose deadline was settled; sim time of that state.
+        pub header: Header,
+        /// State publish -> command received at the plant, ns ([`NO_DURATION`]: none received).
+        pub round_trip_ns: u64,
+        /// Lateness of the plant's wake-up at the deadline, ns ([`NO_DURATION`] in lockstep).
+        pub wake_jitter_ns: u64,
+        /// Deadline minus the command's publish time, ns ([`NO_DURATION`]: none on time, lockstep).
+        pub deadline_slack_ns: u64,
+        /// [`OUTCOME_ON_TIME`] or [`OUTCOME_HELD`].
+        pub outcome: u32,
+        pub _reserved: u32,
+        /// Cumulative counts so far.
+        pub host_stalls: u64,
+        pub loop_misses: u64,
+        pub slips: u64,
+        /// The command applied over [t_k, t_k+1) (u1..u4).
+        pub applied_u: [f64; 4],
+    }
 }
 
 impl Header {
@@ -50,24 +217,6 @@ impl Header {
             vehicles: 1,
         }
     }
-}
-
-/// Vehicle state, published by the plant every tick.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("quadsim::VehicleState")]
-pub struct VehicleState {
-    pub header: Header,
-    /// p = (x, y, z), earth frame RC, m (z up).
-    pub position: [f64; 3],
-    /// v = (v_x, v_y, v_z), earth frame, m/s.
-    pub velocity: [f64; 3],
-    /// alpha = (phi, theta, psi), ZYX (3-2-1) Euler angles, rad.
-    pub euler: [f64; 3],
-    /// omega = (omega_1, omega_2, omega_3) = (p, q, r), body frame RGamma, rad/s.
-    pub body_rates: [f64; 3],
-    /// Rotor speeds omega_{p,i} >= 0 of rotors 1..4, rad/s (signed only for reversed ideal rotors).
-    pub rotor_speeds: [f64; 4],
 }
 
 /// Bits of [`ActuatorCommand::saturation`].
@@ -86,98 +235,12 @@ pub mod saturation {
     pub const FAILSAFE: u32 = 1 << 5;
 }
 
-/// Actuator command, published by the controller in answer to one state sample.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("quadsim::ActuatorCommand")]
-pub struct ActuatorCommand {
-    pub header: Header,
-    /// Sequence number of the [`VehicleState`] this command answers.
-    pub state_seq: u64,
-    /// CLOCK_MONOTONIC when the controller took that state, ns (lets the plant tell a late
-    /// wake-up of the controller from a slow computation).
-    pub state_received_ns: u64,
-    /// CPU time the controller's thread spent from taking that state to publishing this command,
-    /// ns (CLOCK_THREAD_CPUTIME_ID); 0 when not measured. With `header.publish_time_ns -
-    /// state_received_ns` it tells a controller that was descheduled (or whose vCPU stalled)
-    /// during its compute from code that ran long on the CPU.
-    pub compute_cpu_ns: u64,
-    /// (u1, u2, u3, u4) of eq. (3): u1 = sum F_i [N], u2 = F3 - F1 [N], u3 = F2 - F4 [N],
-    /// u4 = c (F1 - F2 + F3 - F4) [N m].
-    pub u: [f64; 4],
-    /// Bit set of [`saturation`] flags.
-    pub saturation: u32,
-    pub _reserved: u32,
-    /// Lyapunov values V_z, V_x (x and theta), V_y (y and phi), V_psi of the four subsystems.
-    pub lyapunov: [f64; 4],
-    /// The reference the command was computed for: (x_ref, y_ref, z_ref, psi_ref), echoed for logs.
-    pub reference: [f64; 4],
-}
-
-/// One reference sample for tick k, published ahead of time by the planner.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("quadsim::ReferenceSample")]
-pub struct ReferenceSample {
-    pub header: Header,
-    /// p_ref, m.
-    pub position: [f64; 3],
-    /// dp_ref/dt, m/s.
-    pub velocity: [f64; 3],
-    /// d2p_ref/dt2, m/s^2.
-    pub acceleration: [f64; 3],
-    /// d3p_ref/dt3, m/s^3.
-    pub jerk: [f64; 3],
-    /// d4p_ref/dt4, m/s^4.
-    pub snap: [f64; 3],
-    /// (psi_ref, psi_ref_dot, psi_ref_ddot), rad, rad/s, rad/s^2.
-    pub psi: [f64; 3],
-}
-
-/// A request to the planner, controller -> planner: publish every tick in [from, horizon).
-#[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("quadsim::ReferenceRequest")]
-pub struct ReferenceRequest {
-    pub header: Header,
-    /// First tick wanted (a controller that joins in flight asks from the current tick; ticks
-    /// already published before it subscribed are published again).
-    pub from: u64,
-    /// First tick index the planner need not publish yet.
-    pub horizon: u64,
-}
-
 /// [`CycleReport::outcome`]: the command answering the state was applied on time.
 pub const OUTCOME_ON_TIME: u32 = 0;
 /// [`CycleReport::outcome`]: no timely command; the plant held the previous one.
 pub const OUTCOME_HELD: u32 = 1;
 /// Marks an absent duration in a [`CycleReport`].
 pub const NO_DURATION: u64 = u64::MAX;
-
-/// What happened in one cycle, plant -> recorders, published when the deadline of state k is
-/// settled (off the critical path).
-#[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("quadsim::CycleReport")]
-pub struct CycleReport {
-    /// seq = k, the state whose deadline was settled; sim time of that state.
-    pub header: Header,
-    /// State publish -> command received at the plant, ns ([`NO_DURATION`]: none received).
-    pub round_trip_ns: u64,
-    /// Lateness of the plant's wake-up at the deadline, ns ([`NO_DURATION`] in lockstep).
-    pub wake_jitter_ns: u64,
-    /// Deadline minus the command's publish time, ns ([`NO_DURATION`]: none on time, lockstep).
-    pub deadline_slack_ns: u64,
-    /// [`OUTCOME_ON_TIME`] or [`OUTCOME_HELD`].
-    pub outcome: u32,
-    pub _reserved: u32,
-    /// Cumulative counts so far.
-    pub host_stalls: u64,
-    pub loop_misses: u64,
-    pub slips: u64,
-    /// The command applied over [t_k, t_k+1) (u1..u4).
-    pub applied_u: [f64; 4],
-}
 
 /// True when every number in the slice is finite.
 fn all_finite(values: &[f64]) -> bool {
