@@ -10,6 +10,7 @@ Usage: ./launch.sh [OPTIONS]
 
 Runs the paper's scenario (or --config FILE) through three processes, plant-proc,
 controller-proc and planner-proc, exchanging samples through iceoryx2 shared memory at 1 kHz.
+--controller CMD flies your own controller in place of controller-proc.
 Writes trajectory.csv, the latency histograms (*.hgrm), each process's report and summary.json
 into the output folder.
 
@@ -35,6 +36,13 @@ Options:
                        2, a helper thread on the other CPU shares each tick's per-vehicle work
   --poll-us N          busy-poll N us before blocking on an event (default: 0 in real time;
                        200 in lockstep, where plant and controller get a CPU each)
+  --controller CMD     run the command line CMD in place of controller-proc, with the arguments
+                       controller-proc gets appended (--prefix, --out, --config, --duration,
+                       --vehicles, --lockstep, --ready-file, --core, --fifo, --mlock, --poll-us)
+                       and the same supervision, restarts, reports and summary; e.g.
+                       --controller "python3 python/examples/se3_controller.py"
+                       (docs/BRING-YOUR-OWN.md). CMD is split into words at spaces and runs
+                       in this checkout's folder.
   --no-record          no flight recorder (no flight.mcap, no figures)
   --no-trajectory      no trajectory.csv (metrics and outcomes.csv are still made): for large
                        fleets, whose every row of every tick a CSV writer does not keep up with
@@ -60,7 +68,7 @@ EOF
 }
 
 lockstep=0 duration="" vehicles="" config="" out="" prefix="" rt=auto build=1 poll_us="" record=1 trajectory=1 restarts=3 mlock=on-fault allow_log_loss=0 log_segment=""
-plant_core="" controller_core="" planner_core="" threads=""
+plant_core="" controller_core="" planner_core="" threads="" controller_cmd=""
 need_value() { [ $# -ge 2 ] && [ -n "$2" ] || { echo "launch.sh: $1 needs a value (try --help)" >&2; exit 2; }; }
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -84,6 +92,7 @@ while [ $# -gt 0 ]; do
     --allow-log-loss) allow_log_loss=1 ;;
     --log-segment) need_value "$@"; log_segment=$2; shift ;;
     --restarts) need_value "$@"; restarts=$2; shift ;;
+    --controller) need_value "$@"; controller_cmd=$2; shift ;;
     -h | --help) usage; exit 0 ;;
     *) echo "launch.sh: unknown option '$1' (try --help)" >&2; exit 2 ;;
   esac
@@ -131,6 +140,19 @@ done
 
 root=$(cd "$(dirname "$0")" && pwd)
 cd "$root" || exit 1
+# --controller: CMD runs in the checkout folder, like every process of the run.
+controller_argv=()
+if [ -n "$controller_cmd" ]; then
+  read -r -a controller_argv <<<"$controller_cmd"
+  if [ "${#controller_argv[@]}" -eq 0 ]; then
+    echo "launch.sh: --controller '$controller_cmd' is not a command line (e.g. \"python3 python/examples/se3_controller.py\")" >&2
+    exit 2
+  fi
+  if ! command -v "${controller_argv[0]}" >/dev/null; then
+    echo "launch.sh: --controller '$controller_cmd': '${controller_argv[0]}' is not a command on PATH nor an executable file" >&2
+    exit 2
+  fi
+fi
 mode=$([ "$lockstep" = 1 ] && echo lockstep || echo realtime)
 [ -n "$out" ] || out="runs/$(date +%Y%m%d-%H%M%S)-$mode"
 [ -n "$prefix" ] || prefix="quadsim_"
@@ -194,6 +216,10 @@ exec 3<>"$fifo"
 declare -A pid=() ended=()
 names=()
 stopping=0 flying=0
+# label NAME: how messages name a process ("controller (CMD)" for --controller).
+label() {
+  if [ "$1" = controller ] && [ -n "$controller_cmd" ]; then echo "controller ($controller_cmd)"; else echo "$1-proc"; fi
+}
 # how RC: how a process ended, from its wait status.
 how() {
   if [ "$1" -gt 128 ]; then
@@ -236,7 +262,8 @@ fail() {
     rc=$?
     [ -n "${ended[$n]:-}" ] || ended[$n]=$(how "$rc")
   done
-  [ -n "${2:-}" ] && log_tail "$2"
+  shift
+  for n in "$@"; do log_tail "$n"; done
   rm -f "$fifo"
   # Once the flight began, the run's summary is written whatever died.
   [ "$flying" = 1 ] && summarize
@@ -257,7 +284,15 @@ start() {
   local line
   while ! read -r -t 1 -u 3 line; do
     [ "$stopping" = 1 ] && fail "stopped while starting $name"
-    kill -0 "${pid[$name]}" 2>/dev/null || { wait "${pid[$name]}"; fail "$name-proc exited before it was ready (status $?)" "$name"; }
+    if ! kill -0 "${pid[$name]}" 2>/dev/null; then
+      wait "${pid[$name]}"
+      local rc=$? n logs=("$name")
+      # A peer that died first (e.g. a planner that refused the controller's contract) is named too.
+      for n in "${names[@]}"; do
+        [ "$n" != "$name" ] && ! kill -0 "${pid[$n]}" 2>/dev/null && logs+=("$n")
+      done
+      fail "$(label "$name") exited before it was ready (status $rc)" "${logs[@]}"
+    fi
   done
   [ "$line" = "$name ready" ] || fail "unexpected readiness line '$line' while starting $name"
 }
@@ -272,9 +307,10 @@ fi
 declare -A cmd=() restarted=()
 # shellcheck disable=SC2206
 cmd[planner]="$bin/planner-proc ${common[*]} $(core "$planner_core")"
+[ "${#controller_argv[@]}" -gt 0 ] || controller_argv=("$bin/controller-proc")
 # shellcheck disable=SC2046
-start controller "$bin/controller-proc" "${common[@]}" "${controller_rt[@]}" --poll-us "$poll_us" $(core "$controller_core") $(helper "$controller_core")
-cmd[controller]="$bin/controller-proc ${common[*]} ${controller_rt[*]} --poll-us $poll_us $(core "$controller_core") $(helper "$controller_core")"
+start controller "${controller_argv[@]}" "${common[@]}" "${controller_rt[@]}" --poll-us "$poll_us" $(core "$controller_core") $(helper "$controller_core")
+cmd[controller]="${controller_argv[*]} ${common[*]} ${controller_rt[*]} --poll-us $poll_us $(core "$controller_core") $(helper "$controller_core")"
 plant_args=("${common[@]}" "${plant_rt[@]}" --poll-us "$poll_us")
 [ "$trajectory" = 0 ] && plant_args+=(--no-trajectory)
 # The plant's stderr goes through tee (for plant.log): tell it whether a person is watching.
@@ -297,7 +333,7 @@ while [ "${#live[@]}" -gt 0 ]; do
     # The plant finished: the others end on its last state; give them 5 s, then stop them.
     if [ $((SECONDS - plant_done_at)) -ge 5 ]; then
       for n in "${!live[@]}"; do
-        echo "launch.sh: $n-proc did not end with the run; stopping it" >&2
+        echo "launch.sh: $(label "$n") did not end with the run; stopping it" >&2
         kill -TERM "${live[$n]}" 2>/dev/null
       done
       plant_done_at=$((SECONDS + 1000))
@@ -311,7 +347,7 @@ while [ "${#live[@]}" -gt 0 ]; do
         unset "live[$n]"
         if [ "$rc" -ne 0 ] && [ "$rc" -ne 143 ] && [ "$stopping" = 0 ]; then
           status=1
-          echo "launch.sh: $n-proc ended with status $rc" >&2
+          echo "launch.sh: $(label "$n") ended with status $rc" >&2
           log_tail "$n"
         fi
       fi
@@ -349,19 +385,19 @@ while [ "${#live[@]}" -gt 0 ]; do
     if ! kill -0 "${live[plant]}" 2>/dev/null; then
       wait "${live[plant]}" 2>/dev/null
       ended[plant]=$(how $?)
-      fail "plant-proc died (and $n-proc with it); stopped the others" plant
+      fail "plant-proc died (and $(label "$n") with it); stopped the others" plant
     fi
     if { [ "$n" = controller ] || [ "$n" = planner ]; } && [ "${restarted[$n]:-0}" -lt "$restarts" ]; then
       # The plant's failsafe flies the vehicle while a new process starts and takes over.
       restarted[$n]=$((${restarted[$n]:-0} + 1))
-      echo "launch.sh: $n-proc died (exit status $rc); restarting it (${restarted[$n]}/$restarts)" >&2
+      echo "launch.sh: $(label "$n") died (exit status $rc); restarting it (${restarted[$n]}/$restarts)" >&2
       cp "$out/$n.log" "$out/$n.${restarted[$n]}.log" 2>/dev/null
       # shellcheck disable=SC2086
       start "$n" ${cmd[$n]}
       live[$n]=${pid[$n]}
     else
       status=1
-      echo "launch.sh: $n-proc died (exit status $rc); the flight goes on without it" >&2
+      echo "launch.sh: $(label "$n") died (exit status $rc); the flight goes on without it" >&2
       log_tail "$n"
     fi
   done
@@ -376,7 +412,7 @@ case $? in
   *) status=1 ;;
 esac
 for n in controller planner; do
-  [ "${restarted[$n]:-0}" -gt 0 ] && echo "  $n-proc was restarted ${restarted[$n]} time(s) in flight (logs: $out/$n.*.log)"
+  [ "${restarted[$n]:-0}" -gt 0 ] && echo "  $(label "$n") was restarted ${restarted[$n]} time(s) in flight (logs: $out/$n.*.log)"
 done
 if [ "$stopping" = 1 ]; then
   echo "launch.sh: stopped by signal; the partial run is in $out" >&2

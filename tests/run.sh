@@ -12,7 +12,10 @@ if ! command -v stress-ng >/dev/null; then
     sudo apt-get update -qq && sudo DEBIAN_FRONTEND=noninteractive apt-get install -y -qq stress-ng >/dev/null
   fi
 fi
-# The independent MCAP reader of tests/validate_mcap.py (pinned versions).
+# The independent MCAP reader of tests/validate_mcap.py and the Python controller's
+# dependencies (pinned versions), then the quadsim Python package itself (non-editable: the
+# tests fly the installed package, as a user would).
 python3 -m pip install --quiet --disable-pip-version-check --root-user-action=ignore -r tests/requirements.txt
+python3 -m pip install --quiet --disable-pip-version-check --root-user-action=ignore --no-deps --force-reinstall ./python
 cargo build --release --locked --workspace --bins --benches
 cargo test --release --locked --workspace
