@@ -154,28 +154,6 @@ fn spawn(name: &str, args: &[&str]) -> Child {
         .unwrap()
 }
 
-fn wait_exit(child: &mut Child, within: Duration) -> (Option<i32>, String) {
-    let deadline = Instant::now() + within;
-    loop {
-        if let Some(status) = child.try_wait().unwrap() {
-            let mut err = String::new();
-            use std::io::Read;
-            child
-                .stderr
-                .take()
-                .unwrap()
-                .read_to_string(&mut err)
-                .unwrap();
-            return (status.code(), err);
-        }
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            panic!("the process did not exit within {within:?}");
-        }
-        thread::sleep(Duration::from_millis(10));
-    }
-}
-
 #[test]
 fn killing_the_plant_ends_controller_and_planner_cleanly_and_leaves_the_log() {
     let out = fresh_dir("plant-gone");

@@ -332,28 +332,6 @@ fn spawn(program: &str, args: &[&str]) -> Child {
         .unwrap_or_else(|e| panic!("{program}: {e}"))
 }
 
-fn wait_exit(child: &mut Child, within: Duration) -> (Option<i32>, String) {
-    let deadline = Instant::now() + within;
-    loop {
-        if let Some(status) = child.try_wait().unwrap() {
-            let mut err = String::new();
-            use std::io::Read;
-            child
-                .stderr
-                .take()
-                .unwrap()
-                .read_to_string(&mut err)
-                .unwrap();
-            return (status.code(), err);
-        }
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            panic!("the process did not exit within {within:?}");
-        }
-        thread::sleep(Duration::from_millis(10));
-    }
-}
-
 #[test]
 fn a_python_controller_refuses_a_plant_of_another_contract_version_naming_both() {
     let _lock = machine_lock();
