@@ -100,8 +100,7 @@ print(json.dumps(out))
         ),
         ("SERVICE_CYCLE", services::CYCLE),
         ("DEFAULT_PREFIX", services::DEFAULT_PREFIX),
-        // runtime::ipc's VEHICLES_KEY (private there).
-        ("ATTRIBUTE_VEHICLES", "quadsim.vehicles"),
+        ("ATTRIBUTE_VEHICLES", ipc::VEHICLES_KEY),
     ] {
         assert_eq!(s(k), v, "{k}");
     }
@@ -114,12 +113,11 @@ print(json.dumps(out))
         ("REQUEST_BUFFER", ipc::REQUEST_BUFFER),
         ("SERVICE_BUDGET_BYTES", ipc::SERVICE_BUDGET_BYTES),
         ("MIN_BUFFER", ipc::MIN_BUFFER),
-        // Literals of runtime::ipc::pubsub and ipc::event (no constants there).
-        ("MAX_PUBLISHERS", 4),
-        ("MAX_NODES", 16),
-        ("MAX_BORROWED_SAMPLES", 4),
-        ("EVENT_MAX_LISTENERS", 8),
-        ("EVENT_MAX_NOTIFIERS", 8),
+        ("MAX_PUBLISHERS", ipc::MAX_PUBLISHERS),
+        ("MAX_NODES", ipc::MAX_NODES),
+        ("MAX_BORROWED_SAMPLES", ipc::MAX_BORROWED_SAMPLES),
+        ("EVENT_MAX_LISTENERS", ipc::EVENT_MAX_LISTENERS),
+        ("EVENT_MAX_NOTIFIERS", ipc::EVENT_MAX_NOTIFIERS),
     ] {
         assert_eq!(n(k), v as u64, "{k}");
     }
