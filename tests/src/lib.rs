@@ -58,7 +58,8 @@ pub fn fresh_dir(name: &str) -> PathBuf {
 /// The machine-wide lock of the real-time tests: every test that launches a run holds it for the
 /// run's whole length, in every test binary (a `flock` on `target/realtime-tests.lock`), so that
 /// no two real-time loops share the machine's CPUs and measure each other instead of the code.
-/// Released when dropped.
+/// `QUADSIM_RT_LOCK=PATH` names another lock file, so that test runs of several checkouts (git
+/// worktrees) on one machine take the same lock. Released when dropped.
 pub struct MachineLock {
     _file: std::fs::File,
 }
@@ -66,9 +67,14 @@ pub struct MachineLock {
 /// Takes the [`MachineLock`], waiting for the run that holds it.
 pub fn machine_lock() -> MachineLock {
     use std::os::fd::AsRawFd;
-    let dir = root().join("target");
-    std::fs::create_dir_all(&dir).expect("create target/");
-    let path = dir.join("realtime-tests.lock");
+    let path = match std::env::var_os("QUADSIM_RT_LOCK") {
+        Some(path) => std::path::PathBuf::from(path),
+        None => {
+            let dir = root().join("target");
+            std::fs::create_dir_all(&dir).expect("create target/");
+            dir.join("realtime-tests.lock")
+        }
+    };
     let file = std::fs::OpenOptions::new()
         .create(true)
         .truncate(false)
