@@ -44,8 +44,13 @@ Options:
                        (docs/BRING-YOUR-OWN.md). CMD is split into words at spaces and runs
                        in this checkout's folder.
   --no-record          no flight recorder (no flight.mcap, no figures)
-  --no-trajectory      no trajectory.csv (metrics and outcomes.csv are still made): for large
-                       fleets, whose every row of every tick a CSV writer does not keep up with
+  --no-trajectory      no trajectory.csv (metrics and outcomes.csv are still made): the default
+                       for a real-time fleet of more than 100 vehicles (--vehicles), whose every
+                       row of every tick a CSV writer does not keep up with
+  --trajectory         trajectory.csv even then
+  --log-every K        a fleet's states, commands and cycle reports go into flight.mcap every K
+                       ticks (default: every tick in lockstep and up to 100 vehicles; in real
+                       time one tick in ceil(N / 100)); the others are counted as decimated
   --log-segment SECONDS  split the flight log into complete MCAP files of this many simulated
                        seconds (flight.mcap, flight.001.mcap, ...; default 600, 60 for a fleet
                        of 1000 vehicles or more, between them 60000/N; 0: one file);
@@ -67,7 +72,7 @@ Exit status:
 EOF
 }
 
-lockstep=0 duration="" vehicles="" config="" out="" prefix="" rt=auto build=1 poll_us="" record=1 trajectory=1 restarts=3 mlock=on-fault allow_log_loss=0 log_segment=""
+lockstep=0 duration="" vehicles="" config="" out="" prefix="" rt=auto build=1 poll_us="" record=1 trajectory="" restarts=3 mlock=on-fault allow_log_loss=0 log_segment="" log_every=""
 plant_core="" controller_core="" planner_core="" threads="" controller_cmd=""
 need_value() { [ $# -ge 2 ] && [ -n "$2" ] || { echo "launch.sh: $1 needs a value (try --help)" >&2; exit 2; }; }
 while [ $# -gt 0 ]; do
@@ -89,8 +94,10 @@ while [ $# -gt 0 ]; do
     --no-build) build=0 ;;
     --no-record) record=0 ;;
     --no-trajectory) trajectory=0 ;;
+    --trajectory) trajectory=1 ;;
     --allow-log-loss) allow_log_loss=1 ;;
     --log-segment) need_value "$@"; log_segment=$2; shift ;;
+    --log-every) need_value "$@"; log_every=$2; shift ;;
     --restarts) need_value "$@"; restarts=$2; shift ;;
     --controller) need_value "$@"; controller_cmd=$2; shift ;;
     -h | --help) usage; exit 0 ;;
@@ -109,6 +116,10 @@ if [ -n "$vehicles" ] && ! [[ $vehicles =~ ^[0-9]+$ ]]; then
 fi
 if [ -n "$config" ] && [ ! -f "$config" ]; then
   echo "launch.sh: --config '$config': no such file" >&2
+  exit 2
+fi
+if [ -n "$log_every" ] && ! [[ $log_every =~ ^[1-9][0-9]*$ ]]; then
+  echo "launch.sh: --log-every '$log_every' is not a whole number of ticks >= 1 (1: every tick)" >&2
   exit 2
 fi
 if [ -n "$log_segment" ] && ! [[ $log_segment =~ ^[0-9]+([.][0-9]+)?$ ]]; then
@@ -154,6 +165,13 @@ if [ -n "$controller_cmd" ]; then
   fi
 fi
 mode=$([ "$lockstep" = 1 ] && echo lockstep || echo realtime)
+if [ -z "$trajectory" ]; then
+  trajectory=1
+  if [ "$mode" = realtime ] && [ "${vehicles:-1}" -gt 100 ]; then
+    trajectory=0
+    echo "launch.sh: no trajectory.csv for a real-time fleet of more than 100 vehicles (a row per vehicle and tick is more than the disk writer keeps up with; the metrics and outcomes.csv see every tick); --trajectory writes it anyway" >&2
+  fi
+fi
 [ -n "$out" ] || out="runs/$(date +%Y%m%d-%H%M%S)-$mode"
 [ -n "$prefix" ] || prefix="quadsim_"
 
@@ -205,6 +223,7 @@ plant_rt=() controller_rt=()
 recorder_rt=()
 recorder_args=()
 [ -n "$log_segment" ] && recorder_args=(--segment-seconds "$log_segment")
+[ -n "$log_every" ] && recorder_args+=(--fleet-log-every "$log_every")
 [ "$rt" = on ] && plant_rt=(--fifo 81 --mlock "$mlock") controller_rt=(--fifo 82 --mlock "$mlock") recorder_rt=(--fifo 10)
 core() { [ -n "$1" ] && echo "--core $1"; }
 

@@ -26,7 +26,9 @@ struct Cli {
     /// File name of the log inside --out.
     #[arg(long, value_name = "NAME", default_value = "flight.mcap")]
     mcap: String,
-    /// Drain the subscriptions every this many milliseconds.
+    /// Drain the subscriptions every this many milliseconds, at most: a large fleet's
+    /// subscriber buffers hold fewer ticks (runtime::ipc::Buffers::for_fleet), and the recorder
+    /// drains them at least 8 times per buffer length (every 2 ms for 1000 vehicles).
     #[arg(long, value_name = "MS", default_value_t = 10)]
     poll_ms: u64,
     /// Close and flush the open chunk at least every this many milliseconds.
@@ -40,6 +42,14 @@ struct Cli {
     /// default_segment_seconds), whose chunks come faster.
     #[arg(long, value_name = "SECONDS")]
     segment_seconds: Option<f64>,
+    /// A fleet's states, commands and cycle reports are logged every K ticks (the last state
+    /// always); the ticks between are received, sequence-checked and counted as `decimated`,
+    /// not as lost. 0 (default): every tick in lockstep and for up to 100 vehicles; in real time
+    /// a larger fleet keeps one tick in ceil(N / 100), about 100 000 vehicle entries per second
+    /// and topic, what this recorder sustains on two CPUs beside the loop (docs/FLEET.md). The
+    /// plant's metrics and outcomes.csv always see every tick.
+    #[arg(long, value_name = "K", default_value_t = 0)]
+    fleet_log_every: u64,
     /// Seconds without any new sample, after the first, before the run is taken as over.
     #[arg(long, value_name = "SECONDS", default_value_t = 10.0)]
     idle_timeout: f64,
@@ -47,6 +57,30 @@ struct Cli {
 
 fn main() {
     process::main("quadsim-recorder", run);
+}
+
+/// Vehicle entries per tick and topic a real-time fleet log keeps by default (100 000 per
+/// second at 1 kHz).
+const FLEET_LOG_ENTRIES_PER_TICK: u64 = 100;
+
+/// The fleet log's tick step: `asked`, or by default (0) every tick in lockstep and for up to
+/// [`FLEET_LOG_ENTRIES_PER_TICK`] vehicles, one tick in ceil(N / 100) for a larger real-time fleet.
+fn fleet_log_every(asked: u64, vehicles: u32, lockstep: bool) -> u64 {
+    match asked {
+        0 if lockstep => 1,
+        0 => u64::from(vehicles)
+            .div_ceil(FLEET_LOG_ENTRIES_PER_TICK)
+            .max(1),
+        k => k,
+    }
+}
+
+/// The drain period in real time: `poll_ms`, or less when a subscriber buffer of the state,
+/// command or cycle service holds fewer than 8 periods of ticks (a tick is 1 ms), so that a late
+/// wake-up or a long drain does not overflow it; never under 1 ms.
+fn real_time_poll_ms(poll_ms: u64, buffers: &ipc::Buffers) -> u64 {
+    let ticks = buffers.state.min(buffers.command).min(buffers.cycle) as u64;
+    poll_ms.min(ticks / 8).max(1)
 }
 
 fn run() -> Result<()> {
@@ -75,6 +109,7 @@ fn run() -> Result<()> {
     };
 
     let path = cli.common.out.join(&cli.mcap);
+    let fleet_every = fleet_log_every(cli.fleet_log_every, vehicles, cli.common.lockstep);
     let segment_seconds = cli
         .segment_seconds
         .unwrap_or_else(|| recorder::flightlog::default_segment_seconds(scenario.fleet.vehicles));
@@ -85,6 +120,7 @@ fn run() -> Result<()> {
         "contract_version": CONTRACT_VERSION,
         "segment": 0,
         "segment_seconds": segment_seconds,
+        "fleet_log_every": fleet_every,
     });
     if !(segment_seconds >= 0.0 && segment_seconds.is_finite()) {
         bail!(
@@ -106,10 +142,11 @@ fn run() -> Result<()> {
         poll_ns: if cli.common.lockstep {
             200_000
         } else {
-            cli.poll_ms.max(1) * 1_000_000
+            real_time_poll_ms(cli.poll_ms, &b) * 1_000_000
         },
         flush_ns: cli.flush_ms * 1_000_000,
         idle_ns: (cli.idle_timeout * 1e9) as u64,
+        fleet_every,
     };
     let run = run_loop::run(&ports, log, &mut segments, &options)?;
     let outcome = run.outcome;
@@ -122,6 +159,7 @@ fn run() -> Result<()> {
         "file": path.display().to_string(),
         "segments": segments.files,
         "segment_seconds": segment_seconds,
+        "fleet_log_every": fleet_every,
         "messages": counts,
         // On-time cycles whose applied command is not in the log (recorder::pairing).
         "unlogged_commands": run.pairing.unlogged_commands(),
@@ -134,4 +172,32 @@ fn run() -> Result<()> {
         path.display()
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_large_real_time_fleet_log_is_decimated_by_default_and_lockstep_never() {
+        assert_eq!(fleet_log_every(0, 1, false), 1);
+        assert_eq!(fleet_log_every(0, 100, false), 1);
+        assert_eq!(fleet_log_every(0, 101, false), 2);
+        assert_eq!(fleet_log_every(0, 1000, false), 10);
+        assert_eq!(fleet_log_every(0, 1000, true), 1);
+        assert_eq!(fleet_log_every(3, 1000, true), 3);
+        assert_eq!(fleet_log_every(1, 1000, false), 1);
+    }
+
+    #[test]
+    fn the_poll_period_shrinks_with_the_buffers_of_a_large_fleet() {
+        // One vehicle: buffers of 256 ticks or more, the period asked for.
+        assert_eq!(real_time_poll_ms(10, &ipc::Buffers::for_fleet(1)), 10);
+        assert_eq!(real_time_poll_ms(0, &ipc::Buffers::for_fleet(1)), 1);
+        // 1000 vehicles: 16-tick buffers, drained every 2 ms.
+        let b = ipc::Buffers::for_fleet(1000);
+        assert_eq!(b.state.min(b.command).min(b.cycle), 16);
+        assert_eq!(real_time_poll_ms(10, &b), 2);
+        assert_eq!(real_time_poll_ms(1, &b), 1);
+    }
 }

@@ -33,6 +33,17 @@ pub struct Options {
     pub poll_ns: u64,
     pub flush_ns: u64,
     pub idle_ns: u64,
+    /// A fleet's states, commands and cycle reports are written for the ticks k that are a
+    /// multiple of this (1: every tick), and for the last state; the others are received,
+    /// sequence-checked and counted as decimated.
+    pub fleet_every: u64,
+}
+
+impl Options {
+    /// Whether the fleet samples of tick `k` go into the log.
+    fn keeps(&self, k: u64) -> bool {
+        k.is_multiple_of(self.fleet_every.max(1))
+    }
 }
 
 /// The segments of a long run's log: flight.mcap, flight.001.mcap, ..., each a complete file
@@ -149,11 +160,13 @@ pub fn run(
             if let Some(expected) = seq_cycle.check(c.header.seq) {
                 log.write_gap(topics::CYCLE, c.header.sim_time_ns, expected, c.header.seq)?;
             }
-            if fleet {
-                log.write_fleet_cycles(batch)?;
-            } else {
+            if !fleet {
                 pairing.on_cycle(c);
                 log.write_cycle(c)?;
+            } else if options.keeps(c.header.seq) {
+                log.write_fleet_cycles(batch)?;
+            } else {
+                log.skip_fleet_sample();
             }
         }
         while let Some(sample) = ports.commands.receive().context("receiving commands")? {
@@ -168,11 +181,13 @@ pub fn run(
                     c.header.seq,
                 )?;
             }
-            if fleet {
+            if !fleet {
+                pairing.on_command(c);
+            } else if options.keeps(c.state_seq) {
                 // Whether each vehicle's command was applied is in its cycle entry.
                 log.write_fleet_commands(batch, None)?;
             } else {
-                pairing.on_command(c);
+                log.skip_fleet_sample();
             }
         }
         // States after cycle reports and commands: state k is published before its command and
@@ -192,7 +207,11 @@ pub fn run(
                 log.write_gap(topics::STATE, last_t, expected, s.header.seq)?;
             }
             if fleet {
-                log.write_fleet_states(batch)?;
+                if options.keeps(s.header.seq) || s.header.flags & FLAG_END_OF_RUN != 0 {
+                    log.write_fleet_states(batch)?;
+                } else {
+                    log.skip_fleet_sample();
+                }
                 if s.header.seq.is_multiple_of(FLEET_SCENE_EVERY) {
                     log.write_fleet_scene(batch)?;
                 }
@@ -244,19 +263,25 @@ pub fn run(
     sleep_until(monotonic_ns() + 20_000_000);
     while let Some(sample) = ports.cycles.receive().context("receiving cycle reports")? {
         let batch = sample.payload();
-        if fleet {
-            log.write_fleet_cycles(batch)?;
-        } else if let Some(c) = batch.first() {
+        let Some(c) = batch.first() else { continue };
+        if !fleet {
             pairing.on_cycle(c);
             log.write_cycle(c)?;
+        } else if options.keeps(c.header.seq) {
+            log.write_fleet_cycles(batch)?;
+        } else {
+            log.skip_fleet_sample();
         }
     }
     while let Some(sample) = ports.commands.receive().context("receiving commands")? {
         let batch = sample.payload();
-        if fleet {
-            log.write_fleet_commands(batch, None)?;
-        } else if let Some(c) = batch.first() {
+        let Some(c) = batch.first() else { continue };
+        if !fleet {
             pairing.on_command(c);
+        } else if options.keeps(c.state_seq) {
+            log.write_fleet_commands(batch, None)?;
+        } else {
+            log.skip_fleet_sample();
         }
     }
     pairing.finish(|c, applied| log.write_command(c, applied))?;

@@ -254,6 +254,10 @@ pub fn summarize(
             "rejected_commands": d["rejected_commands"],
         },
         "steal_ms": plant["steal_ms"],
+        "fleet_log": {
+            "every": recorder["fleet_log_every"],
+            "decimated": recorder["messages"]["decimated"],
+        },
         "late_policy": plant["late_policy"],
         "slips": plant["slips"],
         "slipped_ms": plant["slipped_ms"],
@@ -335,7 +339,12 @@ pub fn summarize(
     if loss_total == 0 {
         let _ = writeln!(
             out,
-            "  logs: complete (trajectory.csv and flight.mcap lost nothing)"
+            "  logs: complete ({} and flight.mcap lost nothing)",
+            if plant["trajectory"] == false {
+                "the plant's metrics (no trajectory.csv)"
+            } else {
+                "trajectory.csv"
+            }
         );
     } else {
         let _ = writeln!(
@@ -363,6 +372,13 @@ pub fn summarize(
                 ended.get("recorder").map_or("ended unknown", String::as_str)
             );
         }
+    }
+    if let Some(every) = recorder["fleet_log_every"].as_u64().filter(|k| *k > 1) {
+        let _ = writeln!(
+            out,
+            "  fleet log: one tick in {every} in flight.mcap ({} fleet samples decimated by design, not lost; --log-every 1 keeps every tick)",
+            recorder["messages"]["decimated"].as_u64().unwrap_or(0)
+        );
     }
     let _ = writeln!(
         out,
@@ -427,7 +443,12 @@ pub fn summarize(
     );
     let _ = writeln!(
         out,
-        "  files: trajectory.csv, *.hgrm, summary.json in {}",
+        "  files: {}*.hgrm, summary.json in {}",
+        if dir.join("trajectory.csv").exists() {
+            "trajectory.csv, "
+        } else {
+            ""
+        },
         dir.display()
     );
     Ok(Summary {

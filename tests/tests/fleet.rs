@@ -169,3 +169,61 @@ fn a_real_time_run_of_100_vehicles_accounts_for_every_sample() {
         );
     }
 }
+
+#[test]
+fn a_decimated_fleet_log_counts_every_sample_it_leaves_out() {
+    let out = fresh_dir("fleet-decimated");
+    let prefix = unique_prefix("fdec");
+    let o = launch_into(
+        &out,
+        &prefix,
+        &[
+            "--lockstep",
+            "--vehicles",
+            "16",
+            "--duration",
+            "4",
+            "--log-every",
+            "7",
+        ],
+    );
+    assert!(o.status.success(), "{}", describe(&o));
+    let plant = report(&out, "plant");
+    let ctrl = report(&out, "controller");
+    let rec = report(&out, "recorder");
+    let ticks = num(&plant, "/ticks");
+    assert_eq!(ticks, 4000);
+    assert_eq!(num(&rec, "/fleet_log_every"), 7);
+    assert_eq!(num(&rec, "/messages/gaps"), 0, "{rec}");
+    // Every state, command and cycle report was received: written or counted as decimated.
+    let m = &rec["messages"];
+    assert_eq!(
+        num(m, "/states") + num(m, "/commands") + num(m, "/cycles") + num(m, "/decimated"),
+        num(&ctrl, "/states_received") + num(&ctrl, "/commands_sent") + ticks,
+        "{rec}"
+    );
+    // The states of ticks 0, 7, ..., 3997 and the last one, 4000.
+    assert_eq!(num(m, "/states"), 4000 / 7 + 2, "{rec}");
+    assert_eq!(num(m, "/state_entries"), 16 * (4000 / 7 + 2), "{rec}");
+    // The log's own check agrees: one tick in 7, nothing missing.
+    let check = Command::new(bin("quadsim-log"))
+        .args(["check", "--mcap"])
+        .arg(out.join("flight.mcap"))
+        .output()
+        .unwrap();
+    assert!(check.status.success(), "{}", describe(&check));
+    let text = String::from_utf8_lossy(&check.stdout);
+    for topic in ["state", "command", "cycle"] {
+        let line = text
+            .lines()
+            .find(|l| l.starts_with(&format!("completeness /quadsim/fleet/{topic}:")))
+            .unwrap_or_else(|| panic!("no completeness line for {topic}:\n{text}"));
+        assert!(
+            line.contains("one tick in 7") && line.ends_with(", 0 missing"),
+            "{line}"
+        );
+    }
+    let summary = std::fs::read_to_string(out.join("summary.json")).unwrap();
+    let summary: serde_json::Value = serde_json::from_str(&summary).unwrap();
+    assert_eq!(summary["fleet_log"]["every"], 7, "{summary}");
+}

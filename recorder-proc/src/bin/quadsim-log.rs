@@ -237,7 +237,9 @@ fn run() -> Result<()> {
                     None => println!("completeness {topic}: no messages"),
                 }
             }
-            // A fleet log's topics, one message per tick, numbered by tick.
+            // A fleet log's topics, one message per logged tick, numbered by tick: every tick,
+            // or one in `fleet_log_every` of a decimated real-time log (and its last state).
+            let every = flight.run["fleet_log_every"].as_u64().unwrap_or(1).max(1);
             for topic in [
                 topics::FLEET_STATE,
                 topics::FLEET_COMMAND,
@@ -246,9 +248,16 @@ fn run() -> Result<()> {
                 if let (Some(&present), Some(&(lo, hi))) =
                     (flight.counts.get(topic), flight.sequences.get(topic))
                 {
-                    let expected = hi - lo + 1;
+                    let last_state = topic == topics::FLEET_STATE && !hi.is_multiple_of(every);
+                    let expected = (lo..=hi).filter(|k| k.is_multiple_of(every)).count() as u64
+                        + u64::from(last_state);
+                    let step = if every > 1 {
+                        format!(", one tick in {every}")
+                    } else {
+                        String::new()
+                    };
                     println!(
-                        "completeness {topic}: {present} of {expected} (seq {lo}..={hi}), {} missing",
+                        "completeness {topic}: {present} of {expected} (seq {lo}..={hi}{step}), {} missing",
                         expected.saturating_sub(present)
                     );
                 }

@@ -142,6 +142,11 @@ pub struct Counts {
     pub command_entries: u64,
     #[serde(skip_serializing_if = "is_zero")]
     pub cycle_entries: u64,
+    /// Fleet samples received but not written by design: a real-time fleet log keeps every
+    /// `fleet_log_every`-th tick (see the run info), so these are neither lost nor in the file.
+    /// Not reported when zero.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub decimated: u64,
 }
 
 fn is_zero(n: &u64) -> bool {
@@ -981,6 +986,12 @@ impl<W: Write + Seek> FlightLog<W> {
         self.counts.cycle_entries += done.entries;
         self.counts.rejected += done.rejected;
         Ok(())
+    }
+
+    /// A fleet sample received and deliberately not written (decimation): counted in
+    /// [`Counts::decimated`].
+    pub fn skip_fleet_sample(&mut self) {
+        self.counts.decimated += 1;
     }
 
     /// The fleet in 3D: one Foxglove SceneUpdate on [`topics::SCENE_FLEET`] with an entity
