@@ -345,18 +345,18 @@ fn polylines(n: usize, sample: impl Fn(usize) -> (f64, f64)) -> Vec<Vec<(f64, f6
     lines
 }
 
-/// The kept samples of one decimation bucket: first, last, min x, max x, min y, max y.
-#[derive(Default)]
-struct Extremes {
-    picks: Option<[(usize, (f64, f64)); 6]>,
-}
+/// The kept samples of one decimation bucket: first, last, min x, max x, min y, max y
+/// (index, point).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Bucket(pub(crate) [(u64, (f64, f64)); 6]);
 
-impl Extremes {
-    fn add(&mut self, i: usize, p: (f64, f64)) {
-        let Some(k) = &mut self.picks else {
-            self.picks = Some([(i, p); 6]);
-            return;
-        };
+impl Bucket {
+    pub(crate) fn new(i: u64, p: (f64, f64)) -> Self {
+        Self([(i, p); 6])
+    }
+
+    pub(crate) fn add(&mut self, i: u64, p: (f64, f64)) {
+        let k = &mut self.0;
         k[1] = (i, p);
         if p.0 < k[2].1 .0 {
             k[2] = (i, p);
@@ -372,16 +372,54 @@ impl Extremes {
         }
     }
 
-    fn flush(&mut self, out: &mut Vec<(f64, f64)>) {
-        if let Some(mut k) = self.picks.take() {
-            k.sort_unstable_by_key(|&(i, _)| i);
-            let mut previous = None;
-            for (i, p) in k {
-                if previous != Some(i) {
-                    out.push(p);
-                    previous = Some(i);
-                }
+    /// This bucket followed by `next`.
+    pub(crate) fn merge(self, next: &Bucket) -> Bucket {
+        let mut m = self;
+        m.0[1] = next.0[1];
+        for j in [2, 4] {
+            let c = j / 2 - 1; // 0: x, 1: y
+            let pick = |p: &(u64, (f64, f64))| if c == 0 { p.1 .0 } else { p.1 .1 };
+            if pick(&next.0[j]) < pick(&m.0[j]) {
+                m.0[j] = next.0[j];
             }
+            if pick(&next.0[j + 1]) > pick(&m.0[j + 1]) {
+                m.0[j + 1] = next.0[j + 1];
+            }
+        }
+        m
+    }
+
+    /// The kept points in sample order, each once.
+    pub(crate) fn points(self, out: &mut Vec<(f64, f64)>) {
+        let mut k = self.0;
+        k.sort_unstable_by_key(|&(i, _)| i);
+        let mut previous = None;
+        for (i, p) in k {
+            if previous != Some(i) {
+                out.push(p);
+                previous = Some(i);
+            }
+        }
+    }
+}
+
+/// The bucket being filled, if any.
+#[derive(Default)]
+struct Extremes {
+    picks: Option<Bucket>,
+}
+
+impl Extremes {
+    fn add(&mut self, i: usize, p: (f64, f64)) {
+        match &mut self.picks {
+            Some(b) => b.add(i as u64, p),
+            None => self.picks = Some(Bucket::new(i as u64, p)),
+        }
+    }
+
+    fn flush(&mut self, out: &mut Vec<(f64, f64)>) {
+        if let Some(b) = self.picks.take() {
+            b.points(out);
         }
     }
 }

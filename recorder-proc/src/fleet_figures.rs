@@ -31,8 +31,8 @@
 
 use crate::figures::{
     self, captioned, chart_builder, draw_lines, extents, panel_with_strip, styled_mesh, text_style,
-    usable, Area, BoxError, Extent, FigureError, Pen, Swatch, Tree, AXIS_DESC_PX, BLUE, GREEN,
-    GREY, ORANGE, PURPLE, RED, REFERENCE, TICKS, TICK_PX, TREE_FILL,
+    usable, Area, BoxError, Bucket, Extent, FigureError, Pen, Swatch, Tree, AXIS_DESC_PX, BLUE,
+    GREEN, GREY, ORANGE, PURPLE, RED, REFERENCE, TICKS, TICK_PX, TREE_FILL,
 };
 use crate::flightlog::fleet::{field, names, wire_type};
 use crate::flightlog::read::FleetRead;
@@ -172,50 +172,6 @@ pub fn drawn_vehicles(n: u32) -> Vec<u32> {
 // ---------------------------------------------------------------------------------------------
 // Streaming decimation.
 
-/// One bucket of consecutive samples: first, last, min x, max x, min y, max y (index, point).
-#[derive(Debug, Clone, Copy)]
-struct Bucket([(u64, (f64, f64)); 6]);
-
-impl Bucket {
-    fn new(i: u64, p: (f64, f64)) -> Self {
-        Self([(i, p); 6])
-    }
-
-    fn add(&mut self, i: u64, p: (f64, f64)) {
-        let k = &mut self.0;
-        k[1] = (i, p);
-        if p.0 < k[2].1 .0 {
-            k[2] = (i, p);
-        }
-        if p.0 > k[3].1 .0 {
-            k[3] = (i, p);
-        }
-        if p.1 < k[4].1 .1 {
-            k[4] = (i, p);
-        }
-        if p.1 > k[5].1 .1 {
-            k[5] = (i, p);
-        }
-    }
-
-    /// This bucket followed by `next`.
-    fn merge(self, next: &Bucket) -> Bucket {
-        let mut m = self;
-        m.0[1] = next.0[1];
-        for j in [2, 4] {
-            let c = j / 2 - 1; // 0: x, 1: y
-            let pick = |p: &(u64, (f64, f64))| if c == 0 { p.1 .0 } else { p.1 .1 };
-            if pick(&next.0[j]) < pick(&m.0[j]) {
-                m.0[j] = next.0[j];
-            }
-            if pick(&next.0[j + 1]) > pick(&m.0[j + 1]) {
-                m.0[j + 1] = next.0[j + 1];
-            }
-        }
-        m
-    }
-}
-
 /// The min/max decimation of [`crate::figures`], for a stream of unknown length: buckets of
 /// `stride` samples; when [`PATH_BUCKETS`] buckets are full, neighbours are merged in pairs and
 /// the stride doubles. Ends, peaks and envelope survive; at most [`MAX_POINTS_PER_VEHICLE`]
@@ -297,15 +253,7 @@ impl Decimator {
     fn points(&self) -> Vec<(f64, f64)> {
         let mut out = Vec::with_capacity(self.buckets.len() * 6);
         for b in &self.buckets {
-            let mut k = b.0;
-            k.sort_unstable_by_key(|&(i, _)| i);
-            let mut previous = None;
-            for (i, p) in k {
-                if previous != Some(i) {
-                    out.push(p);
-                    previous = Some(i);
-                }
-            }
+            b.points(&mut out);
         }
         out
     }

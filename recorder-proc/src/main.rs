@@ -149,6 +149,7 @@ fn run() -> Result<()> {
         fleet_every,
     };
     let run = run_loop::run(&ports, log, &mut segments, &options)?;
+    segments.wait_closed()?;
     let outcome = run.outcome;
     let counts = run
         .log
@@ -158,6 +159,7 @@ fn run() -> Result<()> {
         "outcome": outcome,
         "file": path.display().to_string(),
         "segments": segments.files,
+        "longest_segment_roll_ms": segments.longest_roll_ns as f64 * 1e-6,
         "segment_seconds": segment_seconds,
         "fleet_log_every": fleet_every,
         "messages": counts,

@@ -4,7 +4,7 @@
 
 use anyhow::{Context, Result};
 use planner::Planner;
-use recorder::flightlog::{segment_path, topics, FlightLog, SeqCheck, FLEET_SCENE_EVERY};
+use recorder::flightlog::{segment_path, topics, FlightLog, LogError, SeqCheck, FLEET_SCENE_EVERY};
 use recorder::pairing::Pairing;
 use runtime::clock::{monotonic_ns, sleep_until};
 use runtime::ipc::{self, Svc};
@@ -57,6 +57,10 @@ pub struct Segments<'a> {
     segment: u64,
     /// Every file written, in order.
     pub files: Vec<String>,
+    /// The longest roll-over from one segment to the next, ns of the recorder's loop.
+    pub longest_roll_ns: u64,
+    /// The thread writing the summary and footer of the previous segment.
+    closing: Option<std::thread::JoinHandle<Result<(), LogError>>>,
 }
 
 impl<'a> Segments<'a> {
@@ -76,6 +80,8 @@ impl<'a> Segments<'a> {
             seconds,
             segment: 0,
             files,
+            longest_roll_ns: 0,
+            closing: None,
         }
     }
 
@@ -110,16 +116,42 @@ impl<'a> Segments<'a> {
         if ns == 0 || t_ns < (self.segment + 1) * ns {
             return Ok(log);
         }
+        let started = monotonic_ns();
+        let name = segment_path(&self.path, self.segment as usize);
         self.segment = t_ns / ns;
         let next = segment_path(&self.path, self.segment as usize);
         let file =
             File::create(&next).with_context(|| format!("cannot create {}", next.display()))?;
         let mut info = self.run_info.clone();
         info["segment"] = serde_json::json!(self.segment);
-        let mut log = log.next_segment(BufWriter::with_capacity(1 << 16, file), &info)?;
+        let (mut log, previous) =
+            log.split_segment(BufWriter::with_capacity(1 << 16, file), &info)?;
+        // The previous segment's summary and footer, off the loop that drains the buffers (a
+        // large segment's take milliseconds, and a fleet's 16-tick buffers do not wait).
+        self.wait_closed()?;
+        self.closing = Some(
+            std::thread::Builder::new()
+                .name("segment-close".into())
+                .spawn(move || previous.finish())
+                .with_context(|| format!("starting the thread that finishes {}", name.display()))?,
+        );
         log.write_scene_window(self.planner, self.duration, self.window(self.segment))?;
         self.files.push(next.display().to_string());
+        self.longest_roll_ns = self.longest_roll_ns.max(monotonic_ns() - started);
         Ok(log)
+    }
+}
+
+impl Segments<'_> {
+    /// Waits for the previous segment's summary and footer to be written.
+    pub fn wait_closed(&mut self) -> Result<()> {
+        if let Some(closing) = self.closing.take() {
+            closing
+                .join()
+                .map_err(|_| anyhow::anyhow!("the thread finishing a log segment panicked"))?
+                .context("finishing a log segment")?;
+        }
+        Ok(())
     }
 }
 

@@ -1041,15 +1041,27 @@ impl<W: Write + Seek> FlightLog<W> {
     /// channels and the run description `run`: one segment of a long run. The counts go on, and
     /// so does the ring of states that pairs commands with their tracking error.
     pub fn next_segment<W2: Write + Seek>(
-        mut self,
+        self,
         w: W2,
         run: &serde_json::Value,
     ) -> Result<FlightLog<W2>, LogError> {
-        self.writer.finish()?;
+        let (next, this) = self.split_segment(w, run)?;
+        this.finish()?;
+        Ok(next)
+    }
+
+    /// [`FlightLog::next_segment`] in two steps: goes on in `w` at once, and returns this file,
+    /// whose summary and footer are still to write ([`Unfinished::finish`]), for a thread that
+    /// does not hold up the one that logs (the summary of a large segment takes milliseconds).
+    pub fn split_segment<W2: Write + Seek>(
+        mut self,
+        w: W2,
+        run: &serde_json::Value,
+    ) -> Result<(FlightLog<W2>, Unfinished<W>), LogError> {
         let mut next = FlightLog::start(w, run, self.fleet.map(|f| f.vehicles))?;
         next.states = std::mem::take(&mut self.states);
         next.counts = self.counts;
-        Ok(next)
+        Ok((next, Unfinished(self.writer)))
     }
 
     /// Closes the open chunk and flushes it to the file: what is written so far survives a kill.
@@ -1062,6 +1074,17 @@ impl<W: Write + Seek> FlightLog<W> {
     pub fn finish(mut self) -> Result<Counts, LogError> {
         self.writer.finish()?;
         Ok(self.counts)
+    }
+}
+
+/// A segment whose summary and footer are still to write ([`FlightLog::split_segment`]).
+pub struct Unfinished<W: Write + Seek>(Writer<W>);
+
+impl<W: Write + Seek> Unfinished<W> {
+    /// Writes the summary and footer.
+    pub fn finish(mut self) -> Result<(), LogError> {
+        self.0.finish()?;
+        Ok(())
     }
 }
 

@@ -63,6 +63,7 @@ fn run() -> Result<()> {
         "contract_version": shared_types::CONTRACT_VERSION,
         "segment": 0,
         "segment_seconds": 0,
+        "fleet_log_every": 1,
     });
     let vehicles = scenario.fleet.vehicles;
     let mut log = if vehicles > 1 {
