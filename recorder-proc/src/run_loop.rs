@@ -127,12 +127,18 @@ impl<'a> Segments<'a> {
         let (mut log, previous) =
             log.split_segment(BufWriter::with_capacity(1 << 16, file), &info)?;
         // The previous segment's summary and footer, off the loop that drains the buffers (a
-        // large segment's take milliseconds, and a fleet's 16-tick buffers do not wait).
+        // large segment's take milliseconds, and a fleet's 16-tick buffers do not wait), in a
+        // thread of ordinary priority.
         self.wait_closed()?;
         self.closing = Some(
             std::thread::Builder::new()
                 .name("segment-close".into())
-                .spawn(move || previous.finish())
+                .spawn(move || {
+                    // Below the recorder's own priority: at the same FIFO priority on its CPU
+                    // this thread would hold off the drain for as long as the summary takes.
+                    runtime::realtime::demote_current_thread(None);
+                    previous.finish()
+                })
                 .with_context(|| format!("starting the thread that finishes {}", name.display()))?,
         );
         log.write_scene_window(self.planner, self.duration, self.window(self.segment))?;
