@@ -44,6 +44,13 @@ Options:
                        (docs/BRING-YOUR-OWN.md). CMD is split into words at spaces and runs
                        in this checkout's folder.
   --no-record          no flight recorder (no flight.mcap, no figures)
+  --live [ADDR]        the flight recorder also serves the run live over the Foxglove WebSocket
+                       protocol on ADDR (IP:PORT, default 127.0.0.1:8765): open
+                       ws://127.0.0.1:8765 in Foxglove (docs/LIVE.md). Same topics and schemas
+                       as flight.mcap; the per-tick topics are decimated for the view (see
+                       --live-every), the file keeps every message
+  --live-every N       the live view sends the per-tick topics every N ticks (default 10, i.e.
+                       100 Hz; 1: every sample)
   --no-trajectory      no trajectory.csv (metrics and outcomes.csv are still made): for large
                        fleets, whose every row of every tick a CSV writer does not keep up with
   --log-segment SECONDS  split the flight log into complete MCAP files of this many simulated
@@ -68,6 +75,7 @@ EOF
 }
 
 lockstep=0 duration="" vehicles="" config="" out="" prefix="" rt=auto build=1 poll_us="" record=1 trajectory=1 restarts=3 mlock=on-fault allow_log_loss=0 log_segment=""
+live="" live_every=""
 plant_core="" controller_core="" planner_core="" threads="" controller_cmd=""
 need_value() { [ $# -ge 2 ] && [ -n "$2" ] || { echo "launch.sh: $1 needs a value (try --help)" >&2; exit 2; }; }
 while [ $# -gt 0 ]; do
@@ -91,6 +99,10 @@ while [ $# -gt 0 ]; do
     --no-trajectory) trajectory=0 ;;
     --allow-log-loss) allow_log_loss=1 ;;
     --log-segment) need_value "$@"; log_segment=$2; shift ;;
+    --live)
+      # The address is optional: the next word, unless it is an option.
+      if [ $# -ge 2 ] && [ -n "$2" ] && [ "${2#-}" = "$2" ]; then live=$2; shift; else live=127.0.0.1:8765; fi ;;
+    --live-every) need_value "$@"; live_every=$2; shift ;;
     --restarts) need_value "$@"; restarts=$2; shift ;;
     --controller) need_value "$@"; controller_cmd=$2; shift ;;
     -h | --help) usage; exit 0 ;;
@@ -113,6 +125,18 @@ if [ -n "$config" ] && [ ! -f "$config" ]; then
 fi
 if [ -n "$log_segment" ] && ! [[ $log_segment =~ ^[0-9]+([.][0-9]+)?$ ]]; then
   echo "launch.sh: --log-segment '$log_segment' is not a number of seconds (e.g. 600; 0: one file)" >&2
+  exit 2
+fi
+if [ -n "$live" ] && ! [[ $live =~ ^(\[[0-9A-Fa-f:.]+\]|[0-9.]+):[0-9]+$ ]]; then
+  echo "launch.sh: --live '$live' is not an address IP:PORT (e.g. 127.0.0.1:8765 or 0.0.0.0:8765)" >&2
+  exit 2
+fi
+if [ -n "$live_every" ] && ! [[ $live_every =~ ^[1-9][0-9]*$ ]]; then
+  echo "launch.sh: --live-every '$live_every' is not a whole number of ticks >= 1" >&2
+  exit 2
+fi
+if [ -n "$live" ] && [ "$record" = 0 ]; then
+  echo "launch.sh: --live needs the flight recorder, which serves it: drop --no-record" >&2
   exit 2
 fi
 if [ "$mlock" != all ] && [ "$mlock" != on-fault ]; then
@@ -205,6 +229,8 @@ plant_rt=() controller_rt=()
 recorder_rt=()
 recorder_args=()
 [ -n "$log_segment" ] && recorder_args=(--segment-seconds "$log_segment")
+[ -n "$live" ] && recorder_args+=(--live "$live")
+[ -n "$live_every" ] && recorder_args+=(--live-every "$live_every")
 [ "$rt" = on ] && plant_rt=(--fifo 81 --mlock "$mlock") controller_rt=(--fifo 82 --mlock "$mlock") recorder_rt=(--fifo 10)
 core() { [ -n "$1" ] && echo "--core $1"; }
 
@@ -298,6 +324,7 @@ start() {
 }
 
 echo "launch.sh: $mode run, output $out, prefix $prefix, rt $rt, poll ${poll_us} us, threads $threads, CPUs plant ${plant_core:--} controller ${controller_core:--} planner ${planner_core:--}" >&2
+[ -n "$live" ] && echo "launch.sh: live view on ws://$live (open it in Foxglove; docs/LIVE.md)" >&2
 # shellcheck disable=SC2046
 start planner "$bin/planner-proc" "${common[@]}" --exclusive $(core "$planner_core")
 if [ "$record" = 1 ]; then

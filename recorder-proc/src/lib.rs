@@ -1,6 +1,7 @@
 //! The flight recorder's library: what the fourth process writes and what the tools read.
 //!
 //! * [`flightlog`]: the MCAP flight log (writer, schemas, segments) and [`flightlog::read`].
+//! * [`live`]: the live view (Foxglove WebSocket server) fed by a tap on the flight log.
 //! * [`pairing`]: the recorder's node: commands paired with the plant's cycle reports, lost
 //!   commands counted (no IPC, no clock).
 //! * [`summary`]: the run summary (`summary.json`, what the logs lost, the one-screen text).
@@ -10,6 +11,7 @@
 pub mod figures;
 pub mod fleet_figures;
 pub mod flightlog;
+pub mod live;
 pub mod pairing;
 pub mod scale_plot;
 pub mod summary;

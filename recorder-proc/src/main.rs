@@ -43,6 +43,16 @@ struct Cli {
     /// Seconds without any new sample, after the first, before the run is taken as over.
     #[arg(long, value_name = "SECONDS", default_value_t = 10.0)]
     idle_timeout: f64,
+    /// Serve the live view on this address (IP:PORT, e.g. 127.0.0.1:8765; port 0: any free
+    /// port): the flight log's topics over the Foxglove WebSocket protocol (subprotocol
+    /// foxglove.sdk.v1), for Foxglove or any client of that protocol (docs/LIVE.md).
+    #[arg(long, value_name = "ADDR")]
+    live: Option<String>,
+    /// The live view sends the per-tick topics (state, /tf, command, tracking error, cycle,
+    /// the fleet topics) and the references every this many ticks (10: 100 Hz of a 1 kHz run;
+    /// 1: every sample). The file keeps every message.
+    #[arg(long, value_name = "TICKS", default_value_t = 10)]
+    live_every: u64,
 }
 
 fn main() {
@@ -98,7 +108,30 @@ fn run() -> Result<()> {
         scenario.run.duration,
         segment_seconds,
     );
-    let log = segments.create(vehicles)?;
+    let decimation = recorder::live::Decimation::new(cli.live_every)?;
+    let mut live = match &cli.live {
+        None => None,
+        Some(addr) => {
+            let addr = recorder::live::parse_address(addr)?;
+            // The server's threads are started on the recorder's CPU, before the recorder's
+            // thread takes its real-time priority: they never run ahead of the file's writing.
+            let placement = runtime::realtime::RtSettings {
+                core: cli.common.core,
+                ..Default::default()
+            };
+            for w in runtime::realtime::apply(&placement) {
+                eprintln!("quadsim-recorder: warning: {w}");
+            }
+            let server = recorder::live::LiveServer::start(addr, decimation)?;
+            eprintln!(
+                "quadsim-recorder: live view on ws://{} (per-tick topics every {} ticks)",
+                server.address(),
+                decimation.every()
+            );
+            Some(server)
+        }
+    };
+    let log = segments.create(vehicles, live.as_mut().and_then(|l| l.tap()))?;
     process::go_live("quadsim-recorder", &cli.common)?;
     let options = run_loop::Options {
         // Lockstep: the loop waits for this recorder when one of its buffers is full, so it
@@ -117,6 +150,7 @@ fn run() -> Result<()> {
         .log
         .finish()
         .with_context(|| format!("finishing {}", path.display()))?;
+    let live = live.map(recorder::live::LiveServer::finish);
     let summary = serde_json::json!({
         "outcome": outcome,
         "file": path.display().to_string(),
@@ -126,6 +160,7 @@ fn run() -> Result<()> {
         // On-time cycles whose applied command is not in the log (recorder::pairing).
         "unlogged_commands": run.pairing.unlogged_commands(),
         "last_sim_time_s": run.last_sim_time_ns as f64 * 1e-9,
+        "live": live,
     });
     process::write_report(&cli.common.out, "recorder", summary, &[])?;
     eprintln!(
@@ -133,5 +168,11 @@ fn run() -> Result<()> {
         counts.states, counts.commands, counts.references, counts.gaps, counts.missing,
         path.display()
     );
+    if let Some(live) = &live {
+        eprintln!(
+            "quadsim-recorder: live view {}: {} connections, {} messages dropped for the live view (none for the file)",
+            live.address, live.connections, live.dropped
+        );
+    }
     Ok(())
 }

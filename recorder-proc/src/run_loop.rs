@@ -4,7 +4,7 @@
 
 use anyhow::{Context, Result};
 use planner::Planner;
-use recorder::flightlog::{segment_path, topics, FlightLog, SeqCheck, FLEET_SCENE_EVERY};
+use recorder::flightlog::{segment_path, topics, FlightLog, SeqCheck, Tap, FLEET_SCENE_EVERY};
 use recorder::pairing::Pairing;
 use runtime::clock::{monotonic_ns, sleep_until};
 use runtime::ipc::{self, Svc};
@@ -80,12 +80,13 @@ impl<'a> Segments<'a> {
         })
     }
 
-    /// The first segment's file, with its scene window.
-    pub fn create(&self, vehicles: u32) -> Result<Log> {
-        let mut log = if vehicles > 1 {
-            FlightLog::create_fleet(&self.path, &self.run_info, vehicles)?
-        } else {
-            FlightLog::create(&self.path, &self.run_info)?
+    /// The first segment's file, with its scene window; `tap` (the live view) sees every
+    /// message of every segment.
+    pub fn create(&self, vehicles: u32, tap: Option<Box<dyn Tap>>) -> Result<Log> {
+        let mut log = match tap {
+            Some(tap) => FlightLog::create_tapped(&self.path, &self.run_info, vehicles, tap)?,
+            None if vehicles > 1 => FlightLog::create_fleet(&self.path, &self.run_info, vehicles)?,
+            None => FlightLog::create(&self.path, &self.run_info)?,
         };
         log.write_scene_window(self.planner, self.duration, self.window(0))?;
         log.flush()?;

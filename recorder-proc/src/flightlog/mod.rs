@@ -111,6 +111,31 @@ struct FleetChannels {
     scene: u16,
 }
 
+/// A channel of the log, as a live view advertises it: the same topic, schema and encodings as
+/// in the file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ChannelInfo {
+    /// The channel's id in the file (the same in every segment).
+    pub id: u16,
+    pub topic: &'static str,
+    /// `json` or `protobuf`.
+    pub message_encoding: &'static str,
+    pub schema_name: &'static str,
+    /// `jsonschema` or `protobuf` (a serialized FileDescriptorSet).
+    pub schema_encoding: &'static str,
+    pub schema: &'static [u8],
+}
+
+/// Sees every message the log writes, as written (the live view, [`crate::live`]). It is called
+/// on the writer's thread, so it must not wait: a tap that cannot keep up drops, and counts.
+pub trait Tap: Send {
+    /// The channels of a new file (the first segment, then each next one, with the same ids).
+    fn channels(&mut self, channels: &[ChannelInfo]);
+    /// One message: its channel id, MCAP sequence number, log time (ns of simulated time), and
+    /// the bytes written to the file.
+    fn message(&mut self, channel: u16, sequence: u64, log_time: u64, data: &[u8]);
+}
+
 /// Ring of recent states, to pair each command with its state for the tracking error.
 const STATE_RING: usize = 4096;
 
@@ -156,6 +181,8 @@ pub struct FlightLog<W: Write + Seek> {
     buf: Vec<u8>,
     states: Vec<Option<(u64, [f64; 3], f64)>>,
     counts: Counts,
+    infos: Vec<ChannelInfo>,
+    tap: Option<Box<dyn Tap>>,
 }
 
 /// The recorder's default segment length for a fleet of `vehicles`, s of simulated time: 600
@@ -530,6 +557,23 @@ impl FlightLog<BufWriter<File>> {
         })?;
         Self::new_fleet(BufWriter::with_capacity(1 << 16, file), run, vehicles)
     }
+
+    /// Creates `path` (truncating it) as [`FlightLog::create`] or, for `vehicles` > 1,
+    /// [`FlightLog::create_fleet`], with a [`Tap`] (the live view): see
+    /// [`FlightLog::new_tapped`].
+    pub fn create_tapped(
+        path: &Path,
+        run: &serde_json::Value,
+        vehicles: u32,
+        tap: Box<dyn Tap>,
+    ) -> Result<Self, LogError> {
+        let file = File::create(path).map_err(|source| LogError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        let fleet = (vehicles > 1).then_some(vehicles);
+        Self::new_tapped(BufWriter::with_capacity(1 << 16, file), run, fleet, tap)
+    }
 }
 
 impl<W: Write + Seek> FlightLog<W> {
@@ -548,6 +592,17 @@ impl<W: Write + Seek> FlightLog<W> {
 
     /// A log of one vehicle (`fleet` None) is written exactly as it was before fleets existed.
     fn start(w: W, run: &serde_json::Value, fleet: Option<u32>) -> Result<Self, LogError> {
+        Self::start_tapped(w, run, fleet, None)
+    }
+
+    /// [`FlightLog::start`] with a [`Tap`] that sees every message from the first (the run
+    /// description) on.
+    fn start_tapped(
+        w: W,
+        run: &serde_json::Value,
+        fleet: Option<u32>,
+        mut tap: Option<Box<dyn Tap>>,
+    ) -> Result<Self, LogError> {
         let options = WriteOptions::new()
             .compression(Some(Compression::Zstd))
             .compression_threads(0)
@@ -557,9 +612,22 @@ impl<W: Write + Seek> FlightLog<W> {
             .library(concat!("quadsim ", env!("CARGO_PKG_VERSION")));
         let mut writer = options.create(w)?;
         let meta = BTreeMap::new();
-        let mut channel = |topic: &str, name: &str, schema: &str| -> Result<u16, LogError> {
+        let mut infos = Vec::new();
+        let mut channel = |topic: &'static str,
+                           name: &'static str,
+                           schema: &'static str|
+         -> Result<u16, LogError> {
             let id = writer.add_schema(name, "jsonschema", schema.as_bytes())?;
-            Ok(writer.add_channel(id, topic, "json", &meta)?)
+            let id = writer.add_channel(id, topic, "json", &meta)?;
+            infos.push(ChannelInfo {
+                id,
+                topic,
+                message_encoding: "json",
+                schema_name: name,
+                schema_encoding: "jsonschema",
+                schema: schema.as_bytes(),
+            });
+            Ok(id)
         };
         let ch = Channels {
             state: channel(
@@ -598,10 +666,20 @@ impl<W: Write + Seek> FlightLog<W> {
                     "foxglove.SceneUpdate",
                     schemas::SCENE_UPDATE,
                 )?;
-                let mut channel = |topic: &str, name: &str| -> Result<u16, LogError> {
-                    let id = writer.add_schema(name, "protobuf", fleet::descriptor_bytes())?;
-                    Ok(writer.add_channel(id, topic, "protobuf", &meta)?)
-                };
+                let mut channel =
+                    |topic: &'static str, name: &'static str| -> Result<u16, LogError> {
+                        let id = writer.add_schema(name, "protobuf", fleet::descriptor_bytes())?;
+                        let id = writer.add_channel(id, topic, "protobuf", &meta)?;
+                        infos.push(ChannelInfo {
+                            id,
+                            topic,
+                            message_encoding: "protobuf",
+                            schema_name: name,
+                            schema_encoding: "protobuf",
+                            schema: fleet::descriptor_bytes(),
+                        });
+                        Ok(id)
+                    };
                 Some(FleetChannels {
                     vehicles,
                     state: channel(topics::FLEET_STATE, fleet::names::FLEET_STATE)?,
@@ -618,13 +696,35 @@ impl<W: Write + Seek> FlightLog<W> {
             buf: Vec::with_capacity(4096),
             states: vec![None; STATE_RING],
             counts: Counts::default(),
+            infos,
+            tap: None,
         };
+        if let Some(tap) = tap.as_mut() {
+            tap.channels(&log.infos);
+        }
+        log.tap = tap;
         log.put(ch.run, 0, 0, run)?;
         Ok(log)
     }
 
+    /// Starts a log (of a fleet of `fleet` vehicles, or of one vehicle) whose every message,
+    /// from the first, is also handed to `tap` (the live view). The file is the same as without.
+    pub fn new_tapped(
+        w: W,
+        run: &serde_json::Value,
+        fleet: Option<u32>,
+        tap: Box<dyn Tap>,
+    ) -> Result<Self, LogError> {
+        Self::start_tapped(w, run, fleet, Some(tap))
+    }
+
     pub fn counts(&self) -> &Counts {
         &self.counts
+    }
+
+    /// The channels of this file.
+    pub fn channels(&self) -> &[ChannelInfo] {
+        &self.infos
     }
 
     fn put<T: Serialize>(
@@ -643,6 +743,9 @@ impl<W: Write + Seek> FlightLog<W> {
             publish_time: log_time,
         };
         self.writer.write_to_known_channel(&header, &self.buf)?;
+        if let Some(tap) = self.tap.as_mut() {
+            tap.message(channel, seq, log_time, &self.buf);
+        }
         Ok(())
     }
 
@@ -922,6 +1025,14 @@ impl<W: Write + Seek> FlightLog<W> {
             publish_time: header.sim_time_ns,
         };
         self.writer.write_to_known_channel(&header, &self.buf)?;
+        if let Some(tap) = self.tap.as_mut() {
+            tap.message(
+                channel,
+                u64::from(header.sequence),
+                header.log_time,
+                &self.buf,
+            );
+        }
         Ok(())
     }
 
@@ -1035,7 +1146,8 @@ impl<W: Write + Seek> FlightLog<W> {
         run: &serde_json::Value,
     ) -> Result<FlightLog<W2>, LogError> {
         self.writer.finish()?;
-        let mut next = FlightLog::start(w, run, self.fleet.map(|f| f.vehicles))?;
+        let tap = self.tap.take();
+        let mut next = FlightLog::start_tapped(w, run, self.fleet.map(|f| f.vehicles), tap)?;
         next.states = std::mem::take(&mut self.states);
         next.counts = self.counts;
         Ok(next)
