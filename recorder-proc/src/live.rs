@@ -419,11 +419,11 @@ fn forward(items: Receiver<Item>, latched: &Mutex<Latched>, mut clock: impl FnMu
         let meta = PartialMetadata::with_log_time(item.log_time);
         item.channel.log_with_meta(&item.data, meta);
         match item.topic {
-            topics::STATE | topics::FLEET_STATE => {
-                if last_clock.is_none_or(|t| item.log_time >= t + CLOCK_NS) {
-                    clock(item.log_time);
-                    last_clock = Some(item.log_time);
-                }
+            topics::STATE | topics::FLEET_STATE
+                if last_clock.is_none_or(|t| item.log_time >= t + CLOCK_NS) =>
+            {
+                clock(item.log_time);
+                last_clock = Some(item.log_time);
             }
             topic if rate(topic) == Rate::Latched => {
                 let mut l = latched.lock().unwrap_or_else(PoisonError::into_inner);

@@ -1159,6 +1159,13 @@ impl<W: Write + Seek> FlightLog<W> {
         Ok(())
     }
 
+    /// Finishes the file and gives back the writer it was written into.
+    #[cfg(test)]
+    fn finish_into_inner(mut self) -> W {
+        self.writer.finish().unwrap();
+        self.writer.into_inner()
+    }
+
     /// Writes the summary and footer.
     pub fn finish(mut self) -> Result<Counts, LogError> {
         self.writer.finish()?;
@@ -1259,6 +1266,156 @@ mod tests {
             let r = planner.at_time(duration * i as f64 / n as f64).position;
             assert_eq!(*p, [r[0], r[1]], "point {i}");
         }
+    }
+
+    /// What a tap saw: the channels of each file, and every message.
+    #[derive(Default)]
+    struct Seen {
+        channels: Vec<Vec<ChannelInfo>>,
+        messages: Vec<(u16, u64, u64, Vec<u8>)>,
+    }
+
+    struct Recording(std::sync::Arc<std::sync::Mutex<Seen>>);
+
+    impl Tap for Recording {
+        fn channels(&mut self, channels: &[ChannelInfo]) {
+            self.0.lock().unwrap().channels.push(channels.to_vec());
+        }
+        fn message(&mut self, channel: u16, sequence: u64, log_time: u64, data: &[u8]) {
+            let m = (channel, sequence, log_time, data.to_vec());
+            self.0.lock().unwrap().messages.push(m);
+        }
+    }
+
+    /// A short flight into `log`: the scene, states, commands, cycles, references, a gap; for
+    /// a fleet, the fleet topics of three vehicles.
+    fn fly<W: Write + Seek>(log: &mut FlightLog<W>, planner: &Planner, fleet: bool) {
+        log.write_scene(planner, 2.0).unwrap();
+        for k in 0..30u64 {
+            let t = k * 1_000_000;
+            let states: Vec<VehicleState> = (0..3)
+                .map(|v| {
+                    let mut s = VehicleState {
+                        header: shared_types::Header::new(k, t),
+                        position: [k as f64 * 0.01, 0.5, 1.0],
+                        euler: [0.01, -0.02, 0.03],
+                        ..Default::default()
+                    };
+                    s.header.vehicle = v;
+                    s
+                })
+                .collect();
+            let commands: Vec<ActuatorCommand> = states
+                .iter()
+                .map(|s| ActuatorCommand {
+                    header: s.header,
+                    state_seq: k,
+                    u: [10.8, 0.0, 0.0, 0.0],
+                    ..Default::default()
+                })
+                .collect();
+            let cycles: Vec<CycleReport> = states
+                .iter()
+                .map(|s| CycleReport {
+                    header: s.header,
+                    ..Default::default()
+                })
+                .collect();
+            let reference = ReferenceSample {
+                header: shared_types::Header::new(k, t),
+                ..Default::default()
+            };
+            if fleet {
+                log.write_fleet_states(&states).unwrap();
+                log.write_fleet_commands(&commands, Some(true)).unwrap();
+                log.write_fleet_cycles(&cycles).unwrap();
+                log.write_fleet_scene(&states).unwrap();
+            } else {
+                log.write_state(&states[0]).unwrap();
+                log.write_command(&commands[0], Some(true)).unwrap();
+                log.write_cycle(&cycles[0]).unwrap();
+            }
+            log.write_reference(&reference).unwrap();
+        }
+        log.write_gap(topics::STATE, 29_000_000, 30, 32).unwrap();
+    }
+
+    #[test]
+    fn a_tap_sees_every_message_as_written_and_leaves_the_file_byte_identical() {
+        let scenario = shared_types::config::Scenario::paper();
+        let planner = Planner::from_scenario(&scenario).unwrap();
+        let run = json!({"mode": "test"});
+        for fleet in [None, Some(3)] {
+            let mut plain =
+                FlightLog::start(std::io::Cursor::new(Vec::new()), &run, fleet).unwrap();
+            fly(&mut plain, &planner, fleet.is_some());
+            let plain = plain.finish_into_inner().into_inner();
+
+            let seen = std::sync::Arc::new(std::sync::Mutex::new(Seen::default()));
+            let tap = Box::new(Recording(seen.clone()));
+            let w = std::io::Cursor::new(Vec::new());
+            let mut tapped = FlightLog::new_tapped(w, &run, fleet, tap).unwrap();
+            let infos = tapped.channels().to_vec();
+            fly(&mut tapped, &planner, fleet.is_some());
+            let tapped = tapped.finish_into_inner().into_inner();
+            assert!(plain == tapped, "the tap changed the file ({fleet:?})");
+
+            let seen = seen.lock().unwrap();
+            assert_eq!(seen.channels, vec![infos.clone()]);
+            assert_eq!(infos.len(), if fleet.is_some() { 15 } else { 11 });
+            let file: Vec<_> = mcap::MessageStream::new(&tapped)
+                .unwrap()
+                .map(|m| {
+                    let m = m.unwrap();
+                    let data = m.data.to_vec();
+                    (m.channel.id, u64::from(m.sequence), m.log_time, data)
+                })
+                .collect();
+            assert_eq!(seen.messages, file, "the tap saw every message as written");
+            // Every channel carried something (a fleet's per-vehicle topics are its fleet topics).
+            let single = [
+                topics::STATE,
+                topics::TF,
+                topics::COMMAND,
+                topics::TRACKING_ERROR,
+                topics::CYCLE,
+            ];
+            for info in &infos {
+                if fleet.is_some() && single.contains(&info.topic) {
+                    continue;
+                }
+                assert!(file.iter().any(|m| m.0 == info.id), "{}", info.topic);
+            }
+        }
+    }
+
+    #[test]
+    fn the_tap_follows_the_log_into_its_next_segment() {
+        let run = json!({"mode": "test"});
+        let seen = std::sync::Arc::new(std::sync::Mutex::new(Seen::default()));
+        let tap = Box::new(Recording(seen.clone()));
+        let w = std::io::Cursor::new(Vec::new());
+        let log = FlightLog::new_tapped(w, &run, None, tap).unwrap();
+        let mut next = log
+            .next_segment(std::io::Cursor::new(Vec::new()), &run)
+            .unwrap();
+        next.write_state(&VehicleState::default()).unwrap();
+        let seen = seen.lock().unwrap();
+        assert_eq!(seen.channels.len(), 2, "one channel list per file");
+        assert_eq!(
+            seen.channels[0], seen.channels[1],
+            "the same ids in every file"
+        );
+        let topics_seen: Vec<_> = seen
+            .messages
+            .iter()
+            .map(|m| seen.channels[0].iter().find(|c| c.id == m.0).unwrap().topic)
+            .collect();
+        assert_eq!(
+            topics_seen,
+            [topics::RUN, topics::RUN, topics::STATE, topics::TF],
+            "each file's run description, then the state and its transform"
+        );
     }
 
     #[test]

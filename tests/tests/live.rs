@@ -1,0 +1,287 @@
+//! The live view (issue 17): real-time runs through `launch.sh --live` watched by an independent
+//! client of the Foxglove WebSocket protocol (tests/live_client.py: Python `websockets`,
+//! subprotocol foxglove.sdk.v1, written from the protocol's specification).
+//!
+//! - a client that connects while the run flies gets `serverInfo` and every channel of
+//!   flight.mcap, subscribes to the state and `/tf`, receives at least 95 % of the states of its
+//!   window at their rate (1 kHz with `--live-every 1`), each decoded against the advertised JSON
+//!   schema, and the scene although it was written before the client came;
+//! - a client that never reads does not stall the recording: flight.mcap has every message,
+//!   every process exits 0;
+//! - a client that leaves and comes back gets the handshake and the scene again, and the
+//!   decimated topics at 100 Hz (the default `--live-every 10`), every message of every topic
+//!   decoded.
+
+use serde_json::Value;
+use std::process::{Command, Stdio};
+use std::time::Duration;
+use tests::*;
+
+fn python() -> String {
+    std::env::var("QUADSIM_PYTHON").unwrap_or_else(|_| "python3".to_string())
+}
+
+/// A TCP port nobody listens on now (the kernel's pick).
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("bind a free port")
+        .port()
+}
+
+/// Starts tests/live_client.py with `args`; its report is the JSON of its stdout.
+fn client(args: &[&str]) -> std::process::Child {
+    Command::new(python())
+        .arg(root().join("tests/live_client.py"))
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("python3 runs tests/live_client.py (tests/run.sh installs websockets)")
+}
+
+/// Waits for a client and parses the last line of its stdout.
+fn client_report(mut child: std::process::Child, within: Duration) -> Value {
+    let (code, err) = wait_exit(&mut child, within);
+    let mut out = String::new();
+    use std::io::Read;
+    child
+        .stdout
+        .take()
+        .unwrap()
+        .read_to_string(&mut out)
+        .unwrap();
+    assert_eq!(code, Some(0), "live client failed:\n{out}\n{err}");
+    let last = out.lines().last().unwrap_or_default();
+    serde_json::from_str(last).unwrap_or_else(|e| panic!("{e}: {out}\n{err}"))
+}
+
+/// The topics of a one-vehicle flight.mcap.
+const TOPICS: [&str; 11] = [
+    "/quadsim/command",
+    "/quadsim/cycle",
+    "/quadsim/gap",
+    "/quadsim/reference",
+    "/quadsim/run",
+    "/quadsim/scene",
+    "/quadsim/state",
+    "/quadsim/tracking_error",
+    "/scene/path",
+    "/scene/trees",
+    "/tf",
+];
+
+/// The handshake of a session: serverInfo with the time capability, every topic advertised.
+fn check_handshake(session: &Value) {
+    assert_eq!(session["server_info"]["op"], "serverInfo", "{session}");
+    let caps = session["server_info"]["capabilities"].to_string();
+    assert!(caps.contains("\"time\""), "time capability: {caps}");
+    let advertised: Vec<&str> = session["advertised"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t.as_str().unwrap())
+        .collect();
+    assert_eq!(advertised, TOPICS, "the live channels are the file's");
+    assert_eq!(session["unknown_subscription"], 0);
+}
+
+/// A topic of a session: every message decoded against its advertised JSON schema.
+fn decoded<'a>(session: &'a Value, topic: &str) -> &'a Value {
+    let t = &session["topics"][topic];
+    let n = t["messages"].as_u64().unwrap_or(0);
+    assert_eq!(t["schema_encoding"], "jsonschema", "{topic}: {t}");
+    assert_eq!(
+        t["decoded"].as_u64(),
+        Some(n),
+        "{topic}: every message decodes against its schema: {}",
+        t["invalid"]
+    );
+    t
+}
+
+/// The states of a session: at least 95 % of the window's states at `rate_hz`, in order, each
+/// `every`-th sample.
+fn check_states(session: &Value, rate_hz: f64, every: u64) {
+    let state = decoded(session, "/quadsim/state");
+    assert_eq!(state["schema_name"], "quadsim.VehicleState");
+    let window = session["window_s"].as_f64().unwrap();
+    let n = state["messages"].as_u64().unwrap() as f64;
+    let expected = window * rate_hz;
+    assert!(
+        n >= 0.95 * expected,
+        "{n} states in a {window:.2} s window, expected {expected:.0} (95 %: {:.0}): {state}",
+        0.95 * expected
+    );
+    let (first, last) = (
+        state["first_seq"].as_u64().unwrap(),
+        state["last_seq"].as_u64().unwrap(),
+    );
+    assert_eq!(first % every, 0, "decimated by sequence number: {state}");
+    let span = (last - first) / every + 1;
+    let distinct = state["distinct_seqs"].as_u64().unwrap();
+    assert!(
+        distinct as f64 >= 0.95 * span as f64,
+        "{distinct} distinct states of {span} between seq {first} and {last}"
+    );
+    assert_eq!(state["in_order"], true);
+    assert_eq!(state["seq_steps"][0].as_u64(), Some(every), "{state}");
+    let rate = state["rate_hz"].as_f64().unwrap();
+    assert!(
+        (0.9 * rate_hz..1.1 * rate_hz).contains(&rate),
+        "states arrive at {rate:.1} Hz, sent at {rate_hz} Hz"
+    );
+    // The transform of each state travels with it.
+    let tf = decoded(session, "/tf");
+    assert_eq!(tf["schema_name"], "foxglove.FrameTransform");
+    let tf_n = tf["messages"].as_u64().unwrap() as f64;
+    assert!(
+        tf_n >= 0.95 * expected,
+        "{tf_n} transforms, expected {expected:.0}"
+    );
+    assert!(session["time_messages"].as_u64().unwrap() > 0, "the clock");
+}
+
+/// The scene, written before the client came, reached it.
+fn check_scene(session: &Value) {
+    for topic in [
+        "/quadsim/run",
+        "/quadsim/scene",
+        "/scene/trees",
+        "/scene/path",
+    ] {
+        let t = decoded(session, topic);
+        assert!(
+            t["messages"].as_u64().unwrap() >= 1,
+            "{topic} reaches a client that connects late: {t}"
+        );
+        assert_eq!(t["first_log_time"], 0, "{topic}");
+    }
+}
+
+/// The run ended well and flight.mcap holds every message.
+fn check_run(out: &std::path::Path, o: &std::process::Output, seconds: u64) -> Value {
+    assert!(o.status.success(), "{}", describe(o));
+    let rec = report(out, "recorder");
+    assert_eq!(rec["outcome"], "end of run", "{rec}");
+    let ticks = seconds * 1000;
+    assert_eq!(num(&rec, "/messages/missing"), 0, "{rec}");
+    assert!(num(&rec, "/messages/states") >= ticks, "{rec}");
+    assert!(num(&rec, "/messages/commands") >= ticks, "{rec}");
+    let check = Command::new(bin("quadsim-log"))
+        .args(["check", "--mcap", out.join("flight.mcap").to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(check.status.success(), "{}", describe(&check));
+    let text = String::from_utf8_lossy(&check.stdout);
+    let line = text
+        .lines()
+        .find(|l| l.starts_with("completeness /quadsim/state: "))
+        .unwrap_or_else(|| panic!("no state completeness:\n{text}"));
+    assert!(line.ends_with(", 0 missing"), "{line}");
+    rec["live"].clone()
+}
+
+#[test]
+fn a_late_client_gets_every_state_at_1_khz_and_a_client_that_never_reads_stalls_nothing() {
+    let out = fresh_dir("live-full");
+    let prefix = unique_prefix("livef");
+    let port = free_port();
+    let addr = format!("127.0.0.1:{port}");
+    let url = format!("ws://{addr}");
+    let run = launch_in_background(
+        &out,
+        &prefix,
+        &["--duration", "10", "--live", &addr, "--live-every", "1"],
+    );
+    // The slow client first: it subscribes to everything, then never reads.
+    let slow = client(&["stall", "--url", &url, "--seconds", "13"]);
+    // The watcher comes once the flight is under way.
+    std::thread::sleep(Duration::from_secs(2));
+    let watcher = client(&[
+        "watch",
+        "--url",
+        &url,
+        "--topics",
+        "/quadsim/state,/tf,/quadsim/run,/quadsim/scene,/scene/trees,/scene/path",
+        "--seconds",
+        "4",
+    ]);
+    let watched = client_report(watcher, Duration::from_secs(40));
+    let o = run.join().expect("launch thread");
+    let stalled = client_report(slow, Duration::from_secs(40));
+    assert!(stalled["subscribed"].as_u64().unwrap() >= 11, "{stalled}");
+
+    let live = check_run(&out, &o, 10);
+    let session = &watched["sessions"][0];
+    check_handshake(session);
+    check_states(session, 1000.0, 1);
+    check_scene(session);
+    assert_eq!(live["every"], 1);
+    assert!(num(&live, "/connections") >= 2, "{live}");
+    // The recorder sent the watcher's and the slow client's subscriptions (what the SDK then
+    // dropped for the slow client is its own queue's).
+    assert!(
+        num(&live, "/topics/~1quadsim~1state/queued") >= 4000,
+        "{live}"
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn a_client_that_leaves_and_comes_back_sees_the_scene_again_and_every_topic_at_100_hz() {
+    let out = fresh_dir("live-again");
+    let prefix = unique_prefix("livea");
+    let port = free_port();
+    let addr = format!("127.0.0.1:{port}");
+    let url = format!("ws://{addr}");
+    let run = launch_in_background(&out, &prefix, &["--duration", "10", "--live", &addr]);
+    std::thread::sleep(Duration::from_secs(1));
+    let watcher = client(&[
+        "watch",
+        "--url",
+        &url,
+        "--topics",
+        "all",
+        "--seconds",
+        "2.5",
+        "--sessions",
+        "2",
+        "--pause",
+        "1",
+    ]);
+    let watched = client_report(watcher, Duration::from_secs(40));
+    let o = run.join().expect("launch thread");
+    let live = check_run(&out, &o, 10);
+    assert_eq!(live["every"], 10);
+    assert_eq!(num(&live, "/connections"), 2, "{live}");
+    let sessions = watched["sessions"].as_array().unwrap();
+    assert_eq!(sessions.len(), 2);
+    for session in sessions {
+        check_handshake(session);
+        check_states(session, 100.0, 10);
+        check_scene(session);
+        // Every topic's messages decode against their schemas; the per-tick ones at 100 Hz.
+        for topic in TOPICS {
+            decoded(session, topic);
+        }
+        for topic in [
+            "/quadsim/command",
+            "/quadsim/cycle",
+            "/quadsim/tracking_error",
+        ] {
+            let t = &session["topics"][topic];
+            let n = t["messages"].as_u64().unwrap() as f64;
+            let window = session["window_s"].as_f64().unwrap();
+            assert!(n >= 0.9 * window * 100.0, "{topic}: {n} in {window:.2} s");
+        }
+        let references = &session["topics"]["/quadsim/reference"];
+        assert!(references["messages"].as_u64().unwrap() > 0, "{references}");
+        assert_eq!(
+            references["seq_steps"][0].as_u64(),
+            Some(10),
+            "{references}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&out);
+}
