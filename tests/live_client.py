@@ -16,8 +16,7 @@ Modes:
   watch   connect (retrying until the server is up), check serverInfo, wait for the channels,
           subscribe to --topics ("all": every advertised channel), keep every message for
           --seconds, unsubscribe, close; then decode every payload against its advertised
-          schema (JSON schema; protobuf descriptors are counted, not decoded: this client has
-          no protobuf runtime) and report, per topic, the messages, the sequence numbers
+          schema (JSON schema, or protobuf from the advertised FileDescriptorSet) and report, per topic, the messages, the sequence numbers
           (`seq` of the quadsim messages), the gaps and the rate. --sessions N does it N times
           (leave and come back).
   stall   connect, subscribe to every channel, then never read again for --seconds (a slow
@@ -36,6 +35,7 @@ import time
 
 import jsonschema
 import websockets
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
 SUBPROTOCOL = "foxglove.sdk.v1"
 OP_MESSAGE_DATA = 0x01
@@ -89,8 +89,32 @@ async def handshake(ws, topics, wait_s):
     return first, channels
 
 
+class ProtobufCheck:
+    """Decodes a protobuf payload; a fleet message must hold vehicle 0 (as every entry's index)."""
+
+    def __init__(self, cls):
+        self.cls = cls
+
+    def iter_errors(self, payload):
+        try:
+            msg = self.cls.FromString(payload)
+        except Exception as e:  # the library's DecodeError and friends
+            return [f"not a {self.cls.DESCRIPTOR.full_name}: {e}"]
+        # Every byte is a declared field: the message re-encodes to the same bytes (the
+        # recorder writes the canonical form; an undeclared field would be kept as unknown).
+        msg.DiscardUnknownFields()
+        if msg.SerializeToString() != payload:
+            return ["does not re-encode to the same bytes (fields the descriptor does not declare?)"]
+        entries = getattr(msg, "entries", None)
+        if entries is not None and 0 not in {e.vehicle for e in entries}:
+            return ["no entry of vehicle 0"]
+        self.last = msg
+        return []
+
+
 def validators(channels):
-    """A JSON-schema validator per json channel (None for the others)."""
+    """A checker per channel: a JSON-schema validator, or a protobuf decoder from the
+    advertised FileDescriptorSet."""
     out = {}
     for cid, c in channels.items():
         if c.get("schemaEncoding") == "jsonschema" and c.get("encoding") == "json":
@@ -98,9 +122,14 @@ def validators(channels):
             cls = jsonschema.validators.validator_for(schema, default=jsonschema.Draft202012Validator)
             cls.check_schema(schema)
             out[cid] = cls(schema)
-        elif c.get("schemaEncoding") == "protobuf":
-            base64.b64decode(c["schema"], validate=True)  # a FileDescriptorSet, in base64
-            out[cid] = None
+        elif c.get("schemaEncoding") == "protobuf" and c.get("encoding") == "protobuf":
+            # A serialized FileDescriptorSet, in base64: a message class built from it alone.
+            fds = descriptor_pb2.FileDescriptorSet.FromString(base64.b64decode(c["schema"], validate=True))
+            pool = descriptor_pool.DescriptorPool()
+            for f in fds.file:
+                pool.Add(f)
+            cls = message_factory.GetMessageClass(pool.FindMessageTypeByName(c["schemaName"]))
+            out[cid] = ProtobufCheck(cls)
         else:
             raise SystemExit(f"unexpected encodings on {c['topic']}: {c}")
     return out
@@ -168,13 +197,18 @@ def report(info, channels, subs, frames, times, window_s, handshake_s, closed):
         t["first_wall"] = wall if t["first_wall"] is None else t["first_wall"]
         t["last_wall"] = wall
         v = checks[cid]
-        if v is None:
-            continue
-        try:
-            msg = json.loads(payload)
-            errors = [e.message for e in v.iter_errors(msg)]
-        except ValueError as e:
-            errors = [f"not JSON: {e}"]
+        if isinstance(v, ProtobufCheck):
+            errors = v.iter_errors(payload)
+            msg = None
+            if not errors:
+                msg = {"seq": v.last.seq}
+                t.setdefault("entries", set()).update(e.vehicle for e in v.last.entries)
+        else:
+            try:
+                msg = json.loads(payload)
+                errors = [e.message for e in v.iter_errors(msg)]
+            except ValueError as e:
+                errors = [f"not JSON: {e}"]
         if errors:
             if len(t["invalid"]) < 5:
                 t["invalid"].append(errors[:3])
@@ -191,6 +225,8 @@ def report(info, channels, subs, frames, times, window_s, handshake_s, closed):
         t["in_order"] = all(a < b for a, b in zip(seqs, seqs[1:]))
         steps = sorted({b - a for a, b in zip(seqs, seqs[1:])})
         t["seq_steps"] = steps[:10]
+        if "entries" in t:
+            t["vehicles"] = sorted(t.pop("entries"))
         t["first_log_time"] = logs[0] if logs else None
         t["last_log_time"] = logs[-1] if logs else None
         span = (t["last_wall"] - t["first_wall"]) if t["messages"] > 1 else 0.0

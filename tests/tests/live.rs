@@ -285,3 +285,59 @@ fn a_client_that_leaves_and_comes_back_sees_the_scene_again_and_every_topic_at_1
     }
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn a_fleet_is_served_live_with_its_scene_and_every_vehicle_in_protobuf() {
+    let out = fresh_dir("live-fleet");
+    let prefix = unique_prefix("livefl");
+    let port = free_port();
+    let addr = format!("127.0.0.1:{port}");
+    let url = format!("ws://{addr}");
+    let run = launch_in_background(
+        &out,
+        &prefix,
+        &["--duration", "5", "--vehicles", "4", "--live", &addr],
+    );
+    std::thread::sleep(Duration::from_secs(1));
+    let watcher = client(&["watch", "--url", &url, "--topics", "all", "--seconds", "2"]);
+    let watched = client_report(watcher, Duration::from_secs(40));
+    let o = run.join().expect("launch thread");
+    assert!(o.status.success(), "{}", describe(&o));
+    let rec = report(&out, "recorder");
+    assert_eq!(num(&rec, "/messages/missing"), 0, "{rec}");
+    let session = &watched["sessions"][0];
+    let advertised = session["advertised"].to_string();
+    for topic in [
+        "/quadsim/fleet/state",
+        "/quadsim/fleet/command",
+        "/quadsim/fleet/cycle",
+        "/scene/fleet",
+    ] {
+        assert!(advertised.contains(topic), "{topic}: {advertised}");
+    }
+    check_scene(session);
+    let window = session["window_s"].as_f64().unwrap();
+    for topic in [
+        "/quadsim/fleet/state",
+        "/quadsim/fleet/command",
+        "/quadsim/fleet/cycle",
+    ] {
+        let t = &session["topics"][topic];
+        assert_eq!(t["schema_encoding"], "protobuf", "{topic}: {t}");
+        let n = t["messages"].as_u64().unwrap();
+        assert_eq!(t["decoded"].as_u64(), Some(n), "{topic}: {}", t["invalid"]);
+        assert!(
+            n as f64 >= 0.9 * window * 100.0,
+            "{topic}: {n} in {window:.2} s"
+        );
+        assert_eq!(t["seq_steps"][0].as_u64(), Some(10), "{topic}: {t}");
+        assert_eq!(
+            t["vehicles"],
+            serde_json::json!([0, 1, 2, 3]),
+            "{topic}: every vehicle, vehicle 0 first of all"
+        );
+    }
+    let scene = decoded(session, "/scene/fleet");
+    assert!(scene["messages"].as_u64().unwrap() >= 20, "{scene}");
+    let _ = std::fs::remove_dir_all(&out);
+}
