@@ -164,7 +164,8 @@ async def watch(args):
             if isinstance(frame, bytes):
                 if frame[0] == OP_MESSAGE_DATA:
                     sid, log_time = struct.unpack_from("<IQ", frame, 1)
-                    frames.append((sid, log_time, time.monotonic(), frame[13:]))
+                    payload = None if args.count_only else frame[13:]
+                    frames.append((sid, log_time, time.monotonic(), payload))
                 elif frame[0] == OP_TIME:
                     times += 1
         t_window = time.monotonic() - t_subscribed
@@ -197,6 +198,8 @@ def report(info, channels, subs, frames, times, window_s, handshake_s, closed):
         t["first_wall"] = wall if t["first_wall"] is None else t["first_wall"]
         t["last_wall"] = wall
         v = checks[cid]
+        if payload is None:
+            continue
         if isinstance(v, ProtobufCheck):
             errors = v.iter_errors(payload)
             msg = None
@@ -259,6 +262,8 @@ def main():
     p.add_argument("--sessions", type=int, default=1, help="connect this many times in turn")
     p.add_argument("--pause", type=float, default=0.5, help="seconds between sessions")
     p.add_argument("--connect-wait", type=float, default=15.0, help="seconds to wait for the server")
+    p.add_argument("--count-only", action="store_true",
+                   help="keep no payloads and decode nothing (long runs): counts and rates only")
     args = p.parse_args()
     if args.topics != "all":
         args.topics = [t for t in args.topics.split(",") if t]

@@ -61,6 +61,13 @@ fn main() {
 
 fn run() -> Result<()> {
     let cli = Cli::parse();
+    // The live view's options are checked before anything starts.
+    let decimation = recorder::live::Decimation::new(cli.live_every)?;
+    let live_address = cli
+        .live
+        .as_deref()
+        .map(recorder::live::parse_address)
+        .transpose()?;
     let scenario = cli.common.scenario()?;
     let planner = Planner::from_scenario(&scenario).context("planning the scene for the log")?;
     std::fs::create_dir_all(&cli.common.out)
@@ -108,11 +115,9 @@ fn run() -> Result<()> {
         scenario.run.duration,
         segment_seconds,
     );
-    let decimation = recorder::live::Decimation::new(cli.live_every)?;
-    let mut live = match &cli.live {
+    let mut live = match live_address {
         None => None,
         Some(addr) => {
-            let addr = recorder::live::parse_address(addr)?;
             // The server's threads are started on the recorder's CPU, before the recorder's
             // thread takes its real-time priority: they never run ahead of the file's writing.
             let placement = runtime::realtime::RtSettings {

@@ -236,6 +236,7 @@ pub fn summarize(
         "mode": plant["mode"],
         "processes": processes,
         "log_loss": log_loss,
+        "live": recorder["live"],
         "outcome": {
             "plant": plant["outcome"], "controller": controller["outcome"], "planner": planner["outcome"],
         },
@@ -363,6 +364,17 @@ pub fn summarize(
                 ended.get("recorder").map_or("ended unknown", String::as_str)
             );
         }
+    }
+    // The live view is not a log: what it dropped for its clients is shown, the logs are whole.
+    if let Some(live) = recorder["live"].as_object() {
+        let _ = writeln!(
+            out,
+            "  live view {}: {} connections, {} messages dropped for the live view (per-tick topics every {} ticks; the logs are not affected)",
+            live.get("address").and_then(Value::as_str).unwrap_or("?"),
+            live.get("connections").unwrap_or(&Value::Null),
+            live.get("dropped").unwrap_or(&Value::Null),
+            live.get("every").unwrap_or(&Value::Null),
+        );
     }
     let _ = writeln!(
         out,

@@ -71,6 +71,41 @@ const TOPICS: [&str; 11] = [
     "/tf",
 ];
 
+/// The topics docs/foxglove-layout.json shows: the 3D panel's topics and the plots' series.
+fn layout_topics() -> Vec<String> {
+    let text = std::fs::read_to_string(root().join("docs/foxglove-layout.json")).unwrap();
+    let layout: Value = serde_json::from_str(&text).unwrap();
+    let mut topics = Vec::new();
+    for panel in layout["configById"].as_object().unwrap().values() {
+        if let Some(t) = panel["topics"].as_object() {
+            topics.extend(t.keys().cloned());
+        }
+        for path in panel["paths"].as_array().into_iter().flatten() {
+            let value = path["value"].as_str().unwrap();
+            topics.push(value.split('.').next().unwrap().to_string());
+        }
+    }
+    topics.sort();
+    topics.dedup();
+    assert!(topics.len() >= 5, "{topics:?}");
+    topics
+}
+
+/// Every topic of the layout is served live, as it is in the file (`/scene/fleet` is in a
+/// fleet's file and stream only).
+fn check_layout(session: &Value, fleet: bool) {
+    let advertised = session["advertised"].as_array().unwrap();
+    for topic in layout_topics() {
+        if topic == "/scene/fleet" && !fleet {
+            continue;
+        }
+        assert!(
+            advertised.iter().any(|t| t == topic.as_str()),
+            "the layout's {topic} is not served live: {advertised:?}"
+        );
+    }
+}
+
 /// The handshake of a session: serverInfo with the time capability, every topic advertised.
 fn check_handshake(session: &Value) {
     assert_eq!(session["server_info"]["op"], "serverInfo", "{session}");
@@ -179,6 +214,10 @@ fn check_run(out: &std::path::Path, o: &std::process::Output, seconds: u64) -> V
         .find(|l| l.starts_with("completeness /quadsim/state: "))
         .unwrap_or_else(|| panic!("no state completeness:\n{text}"));
     assert!(line.ends_with(", 0 missing"), "{line}");
+    // The run's summary shows the live view and what it dropped, apart from the logs.
+    let text = describe(o);
+    assert!(text.contains("live view ws://127.0.0.1:"), "{text}");
+    assert!(text.contains("logs: complete"), "{text}");
     rec["live"].clone()
 }
 
@@ -217,6 +256,7 @@ fn a_late_client_gets_every_state_at_1_khz_and_a_client_that_never_reads_stalls_
     check_handshake(session);
     check_states(session, 1000.0, 1);
     check_scene(session);
+    check_layout(session, false);
     assert_eq!(live["every"], 1);
     assert!(num(&live, "/connections") >= 2, "{live}");
     // The recorder sent the watcher's and the slow client's subscriptions (what the SDK then
@@ -316,6 +356,7 @@ fn a_fleet_is_served_live_with_its_scene_and_every_vehicle_in_protobuf() {
         assert!(advertised.contains(topic), "{topic}: {advertised}");
     }
     check_scene(session);
+    check_layout(session, true);
     let window = session["window_s"].as_f64().unwrap();
     for topic in [
         "/quadsim/fleet/state",
@@ -340,4 +381,47 @@ fn a_fleet_is_served_live_with_its_scene_and_every_vehicle_in_protobuf() {
     let scene = decoded(session, "/scene/fleet");
     assert!(scene["messages"].as_u64().unwrap() >= 20, "{scene}");
     let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn bad_live_options_are_refused_naming_the_value_and_what_is_valid() {
+    for (args, says) in [
+        (
+            &["--live", "localhost:8765"][..],
+            "'localhost:8765' is not an address IP:PORT",
+        ),
+        (
+            &["--live", "127.0.0.1"][..],
+            "'127.0.0.1' is not an address IP:PORT",
+        ),
+        (
+            &["--live-every", "0"][..],
+            "'0' is not a whole number of ticks >= 1",
+        ),
+        (
+            &["--live", "--no-record"][..],
+            "--live needs the flight recorder",
+        ),
+    ] {
+        // Refused before anything starts: no lock needed.
+        let o = launch_unlocked(args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", describe(&o));
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(says), "{args:?}: {err}");
+    }
+    let help = launch_unlocked(&["--help"]);
+    let text = String::from_utf8_lossy(&help.stdout);
+    assert!(
+        text.contains("--live [ADDR]") && text.contains("--live-every N"),
+        "{text}"
+    );
+    // The recorder refuses a bad address itself, naming it.
+    let o = Command::new(bin("quadsim-recorder"))
+        .args(["--live", "nowhere", "--prefix", &unique_prefix("livebad")])
+        .args(["--out", fresh_dir("live-bad").to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!o.status.success(), "{}", describe(&o));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("--live 'nowhere' is not an address"), "{err}");
 }
