@@ -20,7 +20,8 @@ Modes:
           (`seq` of the quadsim messages), the gaps and the rate. --sessions N does it N times
           (leave and come back).
   stall   connect, subscribe to every channel, then never read again for --seconds (a slow
-          client): the server must drop for it, never wait for it.
+          client): the server must drop for it, never wait for it. With --resume-after S it
+          reads again after S seconds and reports the states that still reach it.
 
 The report is one JSON object on stdout.
 """
@@ -246,11 +247,35 @@ async def stall(args):
     # is no longer read (TCP backpressure reaches the server).
     ws = await connect(args.url, args.connect_wait, max_queue=1)
     info, channels = await handshake(ws, "all", args.connect_wait)
+    subs = {i + 1: cid for i, cid in enumerate(channels)}
     await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
-        {"id": i + 1, "channelId": cid} for i, cid in enumerate(channels)]}))
+        {"id": sid, "channelId": cid} for sid, cid in subs.items()]}))
     print(json.dumps({"stalling": True, "channels": len(channels)}), flush=True)
-    await asyncio.sleep(args.seconds)
-    return {"server_info": info, "subscribed": len(channels)}
+    await asyncio.sleep(args.resume_after if args.resume_after is not None else args.seconds)
+    out = {"server_info": info, "subscribed": len(channels)}
+    if args.resume_after is None:
+        return out
+    # Then read again until the server closes (or --seconds in all): the states that reach it.
+    state = [sid for sid, cid in subs.items() if channels[cid]["topic"] == "/quadsim/state"]
+    seqs = []
+    end = time.monotonic() + max(0.0, args.seconds - args.resume_after)
+    while True:
+        left = end - time.monotonic()
+        if left <= 0:
+            break
+        try:
+            frame = await asyncio.wait_for(ws.recv(), left)
+        except (asyncio.TimeoutError, websockets.exceptions.ConnectionClosed):
+            break
+        if isinstance(frame, bytes) and frame[0] == OP_MESSAGE_DATA:
+            (sid,) = struct.unpack_from("<I", frame, 1)
+            if sid in state:
+                seqs.append(json.loads(frame[13:])["seq"])
+    out["states"] = len(seqs)
+    out["distinct_states"] = len(set(seqs))
+    out["first_seq"] = seqs[0] if seqs else None
+    out["last_seq"] = seqs[-1] if seqs else None
+    return out
 
 
 def main():
@@ -262,6 +287,8 @@ def main():
     p.add_argument("--sessions", type=int, default=1, help="connect this many times in turn")
     p.add_argument("--pause", type=float, default=0.5, help="seconds between sessions")
     p.add_argument("--connect-wait", type=float, default=15.0, help="seconds to wait for the server")
+    p.add_argument("--resume-after", type=float, default=None,
+                   help="stall: read again after this many seconds, until the server closes")
     p.add_argument("--count-only", action="store_true",
                    help="keep no payloads and decode nothing (long runs): counts and rates only")
     args = p.parse_args()

@@ -6,8 +6,9 @@
 //!   flight.mcap, subscribes to the state and `/tf`, receives at least 95 % of the states of its
 //!   window at their rate (1 kHz with `--live-every 1`), each decoded against the advertised JSON
 //!   schema, and the scene although it was written before the client came;
-//! - a client that never reads does not stall the recording: flight.mcap has every message,
-//!   every process exits 0;
+//! - a client that stops reading for 7 s does not stall the recording: flight.mcap has every
+//!   message, every process exits 0, and the client, once it reads again, gets the run's latest
+//!   states, with the gaps of what the server dropped for it alone;
 //! - a client that leaves and comes back gets the handshake and the scene again, and the
 //!   decimated topics at 100 Hz (the default `--live-every 10`), every message of every topic
 //!   decoded.
@@ -222,7 +223,7 @@ fn check_run(out: &std::path::Path, o: &std::process::Output, seconds: u64) -> V
 }
 
 #[test]
-fn a_late_client_gets_every_state_at_1_khz_and_a_client_that_never_reads_stalls_nothing() {
+fn a_late_client_gets_every_state_at_1_khz_and_a_client_that_stops_reading_stalls_nothing() {
     let out = fresh_dir("live-full");
     let prefix = unique_prefix("livef");
     let port = free_port();
@@ -234,7 +235,15 @@ fn a_late_client_gets_every_state_at_1_khz_and_a_client_that_never_reads_stalls_
         &["--duration", "10", "--live", &addr, "--live-every", "1"],
     );
     // The slow client first: it subscribes to everything, then never reads.
-    let slow = client(&["stall", "--url", &url, "--seconds", "13"]);
+    let slow = client(&[
+        "stall",
+        "--url",
+        &url,
+        "--resume-after",
+        "7",
+        "--seconds",
+        "30",
+    ]);
     // The watcher comes once the flight is under way.
     std::thread::sleep(Duration::from_secs(2));
     let watcher = client(&[
@@ -249,7 +258,20 @@ fn a_late_client_gets_every_state_at_1_khz_and_a_client_that_never_reads_stalls_
     let watched = client_report(watcher, Duration::from_secs(40));
     let o = run.join().expect("launch thread");
     let stalled = client_report(slow, Duration::from_secs(40));
+    eprintln!("slow client: {stalled}");
     assert!(stalled["subscribed"].as_u64().unwrap() >= 11, "{stalled}");
+    // The slow client was neither waited for nor cut off: once it reads again it gets the
+    // latest states to the end of the run, and what it could not take was dropped for it
+    // alone (its states have gaps; the file and the watcher have every one).
+    let (first, last) = (num(&stalled, "/first_seq"), num(&stalled, "/last_seq"));
+    assert!(
+        last >= 9_500,
+        "the slow client reads the run's last states: {stalled}"
+    );
+    assert!(
+        num(&stalled, "/distinct_states") < last - first + 1,
+        "the server dropped for the slow client: {stalled}"
+    );
 
     let live = check_run(&out, &o, 10);
     let session = &watched["sessions"][0];
