@@ -438,11 +438,13 @@ fn bad_live_options_are_refused_naming_the_value_and_what_is_valid() {
         "{text}"
     );
     // The recorder refuses a bad address itself, naming it.
+    let out = fresh_dir("live-bad");
     let o = Command::new(bin("quadsim-recorder"))
         .args(["--live", "nowhere", "--prefix", &unique_prefix("livebad")])
-        .args(["--out", fresh_dir("live-bad").to_str().unwrap()])
+        .args(["--out", out.to_str().unwrap()])
         .output()
         .unwrap();
+    let _ = std::fs::remove_dir_all(&out);
     assert!(!o.status.success(), "{}", describe(&o));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("--live 'nowhere' is not an address"), "{err}");
