@@ -149,7 +149,11 @@ async def watch(args):
         t_subscribed = time.monotonic()
         frames = []  # (subscription id, log time, wall time, payload): decoded after the window
         times = 0
-        end = t_subscribed + args.seconds
+        # The window starts at the first message of --window-from (the flight may start after
+        # the server, which is up from before the flight), or at the subscription.
+        start_sids = {sid for sid, cid in subs.items() if channels[cid]["topic"] == args.window_from}
+        started = not start_sids
+        end = t_subscribed + (args.seconds if started else args.connect_wait + args.seconds)
         closed = None
         while True:
             left = end - time.monotonic()
@@ -166,7 +170,12 @@ async def watch(args):
                 if frame[0] == OP_MESSAGE_DATA:
                     sid, log_time = struct.unpack_from("<IQ", frame, 1)
                     payload = None if args.count_only else frame[13:]
-                    frames.append((sid, log_time, time.monotonic(), payload))
+                    now = time.monotonic()
+                    if not started and sid in start_sids:
+                        started = True
+                        t_subscribed = now
+                        end = now + args.seconds
+                    frames.append((sid, log_time, now, payload))
                 elif frame[0] == OP_TIME:
                     times += 1
         t_window = time.monotonic() - t_subscribed
@@ -287,6 +296,8 @@ def main():
     p.add_argument("--sessions", type=int, default=1, help="connect this many times in turn")
     p.add_argument("--pause", type=float, default=0.5, help="seconds between sessions")
     p.add_argument("--connect-wait", type=float, default=15.0, help="seconds to wait for the server")
+    p.add_argument("--window-from", default=None, metavar="TOPIC",
+                   help="watch: the window starts at the first message of TOPIC (default: at the subscription)")
     p.add_argument("--resume-after", type=float, default=None,
                    help="stall: read again after this many seconds, until the server closes")
     p.add_argument("--count-only", action="store_true",

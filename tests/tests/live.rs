@@ -254,6 +254,8 @@ fn a_late_client_gets_every_state_at_1_khz_and_a_client_that_stops_reading_stall
         "/quadsim/state,/tf,/quadsim/run,/quadsim/scene,/scene/trees,/scene/path",
         "--seconds",
         "4",
+        "--window-from",
+        "/quadsim/state",
     ]);
     let watched = client_report(watcher, Duration::from_secs(40));
     let o = run.join().expect("launch thread");
@@ -311,6 +313,8 @@ fn a_client_that_leaves_and_comes_back_sees_the_scene_again_and_every_topic_at_1
         "2",
         "--pause",
         "1",
+        "--window-from",
+        "/quadsim/state",
     ]);
     let watched = client_report(watcher, Duration::from_secs(40));
     let o = run.join().expect("launch thread");
@@ -361,7 +365,17 @@ fn a_fleet_is_served_live_with_its_scene_and_every_vehicle_in_protobuf() {
         &["--duration", "5", "--vehicles", "4", "--live", &addr],
     );
     std::thread::sleep(Duration::from_secs(1));
-    let watcher = client(&["watch", "--url", &url, "--topics", "all", "--seconds", "2"]);
+    let watcher = client(&[
+        "watch",
+        "--url",
+        &url,
+        "--topics",
+        "all",
+        "--seconds",
+        "2",
+        "--window-from",
+        "/quadsim/fleet/state",
+    ]);
     let watched = client_report(watcher, Duration::from_secs(40));
     let o = run.join().expect("launch thread");
     assert!(o.status.success(), "{}", describe(&o));
