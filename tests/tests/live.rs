@@ -462,4 +462,20 @@ fn bad_live_options_are_refused_naming_the_value_and_what_is_valid() {
     assert!(!o.status.success(), "{}", describe(&o));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("--live 'nowhere' is not an address"), "{err}");
+    // A port another program listens on: the recorder fails before it is ready, naming it.
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = taken.local_addr().unwrap().to_string();
+    let out = fresh_dir("live-taken");
+    let o = Command::new(bin("quadsim-recorder"))
+        .args(["--live", &addr, "--prefix", &unique_prefix("livetaken")])
+        .args(["--out", out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let _ = std::fs::remove_dir_all(&out);
+    assert!(!o.status.success(), "{}", describe(&o));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains(&format!("the live view could not listen on {addr}")),
+        "{err}"
+    );
 }
