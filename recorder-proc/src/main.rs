@@ -119,7 +119,8 @@ fn run() -> Result<()> {
         None => None,
         Some(addr) => {
             // The server's threads are started on the recorder's CPU, before the recorder's
-            // thread takes its real-time priority: they never run ahead of the file's writing.
+            // thread takes its real-time priority: they keep the normal priority, below the
+            // file's writing whenever SCHED_FIFO is granted (launch.sh as root: --fifo 10).
             let placement = runtime::realtime::RtSettings {
                 core: cli.common.core,
                 ..Default::default()
