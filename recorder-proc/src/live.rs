@@ -19,8 +19,8 @@
 //!   all, and again to each client that subscribes later, so that a client that connects late,
 //!   or leaves and comes back, still sees the scene.
 //!
-//! The server advertises the `time` capability and broadcasts the simulated time of each state
-//! it forwards, the clock of every message's log time.
+//! The server advertises the `time` capability and broadcasts the simulated time of the states
+//! it forwards (at most every 10 ms of it), the clock of every message's log time.
 
 use crate::flightlog::{topics, ChannelInfo, Tap};
 use foxglove::websocket::{Capability, ChannelView, Client, ServerListener};
