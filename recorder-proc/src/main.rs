@@ -53,6 +53,16 @@ struct Cli {
     /// Seconds without any new sample, after the first, before the run is taken as over.
     #[arg(long, value_name = "SECONDS", default_value_t = 10.0)]
     idle_timeout: f64,
+    /// Serve the live view on this address (IP:PORT, e.g. 127.0.0.1:8765; port 0: any free
+    /// port): the flight log's topics over the Foxglove WebSocket protocol (subprotocol
+    /// foxglove.sdk.v1), for Foxglove or any client of that protocol (docs/LIVE.md).
+    #[arg(long, value_name = "ADDR")]
+    live: Option<String>,
+    /// The live view sends the per-tick topics (state, /tf, command, tracking error, cycle,
+    /// the fleet topics) and the references every this many ticks (10: 100 Hz of a 1 kHz run;
+    /// 1: every sample). The file keeps every message.
+    #[arg(long, value_name = "TICKS", default_value_t = 10)]
+    live_every: u64,
 }
 
 fn main() {
@@ -85,6 +95,13 @@ fn real_time_poll_ms(poll_ms: u64, buffers: &ipc::Buffers) -> u64 {
 
 fn run() -> Result<()> {
     let cli = Cli::parse();
+    // The live view's options are checked before anything starts.
+    let decimation = recorder::live::Decimation::new(cli.live_every)?;
+    let live_address = cli
+        .live
+        .as_deref()
+        .map(recorder::live::parse_address)
+        .transpose()?;
     let scenario = cli.common.scenario()?;
     let planner = Planner::from_scenario(&scenario).context("planning the scene for the log")?;
     std::fs::create_dir_all(&cli.common.out)
@@ -134,7 +151,29 @@ fn run() -> Result<()> {
         scenario.run.duration,
         segment_seconds,
     );
-    let log = segments.create(vehicles)?;
+    let mut live = match live_address {
+        None => None,
+        Some(addr) => {
+            // The server's threads are started on the recorder's CPU, before the recorder's
+            // thread takes its real-time priority: they keep the normal priority, below the
+            // file's writing whenever SCHED_FIFO is granted (launch.sh as root: --fifo 10).
+            let placement = runtime::realtime::RtSettings {
+                core: cli.common.core,
+                ..Default::default()
+            };
+            for w in runtime::realtime::apply(&placement) {
+                eprintln!("quadsim-recorder: warning: {w}");
+            }
+            let server = recorder::live::LiveServer::start(addr, decimation)?;
+            eprintln!(
+                "quadsim-recorder: live view on ws://{} (per-tick topics every {} ticks)",
+                server.address(),
+                decimation.every()
+            );
+            Some(server)
+        }
+    };
+    let log = segments.create(vehicles, live.as_mut().and_then(|l| l.tap()))?;
     process::go_live("quadsim-recorder", &cli.common)?;
     let options = run_loop::Options {
         // Lockstep: the loop waits for this recorder when one of its buffers is full, so it
@@ -155,6 +194,7 @@ fn run() -> Result<()> {
         .log
         .finish()
         .with_context(|| format!("finishing {}", path.display()))?;
+    let live = live.map(recorder::live::LiveServer::finish);
     let summary = serde_json::json!({
         "outcome": outcome,
         "file": path.display().to_string(),
@@ -166,6 +206,7 @@ fn run() -> Result<()> {
         // On-time cycles whose applied command is not in the log (recorder::pairing).
         "unlogged_commands": run.pairing.unlogged_commands(),
         "last_sim_time_s": run.last_sim_time_ns as f64 * 1e-9,
+        "live": live,
     });
     process::write_report(&cli.common.out, "recorder", summary, &[])?;
     eprintln!(
@@ -173,6 +214,12 @@ fn run() -> Result<()> {
         counts.states, counts.commands, counts.references, counts.gaps, counts.missing,
         path.display()
     );
+    if let Some(live) = &live {
+        eprintln!(
+            "quadsim-recorder: live view {}: {} connections, {} messages dropped for the live view (none for the file)",
+            live.address, live.connections, live.dropped
+        );
+    }
     Ok(())
 }
 

@@ -111,6 +111,31 @@ struct FleetChannels {
     scene: u16,
 }
 
+/// A channel of the log, as a live view advertises it: the same topic, schema and encodings as
+/// in the file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ChannelInfo {
+    /// The channel's id in the file (the same in every segment).
+    pub id: u16,
+    pub topic: &'static str,
+    /// `json` or `protobuf`.
+    pub message_encoding: &'static str,
+    pub schema_name: &'static str,
+    /// `jsonschema` or `protobuf` (a serialized FileDescriptorSet).
+    pub schema_encoding: &'static str,
+    pub schema: &'static [u8],
+}
+
+/// Sees every message the log writes, as written (the live view, [`crate::live`]). It is called
+/// on the writer's thread, so it must not wait: a tap that cannot keep up drops, and counts.
+pub trait Tap: Send {
+    /// The channels of a new file (the first segment, then each next one, with the same ids).
+    fn channels(&mut self, channels: &[ChannelInfo]);
+    /// One message: its channel id, MCAP sequence number, log time (ns of simulated time), and
+    /// the bytes written to the file.
+    fn message(&mut self, channel: u16, sequence: u64, log_time: u64, data: &[u8]);
+}
+
 /// Ring of recent states, to pair each command with its state for the tracking error.
 const STATE_RING: usize = 4096;
 
@@ -161,6 +186,8 @@ pub struct FlightLog<W: Write + Seek> {
     buf: Vec<u8>,
     states: Vec<Option<(u64, [f64; 3], f64)>>,
     counts: Counts,
+    infos: Vec<ChannelInfo>,
+    tap: Option<Box<dyn Tap>>,
 }
 
 /// The recorder's default segment length for a fleet of `vehicles`, s of simulated time: 600
@@ -535,6 +562,23 @@ impl FlightLog<BufWriter<File>> {
         })?;
         Self::new_fleet(BufWriter::with_capacity(1 << 16, file), run, vehicles)
     }
+
+    /// Creates `path` (truncating it) as [`FlightLog::create`] or, for `vehicles` > 1,
+    /// [`FlightLog::create_fleet`], with a [`Tap`] (the live view): see
+    /// [`FlightLog::new_tapped`].
+    pub fn create_tapped(
+        path: &Path,
+        run: &serde_json::Value,
+        vehicles: u32,
+        tap: Box<dyn Tap>,
+    ) -> Result<Self, LogError> {
+        let file = File::create(path).map_err(|source| LogError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        let fleet = (vehicles > 1).then_some(vehicles);
+        Self::new_tapped(BufWriter::with_capacity(1 << 16, file), run, fleet, tap)
+    }
 }
 
 impl<W: Write + Seek> FlightLog<W> {
@@ -553,6 +597,17 @@ impl<W: Write + Seek> FlightLog<W> {
 
     /// A log of one vehicle (`fleet` None) is written exactly as it was before fleets existed.
     fn start(w: W, run: &serde_json::Value, fleet: Option<u32>) -> Result<Self, LogError> {
+        Self::start_tapped(w, run, fleet, None)
+    }
+
+    /// [`FlightLog::start`] with a [`Tap`] that sees every message from the first (the run
+    /// description) on.
+    fn start_tapped(
+        w: W,
+        run: &serde_json::Value,
+        fleet: Option<u32>,
+        mut tap: Option<Box<dyn Tap>>,
+    ) -> Result<Self, LogError> {
         let options = WriteOptions::new()
             .compression(Some(Compression::Zstd))
             .compression_threads(0)
@@ -562,9 +617,22 @@ impl<W: Write + Seek> FlightLog<W> {
             .library(concat!("quadsim ", env!("CARGO_PKG_VERSION")));
         let mut writer = options.create(w)?;
         let meta = BTreeMap::new();
-        let mut channel = |topic: &str, name: &str, schema: &str| -> Result<u16, LogError> {
+        let mut infos = Vec::new();
+        let mut channel = |topic: &'static str,
+                           name: &'static str,
+                           schema: &'static str|
+         -> Result<u16, LogError> {
             let id = writer.add_schema(name, "jsonschema", schema.as_bytes())?;
-            Ok(writer.add_channel(id, topic, "json", &meta)?)
+            let id = writer.add_channel(id, topic, "json", &meta)?;
+            infos.push(ChannelInfo {
+                id,
+                topic,
+                message_encoding: "json",
+                schema_name: name,
+                schema_encoding: "jsonschema",
+                schema: schema.as_bytes(),
+            });
+            Ok(id)
         };
         let ch = Channels {
             state: channel(
@@ -603,10 +671,20 @@ impl<W: Write + Seek> FlightLog<W> {
                     "foxglove.SceneUpdate",
                     schemas::SCENE_UPDATE,
                 )?;
-                let mut channel = |topic: &str, name: &str| -> Result<u16, LogError> {
-                    let id = writer.add_schema(name, "protobuf", fleet::descriptor_bytes())?;
-                    Ok(writer.add_channel(id, topic, "protobuf", &meta)?)
-                };
+                let mut channel =
+                    |topic: &'static str, name: &'static str| -> Result<u16, LogError> {
+                        let id = writer.add_schema(name, "protobuf", fleet::descriptor_bytes())?;
+                        let id = writer.add_channel(id, topic, "protobuf", &meta)?;
+                        infos.push(ChannelInfo {
+                            id,
+                            topic,
+                            message_encoding: "protobuf",
+                            schema_name: name,
+                            schema_encoding: "protobuf",
+                            schema: fleet::descriptor_bytes(),
+                        });
+                        Ok(id)
+                    };
                 Some(FleetChannels {
                     vehicles,
                     state: channel(topics::FLEET_STATE, fleet::names::FLEET_STATE)?,
@@ -623,13 +701,35 @@ impl<W: Write + Seek> FlightLog<W> {
             buf: Vec::with_capacity(4096),
             states: vec![None; STATE_RING],
             counts: Counts::default(),
+            infos,
+            tap: None,
         };
+        if let Some(tap) = tap.as_mut() {
+            tap.channels(&log.infos);
+        }
+        log.tap = tap;
         log.put(ch.run, 0, 0, run)?;
         Ok(log)
     }
 
+    /// Starts a log (of a fleet of `fleet` vehicles, or of one vehicle) whose every message,
+    /// from the first, is also handed to `tap` (the live view). The file is the same as without.
+    pub fn new_tapped(
+        w: W,
+        run: &serde_json::Value,
+        fleet: Option<u32>,
+        tap: Box<dyn Tap>,
+    ) -> Result<Self, LogError> {
+        Self::start_tapped(w, run, fleet, Some(tap))
+    }
+
     pub fn counts(&self) -> &Counts {
         &self.counts
+    }
+
+    /// The channels of this file.
+    pub fn channels(&self) -> &[ChannelInfo] {
+        &self.infos
     }
 
     fn put<T: Serialize>(
@@ -648,6 +748,9 @@ impl<W: Write + Seek> FlightLog<W> {
             publish_time: log_time,
         };
         self.writer.write_to_known_channel(&header, &self.buf)?;
+        if let Some(tap) = self.tap.as_mut() {
+            tap.message(channel, seq, log_time, &self.buf);
+        }
         Ok(())
     }
 
@@ -927,6 +1030,14 @@ impl<W: Write + Seek> FlightLog<W> {
             publish_time: header.sim_time_ns,
         };
         self.writer.write_to_known_channel(&header, &self.buf)?;
+        if let Some(tap) = self.tap.as_mut() {
+            tap.message(
+                channel,
+                u64::from(header.sequence),
+                header.log_time,
+                &self.buf,
+            );
+        }
         Ok(())
     }
 
@@ -1058,7 +1169,8 @@ impl<W: Write + Seek> FlightLog<W> {
         w: W2,
         run: &serde_json::Value,
     ) -> Result<(FlightLog<W2>, Unfinished<W>), LogError> {
-        let mut next = FlightLog::start(w, run, self.fleet.map(|f| f.vehicles))?;
+        let tap = self.tap.take();
+        let mut next = FlightLog::start_tapped(w, run, self.fleet.map(|f| f.vehicles), tap)?;
         next.states = std::mem::take(&mut self.states);
         next.counts = self.counts;
         Ok((next, Unfinished(self.writer)))
@@ -1068,6 +1180,13 @@ impl<W: Write + Seek> FlightLog<W> {
     pub fn flush(&mut self) -> Result<(), LogError> {
         self.writer.flush()?;
         Ok(())
+    }
+
+    /// Finishes the file and gives back the writer it was written into.
+    #[cfg(test)]
+    fn finish_into_inner(mut self) -> W {
+        self.writer.finish().unwrap();
+        self.writer.into_inner()
     }
 
     /// Writes the summary and footer.
@@ -1181,6 +1300,156 @@ mod tests {
             let r = planner.at_time(duration * i as f64 / n as f64).position;
             assert_eq!(*p, [r[0], r[1]], "point {i}");
         }
+    }
+
+    /// What a tap saw: the channels of each file, and every message.
+    #[derive(Default)]
+    struct Seen {
+        channels: Vec<Vec<ChannelInfo>>,
+        messages: Vec<(u16, u64, u64, Vec<u8>)>,
+    }
+
+    struct Recording(std::sync::Arc<std::sync::Mutex<Seen>>);
+
+    impl Tap for Recording {
+        fn channels(&mut self, channels: &[ChannelInfo]) {
+            self.0.lock().unwrap().channels.push(channels.to_vec());
+        }
+        fn message(&mut self, channel: u16, sequence: u64, log_time: u64, data: &[u8]) {
+            let m = (channel, sequence, log_time, data.to_vec());
+            self.0.lock().unwrap().messages.push(m);
+        }
+    }
+
+    /// A short flight into `log`: the scene, states, commands, cycles, references, a gap; for
+    /// a fleet, the fleet topics of three vehicles.
+    fn fly<W: Write + Seek>(log: &mut FlightLog<W>, planner: &Planner, fleet: bool) {
+        log.write_scene(planner, 2.0).unwrap();
+        for k in 0..30u64 {
+            let t = k * 1_000_000;
+            let states: Vec<VehicleState> = (0..3)
+                .map(|v| {
+                    let mut s = VehicleState {
+                        header: shared_types::Header::new(k, t),
+                        position: [k as f64 * 0.01, 0.5, 1.0],
+                        euler: [0.01, -0.02, 0.03],
+                        ..Default::default()
+                    };
+                    s.header.vehicle = v;
+                    s
+                })
+                .collect();
+            let commands: Vec<ActuatorCommand> = states
+                .iter()
+                .map(|s| ActuatorCommand {
+                    header: s.header,
+                    state_seq: k,
+                    u: [10.8, 0.0, 0.0, 0.0],
+                    ..Default::default()
+                })
+                .collect();
+            let cycles: Vec<CycleReport> = states
+                .iter()
+                .map(|s| CycleReport {
+                    header: s.header,
+                    ..Default::default()
+                })
+                .collect();
+            let reference = ReferenceSample {
+                header: shared_types::Header::new(k, t),
+                ..Default::default()
+            };
+            if fleet {
+                log.write_fleet_states(&states).unwrap();
+                log.write_fleet_commands(&commands, Some(true)).unwrap();
+                log.write_fleet_cycles(&cycles).unwrap();
+                log.write_fleet_scene(&states).unwrap();
+            } else {
+                log.write_state(&states[0]).unwrap();
+                log.write_command(&commands[0], Some(true)).unwrap();
+                log.write_cycle(&cycles[0]).unwrap();
+            }
+            log.write_reference(&reference).unwrap();
+        }
+        log.write_gap(topics::STATE, 29_000_000, 30, 32).unwrap();
+    }
+
+    #[test]
+    fn a_tap_sees_every_message_as_written_and_leaves_the_file_byte_identical() {
+        let scenario = shared_types::config::Scenario::paper();
+        let planner = Planner::from_scenario(&scenario).unwrap();
+        let run = json!({"mode": "test"});
+        for fleet in [None, Some(3)] {
+            let mut plain =
+                FlightLog::start(std::io::Cursor::new(Vec::new()), &run, fleet).unwrap();
+            fly(&mut plain, &planner, fleet.is_some());
+            let plain = plain.finish_into_inner().into_inner();
+
+            let seen = std::sync::Arc::new(std::sync::Mutex::new(Seen::default()));
+            let tap = Box::new(Recording(seen.clone()));
+            let w = std::io::Cursor::new(Vec::new());
+            let mut tapped = FlightLog::new_tapped(w, &run, fleet, tap).unwrap();
+            let infos = tapped.channels().to_vec();
+            fly(&mut tapped, &planner, fleet.is_some());
+            let tapped = tapped.finish_into_inner().into_inner();
+            assert!(plain == tapped, "the tap changed the file ({fleet:?})");
+
+            let seen = seen.lock().unwrap();
+            assert_eq!(seen.channels, vec![infos.clone()]);
+            assert_eq!(infos.len(), if fleet.is_some() { 15 } else { 11 });
+            let file: Vec<_> = mcap::MessageStream::new(&tapped)
+                .unwrap()
+                .map(|m| {
+                    let m = m.unwrap();
+                    let data = m.data.to_vec();
+                    (m.channel.id, u64::from(m.sequence), m.log_time, data)
+                })
+                .collect();
+            assert_eq!(seen.messages, file, "the tap saw every message as written");
+            // Every channel carried something (a fleet's per-vehicle topics are its fleet topics).
+            let single = [
+                topics::STATE,
+                topics::TF,
+                topics::COMMAND,
+                topics::TRACKING_ERROR,
+                topics::CYCLE,
+            ];
+            for info in &infos {
+                if fleet.is_some() && single.contains(&info.topic) {
+                    continue;
+                }
+                assert!(file.iter().any(|m| m.0 == info.id), "{}", info.topic);
+            }
+        }
+    }
+
+    #[test]
+    fn the_tap_follows_the_log_into_its_next_segment() {
+        let run = json!({"mode": "test"});
+        let seen = std::sync::Arc::new(std::sync::Mutex::new(Seen::default()));
+        let tap = Box::new(Recording(seen.clone()));
+        let w = std::io::Cursor::new(Vec::new());
+        let log = FlightLog::new_tapped(w, &run, None, tap).unwrap();
+        let mut next = log
+            .next_segment(std::io::Cursor::new(Vec::new()), &run)
+            .unwrap();
+        next.write_state(&VehicleState::default()).unwrap();
+        let seen = seen.lock().unwrap();
+        assert_eq!(seen.channels.len(), 2, "one channel list per file");
+        assert_eq!(
+            seen.channels[0], seen.channels[1],
+            "the same ids in every file"
+        );
+        let topics_seen: Vec<_> = seen
+            .messages
+            .iter()
+            .map(|m| seen.channels[0].iter().find(|c| c.id == m.0).unwrap().topic)
+            .collect();
+        assert_eq!(
+            topics_seen,
+            [topics::RUN, topics::RUN, topics::STATE, topics::TF],
+            "each file's run description, then the state and its transform"
+        );
     }
 
     #[test]
