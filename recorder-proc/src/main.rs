@@ -149,7 +149,7 @@ fn run() -> Result<()> {
         fleet_every,
     };
     let run = run_loop::run(&ports, log, &mut segments, &options)?;
-    segments.wait_closed()?;
+    segments.finish()?;
     let outcome = run.outcome;
     let counts = run
         .log

@@ -4,7 +4,9 @@
 
 use anyhow::{Context, Result};
 use planner::Planner;
-use recorder::flightlog::{segment_path, topics, FlightLog, LogError, SeqCheck, FLEET_SCENE_EVERY};
+use recorder::flightlog::{
+    segment_path, topics, FlightLog, SeqCheck, Unfinished, FLEET_SCENE_EVERY,
+};
 use recorder::pairing::Pairing;
 use runtime::clock::{monotonic_ns, sleep_until};
 use runtime::ipc::{self, Svc};
@@ -59,8 +61,9 @@ pub struct Segments<'a> {
     pub files: Vec<String>,
     /// The longest roll-over from one segment to the next, ns of the recorder's loop.
     pub longest_roll_ns: u64,
-    /// The thread writing the summary and footer of the previous segment.
-    closing: Option<std::thread::JoinHandle<Result<(), LogError>>>,
+    /// The thread writing the summary and footer of the previous segment and creating the
+    /// next segment's file.
+    closing: Option<std::thread::JoinHandle<Result<Option<Ahead>>>>,
 }
 
 impl<'a> Segments<'a> {
@@ -97,8 +100,9 @@ impl<'a> Segments<'a> {
         })
     }
 
-    /// The first segment's file, with its scene window.
-    pub fn create(&self, vehicles: u32) -> Result<Log> {
+    /// The first segment's file, with its scene window; the next segment's file is created
+    /// ahead, in the background.
+    pub fn create(&mut self, vehicles: u32) -> Result<Log> {
         let mut log = if vehicles > 1 {
             FlightLog::create_fleet(&self.path, &self.run_info, vehicles)?
         } else {
@@ -106,6 +110,7 @@ impl<'a> Segments<'a> {
         };
         log.write_scene_window(self.planner, self.duration, self.window(0))?;
         log.flush()?;
+        self.prepare(None)?;
         Ok(log)
     }
 
@@ -117,48 +122,91 @@ impl<'a> Segments<'a> {
             return Ok(log);
         }
         let started = monotonic_ns();
-        let name = segment_path(&self.path, self.segment as usize);
         self.segment = t_ns / ns;
         let next = segment_path(&self.path, self.segment as usize);
-        let file =
-            File::create(&next).with_context(|| format!("cannot create {}", next.display()))?;
+        // The file created ahead (creating one can wait for the file system's journal for tens
+        // of milliseconds when the disk is busy, longer than a fleet's 16-tick buffers last).
+        let file = match self.wait_closed()? {
+            Some(ahead) if ahead.index == self.segment => ahead.file,
+            ahead => {
+                if let Some(unused) = ahead {
+                    remove_unused(&unused)?;
+                }
+                File::create(&next).with_context(|| format!("cannot create {}", next.display()))?
+            }
+        };
         let mut info = self.run_info.clone();
         info["segment"] = serde_json::json!(self.segment);
         let (mut log, previous) =
             log.split_segment(BufWriter::with_capacity(1 << 16, file), &info)?;
-        // The previous segment's summary and footer, off the loop that drains the buffers (a
-        // large segment's take milliseconds, and a fleet's 16-tick buffers do not wait), in a
-        // thread of ordinary priority.
-        self.wait_closed()?;
-        self.closing = Some(
-            std::thread::Builder::new()
-                .name("segment-close".into())
-                .spawn(move || {
-                    // Below the recorder's own priority: at the same FIFO priority on its CPU
-                    // this thread would hold off the drain for as long as the summary takes.
-                    runtime::realtime::demote_current_thread(None);
-                    previous.finish()
-                })
-                .with_context(|| format!("starting the thread that finishes {}", name.display()))?,
-        );
+        self.prepare(Some(previous))?;
         log.write_scene_window(self.planner, self.duration, self.window(self.segment))?;
         self.files.push(next.display().to_string());
         self.longest_roll_ns = self.longest_roll_ns.max(monotonic_ns() - started);
         Ok(log)
     }
-}
 
-impl Segments<'_> {
-    /// Waits for the previous segment's summary and footer to be written.
-    pub fn wait_closed(&mut self) -> Result<()> {
-        if let Some(closing) = self.closing.take() {
-            closing
+    /// Off the loop that drains the buffers, in a thread of ordinary priority: writes the
+    /// summary and footer of `previous` (a large segment's take milliseconds, and a fleet's
+    /// 16-tick buffers do not wait), then creates the next segment's file if the run reaches it.
+    fn prepare(&mut self, previous: Option<Unfinished<BufWriter<File>>>) -> Result<()> {
+        let index = self.segment + 1;
+        let path = segment_path(&self.path, index as usize);
+        let needed = self.seconds > 0.0 && (index as f64) * self.seconds < self.duration;
+        if previous.is_none() && !needed {
+            return Ok(());
+        }
+        let thread = std::thread::Builder::new()
+            .name("segment-ahead".into())
+            .spawn(move || -> Result<Option<Ahead>> {
+                // Below the recorder's own priority: at the same FIFO priority on its CPU
+                // this thread would hold off the drain for as long as its work takes.
+                runtime::realtime::demote_current_thread(None);
+                if let Some(previous) = previous {
+                    previous.finish().context("finishing a log segment")?;
+                }
+                if !needed {
+                    return Ok(None);
+                }
+                let file = File::create(&path)
+                    .with_context(|| format!("cannot create {}", path.display()))?;
+                Ok(Some(Ahead { index, path, file }))
+            })
+            .context("starting the thread that finishes a log segment")?;
+        self.closing = Some(thread);
+        Ok(())
+    }
+
+    /// Waits for the previous segment's summary and footer, and takes the file created ahead.
+    fn wait_closed(&mut self) -> Result<Option<Ahead>> {
+        match self.closing.take() {
+            None => Ok(None),
+            Some(closing) => closing
                 .join()
-                .map_err(|_| anyhow::anyhow!("the thread finishing a log segment panicked"))?
-                .context("finishing a log segment")?;
+                .map_err(|_| anyhow::anyhow!("the thread finishing a log segment panicked"))?,
+        }
+    }
+
+    /// At the end of the run: waits for the previous segment's summary and footer, and removes
+    /// a file created ahead for a segment the run did not reach.
+    pub fn finish(&mut self) -> Result<()> {
+        if let Some(unused) = self.wait_closed()? {
+            remove_unused(&unused)?;
         }
         Ok(())
     }
+}
+
+/// A segment's file, created ahead of its time.
+pub struct Ahead {
+    index: u64,
+    path: PathBuf,
+    file: File,
+}
+
+fn remove_unused(ahead: &Ahead) -> Result<()> {
+    std::fs::remove_file(&ahead.path)
+        .with_context(|| format!("removing the unused {}", ahead.path.display()))
 }
 
 /// What the loop did.

@@ -1105,7 +1105,9 @@ pub fn segments(first: &Path) -> Vec<std::path::PathBuf> {
     let mut files = vec![first.to_path_buf()];
     for i in 1.. {
         let p = segment_path(first, i);
-        if !p.exists() {
+        // An empty file is the next segment's, created ahead by a recorder that was stopped
+        // before it began.
+        if std::fs::metadata(&p).map_or(true, |m| m.len() == 0) {
             break;
         }
         files.push(p);
