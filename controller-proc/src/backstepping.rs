@@ -25,6 +25,7 @@ use crate::allocation::{Allocator, RotorLimits};
 use crate::jet::{Affine, Jet};
 use crate::lyapunov::{LyapunovError, Quadratic};
 use crate::model::euler_rates;
+use crate::monitor::Monitor;
 use crate::{ControlLaw, ControlOutput};
 use nalgebra::Matrix2;
 use shared_types::config::{
@@ -221,6 +222,8 @@ pub struct Backstepping {
     xi: [f64; 3],
     /// k_i where xi is integrating (its derivative terms), 0 where it is frozen.
     xi_rate_gain: [f64; 3],
+    /// The Lyapunov health monitor of this law.
+    monitor: Monitor,
 }
 
 /// Saturation flags that freeze the integrators (anti-windup by conditional integration).
@@ -314,24 +317,38 @@ impl Backstepping {
             }
         };
         let xi_rate_gain = g.integral_gains;
+        let v_z = quad(
+            "altitude",
+            Matrix2::new(-g.kz1, 1.0, -g.k3, -g.k4),
+            identity * g.qz,
+        )?;
+        let v_x = quad("x", cascade(g.kx1, g.kx2), identity)?;
+        let v_theta = quad("theta", cascade(g.ktheta1, g.ktheta2), identity)?;
+        let v_y = quad("y", cascade(g.ky1, g.ky2), identity)?;
+        let v_phi = quad("phi", cascade(g.kphi1, g.kphi2), identity)?;
+        let v_psi = quad("yaw", cascade(g.kpsi1, g.kpsi2), identity)?;
+        // eq. (18): each V decays at alpha = lambda_min(Q) / lambda_max(P); a cascade's sum
+        // at the slower of its two rates.
+        let alpha = [
+            v_z.decay_rate(&(identity * g.qz)),
+            v_x.decay_rate(&identity).min(v_theta.decay_rate(&identity)),
+            v_y.decay_rate(&identity).min(v_phi.decay_rate(&identity)),
+            v_psi.decay_rate(&identity),
+        ];
         Ok(Self {
             vehicle: vehicle.clone(),
             gains: gains.clone(),
             dt,
             max_sine: g.max_tilt_deg.to_radians().sin(),
             min_thrust,
-            // eq. (14) and (17).
-            v_z: quad(
-                "altitude",
-                Matrix2::new(-g.kz1, 1.0, -g.k3, -g.k4),
-                identity * g.qz,
-            )?,
-            v_x: quad("x", cascade(g.kx1, g.kx2), identity)?,
-            v_theta: quad("theta", cascade(g.ktheta1, g.ktheta2), identity)?,
-            v_y: quad("y", cascade(g.ky1, g.ky2), identity)?,
-            v_phi: quad("phi", cascade(g.kphi1, g.kphi2), identity)?,
-            // eq. (42).
-            v_psi: quad("yaw", cascade(g.kpsi1, g.kpsi2), identity)?,
+            // eq. (14) and (17); eq. (42) for yaw.
+            v_z,
+            v_x,
+            v_theta,
+            v_y,
+            v_phi,
+            v_psi,
+            monitor: Monitor::new(&g.monitor, alpha, dt),
             fd: FiniteDifference::default(),
             last: Errors::default(),
             max_thrust,
@@ -410,10 +427,13 @@ impl Backstepping {
             self.v_y.value(e_y1, e_y2) + self.v_phi.value(e_phi1, e_phi2),
             self.v_psi.value(e_psi1, e_psi2),
         ];
+        let verdict = self.monitor.observe(lyapunov);
         ControlOutput {
             u,
             saturation: flags,
             lyapunov,
+            health: verdict.flags,
+            lyapunov_ratio: verdict.ratio,
         }
     }
 
@@ -865,6 +885,7 @@ impl ControlLaw for Backstepping {
         self.last = Errors::default();
         self.xi = [0.0; 3];
         self.xi_rate_gain = self.gains.integral_gains;
+        self.monitor.reset();
     }
 }
 

@@ -12,6 +12,7 @@ pub mod backstepping;
 pub mod jet;
 pub mod lyapunov;
 pub mod model;
+pub mod monitor;
 pub mod node;
 
 pub use allocation::{Allocator, RotorLimits};
@@ -60,6 +61,10 @@ pub struct ControlOutput {
     pub saturation: u32,
     /// Lyapunov values (V_z, V_x, V_y, V_psi).
     pub lyapunov: [f64; 4],
+    /// Bit set of [`shared_types::health`] flags (the law's health monitor; 0 without one).
+    pub health: u32,
+    /// The health monitor's ratios per subsystem ([`monitor::Verdict::ratio`]).
+    pub lyapunov_ratio: [f64; 4],
 }
 
 impl ControlOutput {
@@ -72,7 +77,7 @@ impl ControlOutput {
             compute_cpu_ns: 0,
             u: self.u,
             saturation: self.saturation,
-            _reserved: 0,
+            health: self.health,
             lyapunov: self.lyapunov,
             reference: [
                 reference.position[0],
@@ -80,6 +85,7 @@ impl ControlOutput {
                 reference.position[2],
                 reference.psi[0],
             ],
+            lyapunov_ratio: self.lyapunov_ratio,
         }
     }
 }

@@ -136,6 +136,12 @@ pub struct Counts {
     pub rejected_references: u64,
     /// Vehicle commands with a saturation flag.
     pub saturated_commands: u64,
+    /// Vehicle commands with a Lyapunov health flag (`shared_types::health`).
+    pub health_flagged_commands: u64,
+    /// The same per subsystem (z, x, y, psi).
+    pub health_flags: [u64; 4],
+    /// Tick of the first health flag (any vehicle), if any.
+    pub first_health_flag_tick: Option<u64>,
 }
 
 /// One vehicle of the fleet: its law and its place in the layout.
@@ -177,6 +183,9 @@ struct Lanes<'a, L> {
     used: &'a mut [ReferenceSample],
     saturated: u64,
     rejected: u64,
+    /// Commands with a health flag, and per subsystem.
+    flagged: u64,
+    flags: [u64; 4],
 }
 
 impl<L: ControlLaw> Split for Lanes<'_, L> {
@@ -195,6 +204,8 @@ impl<L: ControlLaw> Split for Lanes<'_, L> {
             used,
             saturated: 0,
             rejected: 0,
+            flagged: 0,
+            flags: [0; 4],
         };
         (
             part(self.first, m0, c0, u0),
@@ -239,6 +250,12 @@ impl<L: ControlLaw> Lanes<'_, L> {
                 let out = member.law.compute(state, &reference);
                 if out.saturation != 0 {
                     self.saturated += 1;
+                }
+                if out.health != 0 {
+                    self.flagged += 1;
+                    for (n, bit) in self.flags.iter_mut().zip(shared_types::health::SUBSYSTEMS) {
+                        *n += u64::from(out.health & bit != 0);
+                    }
                 }
                 out.to_command(state, &reference)
             } else {
@@ -479,24 +496,45 @@ impl<L: ControlLaw> ControllerNode<L> {
             used: &mut self.used,
             saturated: 0,
             rejected: 0,
+            flagged: 0,
+            flags: [0; 4],
         };
-        let (saturated, rejected) = if crew.threads() == 1 || whole.len() <= MIN_PIECE {
-            // One thread: the fleet in one piece.
-            let mut lanes = whole;
-            lanes.answer(batch, &context, faults);
-            (lanes.saturated, lanes.rejected)
-        } else {
-            let mut pieces = pieces::<_, PIECES>(whole, MIN_PIECE);
-            crew.for_each_chunk_mut(&mut pieces, 1, |_, piece| {
-                if let Some(lanes) = &mut piece[0] {
-                    lanes.answer(batch, &context, faults);
-                }
-            });
-            pieces.iter().flatten().fold((0, 0), |(s, r), lanes| {
-                (s + lanes.saturated, r + lanes.rejected)
-            })
-        };
+        let (saturated, rejected, flagged, flags) =
+            if crew.threads() == 1 || whole.len() <= MIN_PIECE {
+                // One thread: the fleet in one piece.
+                let mut lanes = whole;
+                lanes.answer(batch, &context, faults);
+                (lanes.saturated, lanes.rejected, lanes.flagged, lanes.flags)
+            } else {
+                let mut pieces = pieces::<_, PIECES>(whole, MIN_PIECE);
+                crew.for_each_chunk_mut(&mut pieces, 1, |_, piece| {
+                    if let Some(lanes) = &mut piece[0] {
+                        lanes.answer(batch, &context, faults);
+                    }
+                });
+                pieces
+                    .iter()
+                    .flatten()
+                    .fold((0, 0, 0, [0; 4]), |(s, r, f, mut n), lanes| {
+                        for (a, b) in n.iter_mut().zip(lanes.flags) {
+                            *a += b;
+                        }
+                        (
+                            s + lanes.saturated,
+                            r + lanes.rejected,
+                            f + lanes.flagged,
+                            n,
+                        )
+                    })
+            };
         self.counts.saturated_commands += saturated;
+        if flagged > 0 {
+            self.counts.health_flagged_commands += flagged;
+            for (a, b) in self.counts.health_flags.iter_mut().zip(flags) {
+                *a += b;
+            }
+            self.counts.first_health_flag_tick.get_or_insert(k);
+        }
         self.counts.vehicle_states_rejected += rejected;
         self.counts.commands_computed += 1;
         self.counts.fault_dropped_commands = self.faults.dropped;

@@ -22,7 +22,7 @@
 #endif
 
 /* Version of the wire layout; peers refuse a mismatch. */
-#define QUADSIM_CONTRACT_VERSION 3u
+#define QUADSIM_CONTRACT_VERSION 4u
 /* Header.flags: the last sample of the run; the receiver should finish and exit. */
 #define QUADSIM_FLAG_END_OF_RUN 1u
 /* Header.flags: the sample was produced in lockstep mode. */
@@ -45,6 +45,14 @@
 #define QUADSIM_SATURATION_ROTOR_LIMIT 16u
 /* ActuatorCommand.saturation: the plant's failsafe produced the command. */
 #define QUADSIM_SATURATION_FAILSAFE 32u
+/* ActuatorCommand.health: V_z grew beyond the decay the design predicts. */
+#define QUADSIM_HEALTH_LYAPUNOV_Z 1u
+/* ActuatorCommand.health: V_x (x and theta) grew beyond the predicted decay. */
+#define QUADSIM_HEALTH_LYAPUNOV_X 2u
+/* ActuatorCommand.health: V_y (y and phi) grew beyond the predicted decay. */
+#define QUADSIM_HEALTH_LYAPUNOV_Y 4u
+/* ActuatorCommand.health: V_psi grew beyond the decay the design predicts. */
+#define QUADSIM_HEALTH_LYAPUNOV_PSI 8u
 /* State samples, plant -> controller, recorder (N entries). */
 #define QUADSIM_SERVICE_STATE "quadsim/state"
 /* Event notified after each state sample. */
@@ -169,14 +177,18 @@ typedef struct quadsim_ActuatorCommand {
     double u[4];
     /* Bit set of `saturation` flags. */
     uint32_t saturation;
-    uint32_t _reserved;
+    /* Bit set of `health` flags: the Lyapunov health monitor's verdict per subsystem. */
+    uint32_t health;
     /* Lyapunov values V_z, V_x (x and theta), V_y (y and phi), V_psi of the four subsystems. */
     double lyapunov[4];
     /* The reference the command was computed for: (x_ref, y_ref, z_ref, psi_ref), echoed for
      * logs. */
     double reference[4];
+    /* Health monitor ratios (z, x, y, psi): each V over the bound the design predicts from its
+     * value one window earlier (0: V under the monitor's floor, or no monitor). */
+    double lyapunov_ratio[4];
 } quadsim_ActuatorCommand;
-QUADSIM_STATIC_ASSERT(sizeof(quadsim_ActuatorCommand) == 168, "quadsim_ActuatorCommand: 168 bytes in Rust");
+QUADSIM_STATIC_ASSERT(sizeof(quadsim_ActuatorCommand) == 200, "quadsim_ActuatorCommand: 200 bytes in Rust");
 QUADSIM_STATIC_ASSERT(QUADSIM_ALIGNOF(quadsim_ActuatorCommand) == 8, "quadsim_ActuatorCommand: alignment 8 in Rust");
 QUADSIM_STATIC_ASSERT(offsetof(quadsim_ActuatorCommand, header) == 0, "quadsim_ActuatorCommand.header: offset 0 in Rust");
 QUADSIM_STATIC_ASSERT(offsetof(quadsim_ActuatorCommand, state_seq) == 40, "quadsim_ActuatorCommand.state_seq: offset 40 in Rust");
@@ -184,9 +196,10 @@ QUADSIM_STATIC_ASSERT(offsetof(quadsim_ActuatorCommand, state_received_ns) == 48
 QUADSIM_STATIC_ASSERT(offsetof(quadsim_ActuatorCommand, compute_cpu_ns) == 56, "quadsim_ActuatorCommand.compute_cpu_ns: offset 56 in Rust");
 QUADSIM_STATIC_ASSERT(offsetof(quadsim_ActuatorCommand, u) == 64, "quadsim_ActuatorCommand.u: offset 64 in Rust");
 QUADSIM_STATIC_ASSERT(offsetof(quadsim_ActuatorCommand, saturation) == 96, "quadsim_ActuatorCommand.saturation: offset 96 in Rust");
-QUADSIM_STATIC_ASSERT(offsetof(quadsim_ActuatorCommand, _reserved) == 100, "quadsim_ActuatorCommand._reserved: offset 100 in Rust");
+QUADSIM_STATIC_ASSERT(offsetof(quadsim_ActuatorCommand, health) == 100, "quadsim_ActuatorCommand.health: offset 100 in Rust");
 QUADSIM_STATIC_ASSERT(offsetof(quadsim_ActuatorCommand, lyapunov) == 104, "quadsim_ActuatorCommand.lyapunov: offset 104 in Rust");
 QUADSIM_STATIC_ASSERT(offsetof(quadsim_ActuatorCommand, reference) == 136, "quadsim_ActuatorCommand.reference: offset 136 in Rust");
+QUADSIM_STATIC_ASSERT(offsetof(quadsim_ActuatorCommand, lyapunov_ratio) == 168, "quadsim_ActuatorCommand.lyapunov_ratio: offset 168 in Rust");
 
 /* iceoryx2 type name of quadsim_ReferenceSample: services match on it, its size and alignment. */
 #define QUADSIM_TYPE_NAME_REFERENCE_SAMPLE "quadsim::ReferenceSample"

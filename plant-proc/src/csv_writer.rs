@@ -34,6 +34,8 @@ pub struct Live {
     /// Misses not caused by our code (host stall, controller woke late or was descheduled).
     pub host_stalls: AtomicU64,
     pub loop_misses: AtomicU64,
+    /// Vehicle commands with a Lyapunov health flag so far.
+    pub health_flagged: AtomicU64,
 }
 
 /// [`CsvWriter::push_tick`] wakes the writer thread once per this many records, or per
@@ -125,11 +127,12 @@ impl CsvWriter {
                     let mut err = std::io::stderr().lock();
                     let _ = write!(
                         err,
-                        "\r[plant] cycle {}/{total_ticks}  misses: host/scheduler {}  loop {}  round trip p99 {:.1} us   ",
+                        "\r[plant] cycle {}/{total_ticks}  misses: host/scheduler {}  loop {}  round trip p99 {:.1} us  health flags {}   ",
                         seen / per_tick,
                         live.host_stalls.load(Ordering::Relaxed),
                         live.loop_misses.load(Ordering::Relaxed),
-                        rtt.quantile_us(0.99)
+                        rtt.quantile_us(0.99),
+                        live.health_flagged.load(Ordering::Relaxed)
                     );
                     let _ = err.flush();
                 }

@@ -377,6 +377,8 @@ pub struct PlantNode {
     state_faults: Injector,
     /// Vehicles heard from for the current state.
     heard: u32,
+    /// Vehicle commands received for their own tick with a Lyapunov health flag.
+    health_flagged: u64,
     /// The latest publish time of the commands for the current state.
     answer_publish_ns: u64,
     /// The deadline book has the evidence of the current state's answer.
@@ -443,6 +445,7 @@ impl PlantNode {
             book: DeadlineBook::new(settings.stall_threshold_ns),
             state_faults: Injector::new(&scenario.faults.state),
             heard: 0,
+            health_flagged: 0,
             answer_publish_ns: 0,
             booked: false,
             round_trip_ns: 0,
@@ -668,6 +671,7 @@ impl PlantNode {
                     self.answer_publish_ns = self.answer_publish_ns.max(c.header.publish_time_ns);
                     if c.is_finite() {
                         v.answer = Some(*c);
+                        self.health_flagged += u64::from(c.health != 0);
                     } else {
                         self.book.rejected_command();
                     }
@@ -954,6 +958,11 @@ impl PlantNode {
     pub fn close(&mut self) {
         let k = self.tick();
         self.book.expire(k, true);
+    }
+
+    /// Vehicle commands received with a Lyapunov health flag (`shared_types::health`).
+    pub fn health_flagged(&self) -> u64 {
+        self.health_flagged
     }
 
     pub fn counts(&self) -> &Counts {

@@ -13,7 +13,7 @@ default test suite fails when this file and the Rust definitions differ.
 import ctypes
 
 # Version of the wire layout; peers refuse a mismatch.
-CONTRACT_VERSION = 3
+CONTRACT_VERSION = 4
 # Header.flags: the last sample of the run; the receiver should finish and exit.
 FLAG_END_OF_RUN = 1
 # Header.flags: the sample was produced in lockstep mode.
@@ -36,6 +36,14 @@ SATURATION_COSINE_GUARD = 8
 SATURATION_ROTOR_LIMIT = 16
 # ActuatorCommand.saturation: the plant's failsafe produced the command.
 SATURATION_FAILSAFE = 32
+# ActuatorCommand.health: V_z grew beyond the decay the design predicts.
+HEALTH_LYAPUNOV_Z = 1
+# ActuatorCommand.health: V_x (x and theta) grew beyond the predicted decay.
+HEALTH_LYAPUNOV_X = 2
+# ActuatorCommand.health: V_y (y and phi) grew beyond the predicted decay.
+HEALTH_LYAPUNOV_Y = 4
+# ActuatorCommand.health: V_psi grew beyond the decay the design predicts.
+HEALTH_LYAPUNOV_PSI = 8
 # State samples, plant -> controller, recorder (N entries).
 SERVICE_STATE = "quadsim/state"
 # Event notified after each state sample.
@@ -166,12 +174,16 @@ class ActuatorCommand(ctypes.Structure):
         ("u", ctypes.c_double * 4),
         # Bit set of `saturation` flags.
         ("saturation", ctypes.c_uint32),
-        ("_reserved", ctypes.c_uint32),
+        # Bit set of `health` flags: the Lyapunov health monitor's verdict per subsystem.
+        ("health", ctypes.c_uint32),
         # Lyapunov values V_z, V_x (x and theta), V_y (y and phi), V_psi of the four subsystems.
         ("lyapunov", ctypes.c_double * 4),
         # The reference the command was computed for: (x_ref, y_ref, z_ref, psi_ref), echoed for
         # logs.
         ("reference", ctypes.c_double * 4),
+        # Health monitor ratios (z, x, y, psi): each V over the bound the design predicts from
+        # its value one window earlier (0: V under the monitor's floor, or no monitor).
+        ("lyapunov_ratio", ctypes.c_double * 4),
     ]
 
     @staticmethod
@@ -258,7 +270,7 @@ TYPES = (Header, VehicleState, ActuatorCommand, ReferenceSample, ReferenceReques
 LAYOUT = {
     "Header": (40, 8, {"seq": (0, 8), "sim_time_ns": (8, 8), "publish_time_ns": (16, 8), "version": (24, 4), "flags": (28, 4), "vehicle": (32, 4), "vehicles": (36, 4)}),
     "VehicleState": (168, 8, {"header": (0, 40), "position": (40, 24), "velocity": (64, 24), "euler": (88, 24), "body_rates": (112, 24), "rotor_speeds": (136, 32)}),
-    "ActuatorCommand": (168, 8, {"header": (0, 40), "state_seq": (40, 8), "state_received_ns": (48, 8), "compute_cpu_ns": (56, 8), "u": (64, 32), "saturation": (96, 4), "_reserved": (100, 4), "lyapunov": (104, 32), "reference": (136, 32)}),
+    "ActuatorCommand": (200, 8, {"header": (0, 40), "state_seq": (40, 8), "state_received_ns": (48, 8), "compute_cpu_ns": (56, 8), "u": (64, 32), "saturation": (96, 4), "health": (100, 4), "lyapunov": (104, 32), "reference": (136, 32), "lyapunov_ratio": (168, 32)}),
     "ReferenceSample": (184, 8, {"header": (0, 40), "position": (40, 24), "velocity": (64, 24), "acceleration": (88, 24), "jerk": (112, 24), "snap": (136, 24), "psi": (160, 24)}),
     "ReferenceRequest": (56, 8, {"header": (0, 40), "from_": (40, 8), "horizon": (48, 8)}),
     "CycleReport": (128, 8, {"header": (0, 40), "round_trip_ns": (40, 8), "wake_jitter_ns": (48, 8), "deadline_slack_ns": (56, 8), "outcome": (64, 4), "_reserved": (68, 4), "host_stalls": (72, 8), "loop_misses": (80, 8), "slips": (88, 8), "applied_u": (96, 32)}),

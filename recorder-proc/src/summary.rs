@@ -262,6 +262,11 @@ pub fn summarize(
         "commands_sent": controller["commands_sent"],
         "references_published": planner["published"],
         "held_references": controller["held_references"],
+        "health": {
+            "flagged_commands": controller["health_flagged_commands"],
+            "by_subsystem": controller["health_flags"],
+            "first_flag_tick": controller["first_health_flag_tick"],
+        },
         "histograms_us": {
             "plant_wake_jitter": plant["histograms"]["plant_wake_jitter"],
             "state_to_controller_wake": controller["histograms"]["controller_wake"],
@@ -320,6 +325,21 @@ pub fn summarize(
         controller["state_gaps"],
         controller["states_skipped"]
     );
+    if let Some(n) = controller["health_flagged_commands"].as_u64() {
+        let by = &controller["health_flags"];
+        let _ = writeln!(
+            out,
+            "  Lyapunov health: {n} flagged commands (z {}, x {}, y {}, psi {}){}",
+            by[0],
+            by[1],
+            by[2],
+            by[3],
+            match controller["first_health_flag_tick"].as_u64() {
+                Some(k) => format!(", the first at tick {k}"),
+                None => String::new(),
+            }
+        );
+    }
     if plant["mode"] == "real-time" {
         let _ = writeln!(
             out,

@@ -106,6 +106,26 @@ pub fn constants() -> Vec<Constant> {
             saturation::FAILSAFE as u64,
             "ActuatorCommand.saturation: the plant's failsafe produced the command.",
         ),
+        int(
+            "HEALTH_LYAPUNOV_Z",
+            w::health::LYAPUNOV_Z as u64,
+            "ActuatorCommand.health: V_z grew beyond the decay the design predicts.",
+        ),
+        int(
+            "HEALTH_LYAPUNOV_X",
+            w::health::LYAPUNOV_X as u64,
+            "ActuatorCommand.health: V_x (x and theta) grew beyond the predicted decay.",
+        ),
+        int(
+            "HEALTH_LYAPUNOV_Y",
+            w::health::LYAPUNOV_Y as u64,
+            "ActuatorCommand.health: V_y (y and phi) grew beyond the predicted decay.",
+        ),
+        int(
+            "HEALTH_LYAPUNOV_PSI",
+            w::health::LYAPUNOV_PSI as u64,
+            "ActuatorCommand.health: V_psi grew beyond the decay the design predicts.",
+        ),
         text(
             "SERVICE_STATE",
             services::STATE,

@@ -9,7 +9,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Version of the wire layout. Bump on any change to a sample below; peers refuse a mismatch.
-pub const CONTRACT_VERSION: u32 = 3;
+pub const CONTRACT_VERSION: u32 = 4;
 
 /// [`Header::flags`]: this is the last sample of the run; the receiver should finish and exit.
 pub const FLAG_END_OF_RUN: u32 = 1 << 0;
@@ -144,11 +144,15 @@ wire_types! {
         pub u: [f64; 4],
         /// Bit set of [`saturation`] flags.
         pub saturation: u32,
-        pub _reserved: u32,
+        /// Bit set of [`health`] flags: the Lyapunov health monitor's verdict per subsystem.
+        pub health: u32,
         /// Lyapunov values V_z, V_x (x and theta), V_y (y and phi), V_psi of the four subsystems.
         pub lyapunov: [f64; 4],
         /// The reference the command was computed for: (x_ref, y_ref, z_ref, psi_ref), echoed for logs.
         pub reference: [f64; 4],
+        /// Health monitor ratios (z, x, y, psi): each V over the bound the design predicts from
+        /// its value one window earlier (0: V under the monitor's floor, or no monitor).
+        pub lyapunov_ratio: [f64; 4],
     }
 
     /// One reference sample for tick k, published ahead of time by the planner.
@@ -235,6 +239,33 @@ pub mod saturation {
     pub const FAILSAFE: u32 = 1 << 5;
 }
 
+/// Bits of [`ActuatorCommand::health`]: a subsystem whose Lyapunov function V grew beyond the
+/// decay the design predicts (eq. (18): V(t) <= V(t - W) e^(-alpha W)) by more than the monitor's
+/// tolerance, while the whole error's V did not decay either (`[controller.monitor]`).
+pub mod health {
+    /// V_z, altitude, eqs. (14)-(15).
+    pub const LYAPUNOV_Z: u32 = 1 << 0;
+    /// V_x (x and theta), eqs. (25)-(31).
+    pub const LYAPUNOV_X: u32 = 1 << 1;
+    /// V_y (y and phi), eqs. (35)-(37).
+    pub const LYAPUNOV_Y: u32 = 1 << 2;
+    /// V_psi, yaw, eq. (42).
+    pub const LYAPUNOV_PSI: u32 = 1 << 3;
+    /// The bits in subsystem order (z, x, y, psi), as in [`super::ActuatorCommand::lyapunov`].
+    pub const SUBSYSTEMS: [u32; 4] = [LYAPUNOV_Z, LYAPUNOV_X, LYAPUNOV_Y, LYAPUNOV_PSI];
+    /// The subsystems' names, in the same order.
+    pub const NAMES: [&str; 4] = ["z", "x", "y", "psi"];
+
+    /// The names of the subsystems flagged in `bits`.
+    pub fn names(bits: u32) -> impl Iterator<Item = &'static str> {
+        SUBSYSTEMS
+            .iter()
+            .zip(NAMES)
+            .filter(move |(b, _)| bits & **b != 0)
+            .map(|(_, n)| n)
+    }
+}
+
 /// [`CycleReport::outcome`]: the command answering the state was applied on time.
 pub const OUTCOME_ON_TIME: u32 = 0;
 /// [`CycleReport::outcome`]: no timely command; the plant held the previous one.
@@ -314,7 +345,7 @@ const _: () = {
     assert!(size_of::<Header>() == 40);
     assert!(align_of::<Header>() == 8);
     assert!(size_of::<VehicleState>() == 40 + 16 * 8);
-    assert!(size_of::<ActuatorCommand>() == 40 + 24 + 32 + 8 + 32 + 32);
+    assert!(size_of::<ActuatorCommand>() == 40 + 24 + 32 + 8 + 32 + 32 + 32);
     assert!(size_of::<ReferenceRequest>() == 56);
     assert!(size_of::<CycleReport>() == 40 + 24 + 8 + 24 + 32);
     assert!(size_of::<ReferenceSample>() == 40 + 18 * 8);

@@ -194,9 +194,10 @@ print(json.dumps(out))
             compute_cpu_ns,
             u,
             saturation,
-            _reserved,
+            health,
             lyapunov,
-            reference
+            reference,
+            lyapunov_ratio
         ]
     );
     layout!(

@@ -59,6 +59,8 @@ pub mod topics {
     pub const TRACKING_ERROR: &str = "/quadsim/tracking_error";
     pub const CYCLE: &str = "/quadsim/cycle";
     pub const GAP: &str = "/quadsim/gap";
+    /// Commands flagged by the Lyapunov health monitor (one message per flagged vehicle command).
+    pub const HEALTH: &str = "/quadsim/health";
     pub const SCENE: &str = "/quadsim/scene";
     pub const RUN: &str = "/quadsim/run";
     pub const TF: &str = "/tf";
@@ -80,6 +82,7 @@ mod schemas {
     pub const TRACKING_ERROR: &str = include_str!("../../schemas/quadsim/TrackingError.json");
     pub const CYCLE: &str = include_str!("../../schemas/quadsim/Cycle.json");
     pub const GAP: &str = include_str!("../../schemas/quadsim/Gap.json");
+    pub const HEALTH: &str = include_str!("../../schemas/quadsim/Health.json");
     pub const SCENE: &str = include_str!("../../schemas/quadsim/Scene.json");
     pub const RUN: &str = include_str!("../../schemas/quadsim/RunInfo.json");
     pub const FRAME_TRANSFORM: &str = include_str!("../../schemas/foxglove/FrameTransform.json");
@@ -94,6 +97,7 @@ struct Channels {
     error: u16,
     cycle: u16,
     gap: u16,
+    health: u16,
     scene: u16,
     run: u16,
     tf: u16,
@@ -123,6 +127,8 @@ pub struct Counts {
     pub tracking_errors: u64,
     pub cycles: u64,
     pub gaps: u64,
+    /// Health messages: vehicle commands the Lyapunov monitor flagged.
+    pub health: u64,
     /// Samples lost, summed over the gaps.
     pub missing: u64,
     /// [`Counts::missing`] by topic: states, commands, references, cycle reports.
@@ -282,6 +288,17 @@ mod msg {
         pub reference: XyzPsi,
         #[serde(skip_serializing_if = "Option::is_none")]
         pub applied: Option<bool>,
+    }
+
+    #[derive(Serialize)]
+    pub struct Health {
+        pub seq: u64,
+        pub t: f64,
+        pub vehicle: u32,
+        pub health: u32,
+        pub subsystems: Vec<&'static str>,
+        pub ratio: XyzPsi,
+        pub lyapunov: XyzPsi,
     }
 
     #[derive(Serialize)]
@@ -580,6 +597,7 @@ impl<W: Write + Seek> FlightLog<W> {
             )?,
             cycle: channel(topics::CYCLE, "quadsim.Cycle", schemas::CYCLE)?,
             gap: channel(topics::GAP, "quadsim.Gap", schemas::GAP)?,
+            health: channel(topics::HEALTH, "quadsim.Health", schemas::HEALTH)?,
             scene: channel(topics::SCENE, "quadsim.Scene", schemas::SCENE)?,
             run: channel(topics::RUN, "quadsim.RunInfo", schemas::RUN)?,
             tf: channel(
@@ -866,6 +884,7 @@ impl<W: Write + Seek> FlightLog<W> {
         // lost command from the file alone; the message's `seq` is the state it answers.
         self.put(self.ch.command, c.header.seq, t, &command)?;
         self.counts.commands += 1;
+        self.write_health(c)?;
         if let Some((seq, p, psi)) = self.states[(c.state_seq as usize) % STATE_RING] {
             if seq == c.state_seq {
                 let e = msg::TrackingError {
@@ -880,6 +899,33 @@ impl<W: Write + Seek> FlightLog<W> {
                 self.counts.tracking_errors += 1;
             }
         }
+        Ok(())
+    }
+
+    /// A health message on [`topics::HEALTH`] when the command carries a health flag (its
+    /// MCAP sequence is the message's own count, so that a lost one shows).
+    pub fn write_health(&mut self, c: &ActuatorCommand) -> Result<(), LogError> {
+        if c.health == 0 {
+            return Ok(());
+        }
+        let four = |v: &[f64; 4]| msg::XyzPsi {
+            z: v[0],
+            x: v[1],
+            y: v[2],
+            psi: v[3],
+        };
+        let t = c.header.sim_time_ns;
+        let health = msg::Health {
+            seq: c.state_seq,
+            t: secs(t),
+            vehicle: c.header.vehicle,
+            health: c.health,
+            subsystems: shared_types::health::names(c.health).collect(),
+            ratio: four(&c.lyapunov_ratio),
+            lyapunov: four(&c.lyapunov),
+        };
+        self.put(self.ch.health, self.counts.health, t, &health)?;
+        self.counts.health += 1;
         Ok(())
     }
 
@@ -963,6 +1009,11 @@ impl<W: Write + Seek> FlightLog<W> {
         self.counts.commands += 1;
         self.counts.command_entries += done.entries;
         self.counts.rejected += done.rejected;
+        for c in commands {
+            if c.is_finite() {
+                self.write_health(c)?;
+            }
+        }
         Ok(())
     }
 

@@ -84,6 +84,69 @@ pub struct ControllerConfig {
     /// Also freeze xi while the command is saturated (conditional integration on the saturation
     /// flags). Off: it destabilises saturated transients (docs/ACTUATORS.md).
     pub integral_freeze: bool,
+    /// The Lyapunov health monitor (`[controller.monitor]`).
+    pub monitor: MonitorConfig,
+}
+
+/// `[controller.monitor]`: the Lyapunov health monitor. Along the design every subsystem's V
+/// decays at least as e^(-alpha t), alpha = lambda_min(Q) / lambda_max(P) (eq. (18), errata C2).
+/// Over a sliding window of `window` seconds the monitor flags subsystem i when
+/// V_i(t) > `tolerance` max(V_i(t - W), `floor`) e^(-alpha_i W) and V_i(t) >= `floor`, while the
+/// sum of the four V's did not decay by its own slowest rate either (V_sum(t) > `total_tolerance`
+/// max(V_sum(t - W), `floor`) e^(-alpha_min W)): a subsystem gaining what another loses through
+/// the coupling of the full model is not flagged. Defaults and their reasons: docs/MONITOR.md.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MonitorConfig {
+    /// Monitor on (the flags and ratios are 0 when off).
+    pub enabled: bool,
+    /// Sliding window W, s (rounded to whole control periods, at least one).
+    pub window: f64,
+    /// Growth factor over the predicted decay that flags a subsystem (> 1).
+    pub tolerance: f64,
+    /// Growth factor of the sum of the V's over its predicted decay that must also be exceeded.
+    pub total_tolerance: f64,
+    /// V below this is healthy (and stands for V in the ratio's denominator when smaller).
+    pub floor: f64,
+}
+
+impl Default for MonitorConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            window: 0.04,
+            tolerance: 2.0,
+            total_tolerance: 1.0,
+            floor: 0.01,
+        }
+    }
+}
+
+impl MonitorConfig {
+    pub fn validate(&self) -> Result<(), InvalidValue> {
+        if !(self.window.is_finite() && self.window > 0.0 && self.window <= 10.0) {
+            return Err(invalid(
+                "controller.monitor.window",
+                self.window,
+                "must be in (0, 10] seconds",
+            ));
+        }
+        if !(self.tolerance.is_finite() && self.tolerance >= 1.0) {
+            return Err(invalid(
+                "controller.monitor.tolerance",
+                self.tolerance,
+                "must be a finite factor >= 1",
+            ));
+        }
+        if !(self.total_tolerance.is_finite() && self.total_tolerance > 0.0) {
+            return Err(invalid(
+                "controller.monitor.total_tolerance",
+                self.total_tolerance,
+                "must be a finite factor > 0",
+            ));
+        }
+        positive("controller.monitor.floor", self.floor)
+    }
 }
 
 impl Default for ControllerConfig {
@@ -113,6 +176,7 @@ impl Default for ControllerConfig {
             integral_limit: 0.5,
             integral_zone: 0.1,
             integral_freeze: false,
+            monitor: MonitorConfig::default(),
         }
     }
 }
@@ -176,7 +240,7 @@ impl ControllerConfig {
         }
         non_negative("controller.integral_limit", self.integral_limit)?;
         positive("controller.integral_zone", self.integral_zone)?;
-        Ok(())
+        self.monitor.validate()
     }
 
     /// True when some integral gain is set.
