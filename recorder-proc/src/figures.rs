@@ -465,13 +465,45 @@ fn tracking_error(row: &Row, ch: usize) -> f64 {
 }
 
 /// A named polyline set with its pen.
-struct Series {
+pub(crate) struct Series {
     name: String,
     lines: Vec<Vec<(f64, f64)>>,
     pen: Pen,
 }
 
+impl Pen {
+    pub(crate) const fn solid(colour: RGBColor, width: u32) -> Self {
+        Self {
+            colour,
+            width,
+            dashed: false,
+        }
+    }
+
+    pub(crate) const fn dashed(colour: RGBColor, width: u32) -> Self {
+        Self {
+            colour,
+            width,
+            dashed: true,
+        }
+    }
+}
+
 impl Series {
+    /// `n` samples `sample(i) = (x, y)` (split where not usable, decimated as every series).
+    pub(crate) fn of_points(
+        name: &str,
+        n: usize,
+        pen: Pen,
+        sample: impl Fn(usize) -> (f64, f64),
+    ) -> Self {
+        Self {
+            name: name.to_string(),
+            lines: polylines(n, sample),
+            pen,
+        }
+    }
+
     /// `value(row)` against t.
     fn of_rows(name: &str, rows: &[Row], pen: Pen, value: impl Fn(&Row) -> f64) -> Self {
         Self {
@@ -484,9 +516,14 @@ impl Series {
 
 /// The time axis of the rows (0..1 s when empty).
 fn time_range(rows: &[Row]) -> Range<f64> {
+    time_extent(rows.iter().map(|r| r.t))
+}
+
+/// The time axis of some times (0..1 s when empty).
+pub(crate) fn time_extent(times: impl Iterator<Item = f64>) -> Range<f64> {
     let mut t = Extent::EMPTY;
-    for r in rows {
-        t.include(r.t);
+    for x in times {
+        t.include(x);
     }
     if t.is_empty() {
         0.0..1.0
@@ -715,7 +752,7 @@ macro_rules! styled_mesh {
 pub(crate) use styled_mesh;
 
 /// One time panel: label and legend strip, then the series against t with a linear y axis.
-fn time_panel(
+pub(crate) fn time_panel(
     panel: &Area,
     label: &str,
     y_desc: &str,

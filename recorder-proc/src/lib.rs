@@ -6,11 +6,13 @@
 //! * [`summary`]: the run summary (`summary.json`, what the logs lost, the one-screen text).
 //! * [`figures`]: the paper's figures and the latency plots, from a log or a run.
 //! * [`fleet_figures`]: a fleet log's figures: every lane's path, the per-vehicle errors.
+//! * [`replay`]: a flight log replayed through the controller, compared bit for bit.
 
 pub mod figures;
 pub mod fleet_figures;
 pub mod flightlog;
 pub mod pairing;
+pub mod replay;
 pub mod scale_plot;
 pub mod summary;
 
