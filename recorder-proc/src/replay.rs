@@ -24,7 +24,8 @@ use mcap::read::Options;
 use serde_json::Value;
 use shared_types::config::Scenario;
 use shared_types::{
-    health, ActuatorCommand, Header, ReferenceSample, VehicleState, CONTRACT_VERSION, FLAG_LOCKSTEP,
+    health, saturation, ActuatorCommand, Header, ReferenceSample, VehicleState, CONTRACT_VERSION,
+    FLAG_LOCKSTEP,
 };
 use std::collections::{BTreeMap, BTreeSet};
 use std::io::Write;
@@ -96,6 +97,45 @@ impl Recorded {
     pub fn has_health(&self) -> bool {
         self.contract_version >= 4
     }
+
+    /// What of a command this log lets a replay compare.
+    pub fn compared(&self) -> Compared {
+        Compared {
+            health: self.has_health(),
+            // The recorder logs the command from the wire; an in-process log (`quadsim-sim`)
+            // ORs the plant's own rotor-limit flag into each command.
+            saturation: if self.mode == "in-process" {
+                !saturation::ROTOR_LIMIT
+            } else {
+                !0
+            },
+        }
+    }
+
+    /// The log holds the states the controller was given: always in a recorded log; an
+    /// in-process log holds the true states, which differ from the controller's when
+    /// `[plant.state_noise]` is on.
+    pub fn states_are_the_controllers(&self) -> bool {
+        self.mode != "in-process"
+            || self.scenario.plant.state_noise == shared_types::config::StateNoiseConfig::default()
+    }
+}
+
+/// What [`compare`] compares beyond u, the V's and the reference.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Compared {
+    /// The health bits.
+    pub health: bool,
+    /// The saturation bits compared.
+    pub saturation: u32,
+}
+
+impl Compared {
+    /// Everything.
+    pub const ALL: Compared = Compared {
+        health: true,
+        saturation: !0,
+    };
 }
 
 fn number(v: &Value, key: &str) -> f64 {
@@ -166,10 +206,10 @@ pub fn read(path: &Path) -> Result<Recorded, ReplayError> {
                     let Some(k) = seq else { continue };
                     let e = &v["euler"];
                     let b = &v["body_rates"];
-                    let rotors = v["rotor_speeds"]
+                    let rotors: Vec<f64> = v["rotor_speeds"]
                         .as_array()
                         .map(|a| a.iter().map(|x| x.as_f64().unwrap_or(f64::NAN)).collect())
-                        .unwrap_or_else(Vec::new);
+                        .unwrap_or_default();
                     let mut rotor_speeds = [f64::NAN; 4];
                     for (r, x) in rotor_speeds.iter_mut().zip(rotors) {
                         *r = x;
@@ -470,9 +510,9 @@ impl std::fmt::Display for Difference {
 fn fields(
     rec: &RecordedCommand,
     got: &ActuatorCommand,
-    with_health: bool,
+    what: Compared,
 ) -> [(&'static str, f64, f64); 14] {
-    let health = if with_health {
+    let health = if what.health {
         (f64::from(rec.health), f64::from(got.health))
     } else {
         (0.0, 0.0)
@@ -484,8 +524,8 @@ fn fields(
         ("u4", rec.u[3], got.u[3]),
         (
             "saturation",
-            f64::from(rec.saturation),
-            f64::from(got.saturation),
+            f64::from(rec.saturation & what.saturation),
+            f64::from(got.saturation & what.saturation),
         ),
         ("health", health.0, health.1),
         ("V_z", rec.lyapunov[0], got.lyapunov[0]),
@@ -500,12 +540,8 @@ fn fields(
 }
 
 /// Compares bit for bit (so that -0.0 differs from 0.0 and a NaN shows).
-pub fn compare(
-    rec: &RecordedCommand,
-    got: &ActuatorCommand,
-    with_health: bool,
-) -> Option<Difference> {
-    fields(rec, got, with_health)
+pub fn compare(rec: &RecordedCommand, got: &ActuatorCommand, what: Compared) -> Option<Difference> {
+    fields(rec, got, what)
         .into_iter()
         .find(|(_, a, b)| a.to_bits() != b.to_bits())
         .map(|(field, recorded, replayed)| Difference {
@@ -541,7 +577,7 @@ pub fn run(
     keep: bool,
 ) -> Result<Outcome, ReplayError> {
     let mut out = Outcome::default();
-    let with_health = rec.has_health();
+    let what = rec.compared();
     for step in &plan.steps {
         let (Some(state), Some(reference)) =
             (rec.states.get(&step.tick), rec.references.get(&step.tick))
@@ -552,7 +588,7 @@ pub fn run(
         out.replayed += 1;
         if let Some(i) = step.command {
             out.compared += 1;
-            if let Some(d) = compare(&rec.commands[i], &got, with_health) {
+            if let Some(d) = compare(&rec.commands[i], &got, what) {
                 out.differing += 1;
                 out.first_difference.get_or_insert(d);
                 if stop_at_difference {
@@ -826,15 +862,38 @@ mod tests {
     fn comparison_is_bit_for_bit_and_names_the_first_field() {
         let rec = recorded(&[(0, 7)], &[7]).commands[0];
         let mut got = ActuatorCommand::default();
-        assert_eq!(compare(&rec, &got, true), None);
+        assert_eq!(compare(&rec, &got, Compared::ALL), None);
         got.lyapunov[2] = -0.0;
-        let d = compare(&rec, &got, true).unwrap();
+        let d = compare(&rec, &got, Compared::ALL).unwrap();
         assert_eq!((d.tick, d.field), (7, "V_y"));
         got.u[3] = 1e-300;
-        assert_eq!(compare(&rec, &got, true).unwrap().field, "u4");
-        let mut flagged = ActuatorCommand::default();
-        flagged.health = health::LYAPUNOV_X;
-        assert_eq!(compare(&rec, &flagged, true).unwrap().field, "health");
-        assert_eq!(compare(&rec, &flagged, false), None);
+        assert_eq!(compare(&rec, &got, Compared::ALL).unwrap().field, "u4");
+        let flagged = ActuatorCommand {
+            health: health::LYAPUNOV_X,
+            ..ActuatorCommand::default()
+        };
+        assert_eq!(
+            compare(&rec, &flagged, Compared::ALL).unwrap().field,
+            "health"
+        );
+        let without_health = Compared {
+            health: false,
+            ..Compared::ALL
+        };
+        assert_eq!(compare(&rec, &flagged, without_health), None);
+        // An in-process log's plant-set rotor-limit bit is not compared.
+        let clipped = ActuatorCommand {
+            saturation: saturation::ROTOR_LIMIT,
+            ..ActuatorCommand::default()
+        };
+        assert_eq!(
+            compare(&rec, &clipped, Compared::ALL).unwrap().field,
+            "saturation"
+        );
+        let in_process = Compared {
+            saturation: !saturation::ROTOR_LIMIT,
+            ..Compared::ALL
+        };
+        assert_eq!(compare(&rec, &clipped, in_process), None);
     }
 }

@@ -141,6 +141,16 @@ fn run() -> Result<i32> {
         rec.states.len(),
         rec.references.len()
     );
+    if rec.mode == "in-process" {
+        println!(
+            "an in-process log: the plant's rotor-limit bit in its saturation is not compared"
+        );
+    }
+    if !rec.states_are_the_controllers() {
+        println!(
+            "warning: an in-process log with [plant.state_noise] holds the true states, not the noisy ones the controller was given: its commands cannot be reproduced"
+        );
+    }
     if !rec.has_health() {
         println!("the log predates the health flags (contract v4): health is not compared");
     }
