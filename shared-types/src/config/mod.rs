@@ -161,6 +161,28 @@ mod tests {
     }
 
     #[test]
+    fn the_health_monitor_settings_refuse_unknown_keys_and_bad_values_by_name() {
+        let err = parse("[controller.monitor]\nwindow = 0.05\nfloors = 1.0\n")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("floors") && err.contains("line 3"), "{err}");
+        let err = parse("[controller.monitor]\ntolerance = 0.5\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("controller.monitor.tolerance") && err.contains(">= 1"),
+            "{err}"
+        );
+        let err = parse("[controller.monitor]\nwindow = 0.0\n")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("controller.monitor.window"), "{err}");
+        let s = parse("[controller.monitor]\nenabled = false\nfloor = 0.5\n").unwrap();
+        assert!(!s.controller.monitor.enabled);
+        assert_eq!(s.controller.monitor.floor, 0.5);
+    }
+
+    #[test]
     fn unknown_section_is_rejected() {
         let err = parse("[controler]\nkx1 = 5.0\n").unwrap_err().to_string();
         assert!(err.contains("controler"), "{err}");
