@@ -25,7 +25,7 @@ use std::time::Instant;
 /// 2 every compared command is identical but some ticks could not be replayed or compared (a
 /// log with gaps: they are listed).
 #[derive(Parser, Debug)]
-#[command(version, about, long_about = None)]
+#[command(version)]
 struct Cli {
     /// The flight log (flight.mcap; later segments are read with it).
     flight: PathBuf,
