@@ -58,10 +58,11 @@ fn client_report(mut child: std::process::Child, within: Duration) -> Value {
 }
 
 /// The topics of a one-vehicle flight.mcap.
-const TOPICS: [&str; 11] = [
+const TOPICS: [&str; 12] = [
     "/quadsim/command",
     "/quadsim/cycle",
     "/quadsim/gap",
+    "/quadsim/health",
     "/quadsim/reference",
     "/quadsim/run",
     "/quadsim/scene",
