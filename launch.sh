@@ -43,6 +43,20 @@ Options:
                        --controller "python3 python/examples/se3_controller.py"
                        (docs/BRING-YOUR-OWN.md). CMD is split into words at spaces and runs
                        in this checkout's folder.
+  --remote-controller HOSTCMD
+                       run the controller on another host, linked by two quadsim-bridge
+                       processes over Zenoh (docs/BRIDGE.md): HOSTCMD prefixes every command
+                       of that host (e.g. "ip netns exec B"; the host must see this folder,
+                       as a network namespace does), or is "print": print the commands to run
+                       there and wait for them
+  --remote-prefix PREFIX  iceoryx2 prefix on the other host (default: --prefix)
+  --bridge-listen ENDPOINT  Zenoh endpoint this host's bridge listens on (default
+                       tcp/0.0.0.0:7447)
+  --bridge-connect ENDPOINT  Zenoh endpoint the other host's bridge connects to (default:
+                       the listen endpoint; give this host's address when it listens on 0.0.0.0)
+  --bridge-arg ARG     one more argument for this host's bridge, e.g. fault injection
+                       (--delay-us 2000, --loss 0.01; quadsim-bridge --help); repeatable
+  --remote-bridge-arg ARG  the same for the other host's bridge
   --no-record          no flight recorder (no flight.mcap, no figures)
   --no-trajectory      no trajectory.csv (metrics and outcomes.csv are still made): for large
                        fleets, whose every row of every tick a CSV writer does not keep up with
@@ -62,13 +76,16 @@ Exit status:
   1    a process failed or died (summary.json names it and how it ended)
   2    a bad option
   3    the run completed but a log lost samples (real time: the deadline beats the log; the
-       loss per topic is in the summary); --allow-log-loss turns this into 0
+       loss per topic is in the summary), or a bridge lost frames on the link (counted in
+       bridge-*.json); --allow-log-loss turns the log's loss into 0
   130  stopped by a signal (the partial run is kept)
 EOF
 }
 
 lockstep=0 duration="" vehicles="" config="" out="" prefix="" rt=auto build=1 poll_us="" record=1 trajectory=1 restarts=3 mlock=on-fault allow_log_loss=0 log_segment=""
 plant_core="" controller_core="" planner_core="" threads="" controller_cmd=""
+remote_controller="" remote_prefix="" bridge_listen="" bridge_connect=""
+bridge_args=() remote_bridge_args=()
 need_value() { [ $# -ge 2 ] && [ -n "$2" ] || { echo "launch.sh: $1 needs a value (try --help)" >&2; exit 2; }; }
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -93,6 +110,12 @@ while [ $# -gt 0 ]; do
     --log-segment) need_value "$@"; log_segment=$2; shift ;;
     --restarts) need_value "$@"; restarts=$2; shift ;;
     --controller) need_value "$@"; controller_cmd=$2; shift ;;
+    --remote-controller) need_value "$@"; remote_controller=$2; shift ;;
+    --remote-prefix) need_value "$@"; remote_prefix=$2; shift ;;
+    --bridge-listen) need_value "$@"; bridge_listen=$2; shift ;;
+    --bridge-connect) need_value "$@"; bridge_connect=$2; shift ;;
+    --bridge-arg) need_value "$@"; bridge_args+=("$2"); shift ;;
+    --remote-bridge-arg) need_value "$@"; remote_bridge_args+=("$2"); shift ;;
     -h | --help) usage; exit 0 ;;
     *) echo "launch.sh: unknown option '$1' (try --help)" >&2; exit 2 ;;
   esac
@@ -153,6 +176,19 @@ if [ -n "$controller_cmd" ]; then
     exit 2
   fi
 fi
+# --remote-controller: HOSTCMD prefixes every command of the other host.
+remote_argv=()
+if [ -n "$remote_controller" ] && [ "$remote_controller" != print ]; then
+  read -r -a remote_argv <<<"$remote_controller"
+  if ! command -v "${remote_argv[0]}" >/dev/null; then
+    echo "launch.sh: --remote-controller '$remote_controller': '${remote_argv[0]}' is not a command (e.g. \"ip netns exec B\", or print)" >&2
+    exit 2
+  fi
+fi
+if [ -z "$remote_controller" ] && { [ -n "$remote_prefix" ] || [ -n "$bridge_listen" ] || [ -n "$bridge_connect" ] || [ "${#bridge_args[@]}" -gt 0 ] || [ "${#remote_bridge_args[@]}" -gt 0 ]; }; then
+  echo "launch.sh: --remote-prefix, --bridge-* and --remote-bridge-arg need --remote-controller" >&2
+  exit 2
+fi
 mode=$([ "$lockstep" = 1 ] && echo lockstep || echo realtime)
 [ -n "$out" ] || out="runs/$(date +%Y%m%d-%H%M%S)-$mode"
 [ -n "$prefix" ] || prefix="quadsim_"
@@ -165,7 +201,9 @@ if [ "$build" = 1 ]; then
   fi
 fi
 bin="$root/target/release"
-for b in plant-proc controller-proc planner-proc quadsim-recorder quadsim-log quadsim-summary; do
+bins=(plant-proc controller-proc planner-proc quadsim-recorder quadsim-log quadsim-summary)
+[ -n "$remote_controller" ] && bins+=(quadsim-bridge)
+for b in "${bins[@]}"; do
   [ -x "$bin/$b" ] || { echo "launch.sh: $bin/$b is missing; run without --no-build" >&2; exit 1; }
 done
 
@@ -218,7 +256,9 @@ names=()
 stopping=0 flying=0
 # label NAME: how messages name a process ("controller (CMD)" for --controller).
 label() {
-  if [ "$1" = controller ] && [ -n "$controller_cmd" ]; then echo "controller ($controller_cmd)"; else echo "$1-proc"; fi
+  if [ "$1" = controller ] && [ -n "$controller_cmd" ]; then echo "controller ($controller_cmd)"
+  elif [ "$1" = bridge ] || [ "$1" = remote-bridge ]; then echo "quadsim-bridge ($1)"
+  else echo "$1-proc"; fi
 }
 # how RC: how a process ended, from its wait status.
 how() {
@@ -270,8 +310,8 @@ fail() {
   exit 1
 }
 
-# start NAME ARGS...: starts a process and waits for its readiness line.
-start() {
+# spawn NAME ARGS...: starts a process (its readiness line comes later, see await_ready).
+spawn() {
   local name=$1
   shift
   if [ "$name" = plant ]; then
@@ -281,20 +321,34 @@ start() {
   fi
   pid[$name]=$!
   names+=("$name")
-  local line
+}
+# await_ready LINE NAME...: waits for the readiness line LINE while the processes NAME... live
+# (the first named is the one waited for; a named process that is "-" is not watched).
+await_ready() {
+  local want=$1 line
+  shift
   while ! read -r -t 1 -u 3 line; do
-    [ "$stopping" = 1 ] && fail "stopped while starting $name"
-    if ! kill -0 "${pid[$name]}" 2>/dev/null; then
-      wait "${pid[$name]}"
-      local rc=$? n logs=("$name")
-      # A peer that died first (e.g. a planner that refused the controller's contract) is named too.
-      for n in "${names[@]}"; do
-        [ "$n" != "$name" ] && ! kill -0 "${pid[$n]}" 2>/dev/null && logs+=("$n")
-      done
-      fail "$(label "$name") exited before it was ready (status $rc)" "${logs[@]}"
-    fi
+    [ "$stopping" = 1 ] && fail "stopped while starting $1"
+    local w
+    for w in "$@"; do
+      [ "$w" = - ] && continue
+      if ! kill -0 "${pid[$w]}" 2>/dev/null; then
+        wait "${pid[$w]}"
+        local rc=$? n logs=("$w")
+        # A peer that died first (e.g. a planner that refused the controller's contract) is named too.
+        for n in "${names[@]}"; do
+          [ "$n" != "$w" ] && ! kill -0 "${pid[$n]}" 2>/dev/null && logs+=("$n")
+        done
+        fail "$(label "$w") exited before it was ready (status $rc)" "${logs[@]}"
+      fi
+    done
   done
-  [ "$line" = "$name ready" ] || fail "unexpected readiness line '$line' while starting $name"
+  [ "$line" = "$want" ] || fail "unexpected readiness line '$line' while starting $1"
+}
+# start NAME ARGS...: starts a process and waits for its readiness line.
+start() {
+  spawn "$@"
+  await_ready "$1 ready" "$1"
 }
 
 echo "launch.sh: $mode run, output $out, prefix $prefix, rt $rt, poll ${poll_us} us, threads $threads, CPUs plant ${plant_core:--} controller ${controller_core:--} planner ${planner_core:--}" >&2
@@ -308,9 +362,40 @@ declare -A cmd=() restarted=()
 # shellcheck disable=SC2206
 cmd[planner]="$bin/planner-proc ${common[*]} $(core "$planner_core")"
 [ "${#controller_argv[@]}" -gt 0 ] || controller_argv=("$bin/controller-proc")
-# shellcheck disable=SC2046
-start controller "${controller_argv[@]}" "${common[@]}" "${controller_rt[@]}" --poll-us "$poll_us" $(core "$controller_core") $(helper "$controller_core")
-cmd[controller]="${controller_argv[*]} ${common[*]} ${controller_rt[*]} --poll-us $poll_us $(core "$controller_core") $(helper "$controller_core")"
+controller_common=("${common[@]}")
+if [ -n "$remote_controller" ]; then
+  # The controller on another host, linked by a bridge on each host (docs/BRIDGE.md).
+  : "${remote_prefix:=$prefix}" "${bridge_listen:=tcp/0.0.0.0:7447}" "${bridge_connect:=$bridge_listen}"
+  controller_common=("${common[@]}")
+  controller_common[1]=$remote_prefix
+  here="plant,planner"
+  [ "$record" = 1 ] && here+=",recorder"
+  bridge_common=("${common[@]}" --run "$prefix" $(core "$planner_core"))
+  remote_bridge=("$bin/quadsim-bridge" "${controller_common[@]}" --run "$prefix" $(core "$planner_core") --here controller --connect "$bridge_connect" "${remote_bridge_args[@]}")
+  remote_controller_cmd=("${controller_argv[@]}" "${controller_common[@]}" "${controller_rt[@]}" --poll-us "$poll_us" $(core "$controller_core") $(helper "$controller_core"))
+  announce=()
+  [ "$remote_controller" = print ] && announce=(--announce-ready --peer-timeout 3600)
+  spawn bridge "$bin/quadsim-bridge" "${bridge_common[@]}" --here "$here" --listen "$bridge_listen" "${announce[@]}" "${bridge_args[@]}"
+  if [ "$remote_controller" = print ]; then
+    echo "launch.sh: run these on the controller's host (in this order, from a checkout of the same commit):" >&2
+    echo "  ${remote_bridge[*]} &" >&2
+    echo "  ${remote_controller_cmd[*]}" >&2
+    echo "launch.sh: waiting for them (the bridge says when the controller is up) ..." >&2
+    await_ready "bridge ready" bridge
+    await_ready "controller ready" bridge
+  else
+    spawn remote-bridge "${remote_argv[@]}" "${remote_bridge[@]}"
+    await_ready "bridge ready" bridge remote-bridge
+    await_ready "bridge ready" bridge remote-bridge
+    controller_argv=("${remote_argv[@]}" "${controller_argv[@]}")
+    # shellcheck disable=SC2046
+    start controller "${controller_argv[@]}" "${controller_common[@]}" "${controller_rt[@]}" --poll-us "$poll_us" $(core "$controller_core") $(helper "$controller_core")
+  fi
+else
+  # shellcheck disable=SC2046
+  start controller "${controller_argv[@]}" "${common[@]}" "${controller_rt[@]}" --poll-us "$poll_us" $(core "$controller_core") $(helper "$controller_core")
+fi
+cmd[controller]="${controller_argv[*]} ${controller_common[*]} ${controller_rt[*]} --poll-us $poll_us $(core "$controller_core") $(helper "$controller_core")"
 plant_args=("${common[@]}" "${plant_rt[@]}" --poll-us "$poll_us")
 [ "$trajectory" = 0 ] && plant_args+=(--no-trajectory)
 # The plant's stderr goes through tee (for plant.log): tell it whether a person is watching.
@@ -345,7 +430,10 @@ while [ "${#live[@]}" -gt 0 ]; do
         rc=$?
         ended[$n]=$(how "$rc")
         unset "live[$n]"
-        if [ "$rc" -ne 0 ] && [ "$rc" -ne 143 ] && [ "$stopping" = 0 ]; then
+        if { [ "$n" = bridge ] || [ "$n" = remote-bridge ]; } && [ "$rc" -eq 3 ]; then
+          echo "launch.sh: $(label "$n") lost frames on the link (bridge-*.json counts them)" >&2
+          [ "$status" = 0 ] && status=3
+        elif [ "$rc" -ne 0 ] && [ "$rc" -ne 143 ] && [ "$stopping" = 0 ]; then
           status=1
           echo "launch.sh: $(label "$n") ended with status $rc" >&2
           log_tail "$n"

@@ -12,6 +12,14 @@ if ! command -v stress-ng >/dev/null; then
     sudo apt-get update -qq && sudo DEBIAN_FRONTEND=noninteractive apt-get install -y -qq stress-ng >/dev/null
   fi
 fi
+# ip (iproute2) makes the network namespaces of tests/tests/bridge.rs.
+if ! command -v ip >/dev/null; then
+  if [ "$(id -u)" = 0 ]; then
+    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq iproute2 >/dev/null
+  else
+    sudo apt-get update -qq && sudo DEBIAN_FRONTEND=noninteractive apt-get install -y -qq iproute2 >/dev/null
+  fi
+fi
 # The independent MCAP reader of tests/validate_mcap.py and the Python controller's
 # dependencies (pinned versions), then the quadsim Python package itself (non-editable: the
 # tests fly the installed package, as a user would).

@@ -34,6 +34,8 @@ pub struct Live {
     /// Misses not caused by our code (host stall, controller woke late or was descheduled).
     pub host_stalls: AtomicU64,
     pub loop_misses: AtomicU64,
+    /// Misses of the link between hosts (part of `host_stalls`' count of not our code).
+    pub link_misses: AtomicU64,
 }
 
 /// [`CsvWriter::push_tick`] wakes the writer thread once per this many records, or per
@@ -122,12 +124,15 @@ impl CsvWriter {
                 }
                 if tty && last_status.elapsed() >= Duration::from_secs(1) {
                     last_status = std::time::Instant::now();
+                    let link = live.link_misses.load(Ordering::Relaxed);
+                    let not_ours = live.host_stalls.load(Ordering::Relaxed);
                     let mut err = std::io::stderr().lock();
                     let _ = write!(
                         err,
-                        "\r[plant] cycle {}/{total_ticks}  misses: host/scheduler {}  loop {}  round trip p99 {:.1} us   ",
+                        "\r[plant] cycle {}/{total_ticks}  misses: host/scheduler {}  link {}  loop {}  round trip p99 {:.1} us   ",
                         seen / per_tick,
-                        live.host_stalls.load(Ordering::Relaxed),
+                        not_ours.saturating_sub(link),
+                        link,
                         live.loop_misses.load(Ordering::Relaxed),
                         rtt.quantile_us(0.99)
                     );

@@ -15,8 +15,10 @@
 //!   the command came late: our code was slow. Only this kind indicts the code;
 //! * **no answer** (`unanswered`): no command for that state (or a later one) within
 //!   [`RESOLVE_TICKS`]: nothing to attribute by;
+//! * **link miss** (`link_misses`): the command was published by the deadline and reached the
+//!   plant after it: the transport between the hosts (quadsim-bridge) made it late;
 //! * **controller absent**: its node was dead or gone, or the failsafe flew (a crash, not a
-//!   lateness).
+//!   lateness) and no command published in time came for that state.
 //!
 //! Pure bookkeeping: no clock, no I/O, no allocation.
 
@@ -72,6 +74,9 @@ pub struct Counts {
     pub unanswered: u64,
     /// Misses while the controller's node was dead or gone (a crash, not a lateness).
     pub controller_absent: u64,
+    /// Misses whose command was published by the deadline and arrived after it (the link
+    /// between the hosts, quadsim-bridge, delivered it late).
+    pub link_misses: u64,
     /// Commands that arrived after their deadline (already counted as misses).
     pub late_commands: u64,
     /// Commands refused (non-finite, wrong contract version, unknown state).
@@ -86,17 +91,26 @@ impl Counts {
             + self.loop_misses
             + self.unanswered
             + self.controller_absent
+            + self.link_misses
     }
 
-    /// Misses whose evidence points away from our code (host stall, late wake, descheduled).
+    /// Misses whose evidence points away from our code (host stall, late wake, descheduled,
+    /// the link between hosts).
     pub fn not_our_code(&self) -> u64 {
-        self.host_stalls + self.controller_late_wakes + self.controller_descheduled
+        self.host_stalls
+            + self.controller_late_wakes
+            + self.controller_descheduled
+            + self.link_misses
     }
 }
 
 #[derive(Debug, Clone, Copy, Default)]
 struct Pending {
     tick: u64,
+    /// The deadline the command for `tick` had to be published by.
+    deadline_ns: u64,
+    /// The failsafe flew the fleet: without evidence of a link miss, an absence.
+    failsafe: bool,
     active: bool,
 }
 
@@ -165,19 +179,34 @@ impl DeadlineBook {
         woke_at_ns: u64,
         controller_absent: bool,
     ) -> Option<MissKind> {
+        self.settle_flown(k, timely, deadline_ns, woke_at_ns, controller_absent, false)
+    }
+
+    /// [`DeadlineBook::settle_with_peer`], knowing also whether the failsafe flies the fleet
+    /// (`failsafe`): such a miss is an absence, unless a command published by the deadline
+    /// arrives later (a link miss: the controller was there, the link was slow).
+    pub fn settle_flown(
+        &mut self,
+        k: u64,
+        timely: bool,
+        deadline_ns: u64,
+        woke_at_ns: u64,
+        controller_dead: bool,
+        failsafe: bool,
+    ) -> Option<MissKind> {
         self.counts.deadlines += 1;
         if timely {
             self.counts.on_time += 1;
             return None;
         }
-        if controller_absent {
+        if controller_dead {
             self.counts.controller_absent += 1;
             return None;
         }
         let i = (k % RING as u64) as usize;
         let plant_late =
             self.published_late[i] || woke_at_ns.saturating_sub(deadline_ns) > self.threshold_ns;
-        if plant_late {
+        if plant_late && !failsafe {
             self.counts.host_stalls += 1;
             return Some(MissKind::HostStall);
         }
@@ -186,6 +215,8 @@ impl DeadlineBook {
         }
         self.pending[i] = Pending {
             tick: k,
+            deadline_ns,
+            failsafe,
             active: true,
         };
         None
@@ -209,6 +240,15 @@ impl DeadlineBook {
             }
             self.pending[i].active = false;
             self.active -= 1;
+            // Published in time, arrived late: the link between the hosts was slow.
+            if evidence.publish_ns <= p.deadline_ns {
+                self.counts.link_misses += 1;
+                continue;
+            }
+            if p.failsafe {
+                self.counts.controller_absent += 1;
+                continue;
+            }
             // Late for *that* state: a controller that skipped state p (it took a later one)
             // did not take p in time either.
             let controller_late = (current.saturating_sub(p.tick) < RING as u64)
@@ -246,7 +286,11 @@ impl DeadlineBook {
             if flush || current.saturating_sub(p.tick) >= RESOLVE_TICKS {
                 p.active = false;
                 self.active -= 1;
-                self.counts.unanswered += 1;
+                if p.failsafe {
+                    self.counts.controller_absent += 1;
+                } else {
+                    self.counts.unanswered += 1;
+                }
             }
         }
     }
@@ -373,6 +417,40 @@ mod tests {
             0
         );
         assert_eq!(b.counts().misses(), 1);
+    }
+
+    #[test]
+    fn a_command_published_in_time_that_arrives_late_is_a_link_miss() {
+        let mut b = DeadlineBook::new(THR);
+        b.state_published(4, 4 * MS, 4 * MS + 20_000);
+        assert_eq!(b.settle(4, false, 5 * MS, 5 * MS + 5_000), None);
+        // Taken 40 us after the state, published 60 us later: 2 ms in the link after that.
+        let woke = 4 * MS + 60_000;
+        b.command_arrived(4, answer(woke, woke + 60_000, 50_000), 7);
+        assert_eq!(b.counts().link_misses, 1);
+        assert_eq!(b.counts().loop_misses, 0);
+        assert_eq!(b.counts().not_our_code(), 1);
+        assert_eq!(b.counts().misses(), 1);
+    }
+
+    #[test]
+    fn under_the_failsafe_a_late_link_is_a_link_miss_and_silence_an_absence() {
+        let mut b = DeadlineBook::new(THR);
+        b.state_published(4, 4 * MS, 4 * MS + 20_000);
+        assert_eq!(b.settle_flown(4, false, 5 * MS, 5 * MS, false, true), None);
+        b.state_published(5, 5 * MS, 5 * MS + 20_000);
+        assert_eq!(b.settle_flown(5, false, 6 * MS, 6 * MS, false, true), None);
+        let woke = 4 * MS + 60_000;
+        b.command_arrived(4, answer(woke, woke + 60_000, 50_000), 7);
+        assert_eq!(b.counts().link_misses, 1);
+        // A slow controller under the failsafe: an absence, as before.
+        b.command_arrived(5, answer(6 * MS + 500_000, 6 * MS + 600_000, 50_000), 7);
+        assert_eq!(b.counts().controller_absent, 1);
+        b.state_published(6, 6 * MS, 6 * MS + 20_000);
+        b.settle_flown(6, false, 7 * MS, 7 * MS, false, true);
+        b.expire(6 + RESOLVE_TICKS, false);
+        assert_eq!(b.counts().controller_absent, 2);
+        assert_eq!(b.counts().misses(), 3);
     }
 
     #[test]

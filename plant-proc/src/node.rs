@@ -808,13 +808,14 @@ impl PlantNode {
         let timely = heard_all && in_time(self.answer_publish_ns);
         // A miss while the controller is dead, or while the failsafe flies every vehicle, is a
         // crash, not a lateness: counted apart.
-        let absent = controller_dead || self.fleet.iter().all(|v| v.supervisor.in_failsafe());
+        // Under the failsafe a command published in time that arrives late still is the link's.
+        let failsafe = self.fleet.iter().all(|v| v.supervisor.in_failsafe());
         if lockstep {
             self.book
-                .settle_with_peer(k, timely, woke_ns, woke_ns, absent);
+                .settle_flown(k, timely, woke_ns, woke_ns, controller_dead, failsafe);
         } else {
             self.book
-                .settle_with_peer(k, timely, deadline, woke_ns, absent);
+                .settle_flown(k, timely, deadline, woke_ns, controller_dead, failsafe);
         }
         if self.heard > 0 && !in_time(self.answer_publish_ns) {
             self.book.late_command();

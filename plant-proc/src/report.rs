@@ -133,7 +133,7 @@ fn steal_since(
 pub fn line(node: &PlantNode, run: &Run) -> String {
     let c = node.counts();
     format!(
-        "{}: {} ticks in {:.2} s, misses {} (host stall {}, controller woke late {}, descheduled {}, loop {}, unanswered {}, controller absent {}), {} late commands",
+        "{}: {} ticks in {:.2} s, misses {} (host stall {}, controller woke late {}, descheduled {}, link {}, loop {}, unanswered {}, controller absent {}), {} late commands",
         outcome(run),
         node.tick(),
         run.wall_s,
@@ -141,6 +141,7 @@ pub fn line(node: &PlantNode, run: &Run) -> String {
         c.host_stalls,
         c.controller_late_wakes,
         c.controller_descheduled,
+        c.link_misses,
         c.loop_misses,
         c.unanswered,
         c.controller_absent,

@@ -142,6 +142,8 @@ pub fn run(
                 .store(counts.not_our_code(), Ordering::Relaxed);
             live.loop_misses
                 .store(counts.loop_misses, Ordering::Relaxed);
+            live.link_misses
+                .store(counts.link_misses, Ordering::Relaxed);
             // For recorders: what happened to the states of tick k (no wake-up event:
             // recorders poll).
             let t = monotonic_ns();

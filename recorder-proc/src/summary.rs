@@ -247,6 +247,7 @@ pub fn summarize(
             "host_stall": d["host_stalls"],
             "controller_late_wake": d["controller_late_wakes"],
             "controller_descheduled": d["controller_descheduled"],
+            "link": d["link_misses"],
             "loop": d["loop_misses"],
             "unanswered": d["unanswered"],
             "controller_absent": d["controller_absent"],
@@ -308,11 +309,12 @@ pub fn summarize(
     let _ = writeln!(
         out,
 
-        "  misses {} (host stall {}, controller woke late {}, controller descheduled {}, loop {}, unanswered {}, controller absent {}); late commands {}; state gaps {}; states skipped {}",
+        "  misses {} (host stall {}, controller woke late {}, controller descheduled {}, link {}, loop {}, unanswered {}, controller absent {}); late commands {}; state gaps {}; states skipped {}",
         plant["misses"],
         d["host_stalls"],
         d["controller_late_wakes"],
         d["controller_descheduled"],
+        d["link_misses"],
         d["loop_misses"],
         d["unanswered"],
         d["controller_absent"],

@@ -1,0 +1,324 @@
+//! The loop across two hosts: the controller in another network namespace than the plant,
+//! planner and recorder, each namespace a host with its own iceoryx2 prefix, linked only by
+//! two quadsim-bridge processes over Zenoh on a veth pair (10.77.0.1 <-> 10.77.0.2, multicast
+//! scouting off). Every test makes its namespaces and removes them, also when it fails.
+//!
+//! Needs root (ip netns); run by tests/run.sh as root.
+
+use serde_json::Value;
+use std::path::Path;
+use std::process::{Command, Output};
+use std::sync::atomic::{AtomicU32, Ordering};
+use tests::*;
+
+static HOSTS: AtomicU32 = AtomicU32::new(0);
+
+/// Two network namespaces joined by a veth pair: "host A" at 10.77.0.1, "host B" at 10.77.0.2.
+/// Dropping it deletes both (and with them the veth pair).
+struct Hosts {
+    a: String,
+    b: String,
+}
+
+fn ip(args: &[&str]) {
+    let o = Command::new("ip").args(args).output().expect("ip runs");
+    assert!(
+        o.status.success(),
+        "ip {}: {}",
+        args.join(" "),
+        describe(&o)
+    );
+}
+
+impl Hosts {
+    fn new() -> Self {
+        let n = HOSTS.fetch_add(1, Ordering::SeqCst);
+        let tag = format!("{}{n}", std::process::id() % 100_000);
+        let hosts = Hosts {
+            a: format!("qbA{tag}"),
+            b: format!("qbB{tag}"),
+        };
+        let (va, vb) = (format!("qa{tag}"), format!("qb{tag}"));
+        ip(&["netns", "add", &hosts.a]);
+        ip(&["netns", "add", &hosts.b]);
+        ip(&["link", "add", &va, "type", "veth", "peer", "name", &vb]);
+        ip(&["link", "set", &va, "netns", &hosts.a]);
+        ip(&["link", "set", &vb, "netns", &hosts.b]);
+        ip(&["-n", &hosts.a, "addr", "add", "10.77.0.1/24", "dev", &va]);
+        ip(&["-n", &hosts.b, "addr", "add", "10.77.0.2/24", "dev", &vb]);
+        for (ns, dev) in [(&hosts.a, &va), (&hosts.b, &vb)] {
+            ip(&["-n", ns, "link", "set", dev, "up"]);
+            ip(&["-n", ns, "link", "set", "lo", "up"]);
+        }
+        hosts
+    }
+
+    /// launch.sh in host A with the controller in host B, under the machine lock.
+    fn launch(&self, out: &Path, args: &[&str]) -> Output {
+        let _lock = machine_lock();
+        let prefix = unique_prefix("bra");
+        let remote_prefix = unique_prefix("brb");
+        let remote = format!("ip netns exec {}", self.b);
+        let out = out.to_str().expect("UTF-8 test folders");
+        Command::new("ip")
+            .args(["netns", "exec", &self.a])
+            .arg(root().join("launch.sh"))
+            .args(["--no-build", "--out", out, "--prefix", &prefix])
+            .args([
+                "--remote-controller",
+                &remote,
+                "--remote-prefix",
+                &remote_prefix,
+            ])
+            .args(["--bridge-listen", "tcp/10.77.0.1:7447"])
+            .args(["--bridge-connect", "tcp/10.77.0.1:7447"])
+            .args(args)
+            .current_dir(root())
+            .output()
+            .expect("launch.sh runs")
+    }
+}
+
+impl Drop for Hosts {
+    fn drop(&mut self) {
+        for ns in [&self.a, &self.b] {
+            let _ = Command::new("ip").args(["netns", "del", ns]).status();
+        }
+    }
+}
+
+fn service<'a>(bridge: &'a Value, name: &str) -> &'a Value {
+    bridge
+        .pointer(&format!("/services/{name}/counts"))
+        .unwrap_or_else(|| panic!("{name} missing in {bridge}"))
+}
+
+fn count(v: &Value, key: &str) -> u64 {
+    v[key]
+        .as_u64()
+        .unwrap_or_else(|| panic!("{key} missing in {v}"))
+}
+
+#[test]
+fn lockstep_through_the_bridge_equals_the_in_process_run_bit_for_bit() {
+    let hosts = Hosts::new();
+    let out = fresh_dir("bridge-lockstep40");
+    let o = hosts.launch(&out, &["--lockstep"]);
+    assert!(o.status.success(), "{}", describe(&o));
+    let multi = std::fs::read(out.join("trajectory.csv")).unwrap();
+    assert!(
+        multi == in_process_csv(40.0),
+        "the lockstep trajectory through the bridge differs from the in-process one"
+    );
+    let plant = report(&out, "plant");
+    assert_eq!(num(&plant, "/ticks"), 40_000);
+    assert_eq!(num(&plant, "/misses"), 0);
+    // The bridge was the path: every state and command crossed it, none was lost.
+    let a = report(&out, "bridge-plant-host");
+    let b = report(&out, "bridge-remote-host");
+    assert_eq!(num(&a, "/lost_frames") + num(&b, "/lost_frames"), 0);
+    let states_out = count(service(&a, "state"), "sent");
+    assert!(states_out >= 40_000, "{a}");
+    assert_eq!(count(service(&b, "state"), "forwarded"), states_out);
+    assert_eq!(
+        count(service(&a, "command"), "forwarded"),
+        count(service(&b, "command"), "sent")
+    );
+    let controller = report(&out, "controller");
+    assert_eq!(
+        count(service(&b, "command"), "received"),
+        num(&controller, "/commands_sent")
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn real_time_with_the_controller_on_another_host_accounts_for_every_sample() {
+    let hosts = Hosts::new();
+    let out = fresh_dir("bridge-realtime15");
+    let o = hosts.launch(&out, &["--duration", "15"]);
+    assert!(o.status.success(), "{}", describe(&o));
+    let plant = report(&out, "plant");
+    let controller = report(&out, "controller");
+    let a = report(&out, "bridge-plant-host");
+    let b = report(&out, "bridge-remote-host");
+    assert_eq!(num(&plant, "/ticks"), 15_000);
+    let d = &plant["deadlines"];
+    assert_eq!(
+        num(d, "/deadlines"),
+        num(d, "/on_time") + num(&plant, "/misses"),
+        "{d}"
+    );
+    // States: the plant's, through host A's exporter, into host B.
+    let (state_a, state_b) = (service(&a, "state"), service(&b, "state"));
+    assert_eq!(count(state_a, "subscriber_gaps"), 0, "{a}");
+    assert_eq!(count(state_a, "received"), count(state_a, "sent"));
+    assert_eq!(
+        count(state_a, "sent"),
+        count(state_b, "forwarded") + count(state_b, "lost"),
+        "{b}"
+    );
+    assert!(count(state_a, "sent") >= 15_000);
+    // Commands: the controller's, through host B's exporter, into host A.
+    let (command_b, command_a) = (service(&b, "command"), service(&a, "command"));
+    assert_eq!(
+        count(command_b, "received"),
+        num(&controller, "/commands_sent")
+    );
+    assert_eq!(
+        count(command_b, "sent"),
+        count(command_a, "forwarded") + count(command_a, "lost")
+    );
+    assert_eq!(num(&a, "/lost_frames") + num(&b, "/lost_frames"), 0);
+    // The summary has the link's column.
+    let summary: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert!(summary.pointer("/misses/link").is_some(), "{summary}");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn two_ms_of_link_delay_hands_the_vehicle_to_the_failsafe_and_back() {
+    let hosts = Hosts::new();
+    let out = fresh_dir("bridge-delay");
+    // Commands of simulated seconds [3, 4) are 2 ms late on host A.
+    let o = hosts.launch(
+        &out,
+        &[
+            "--duration",
+            "7",
+            "--bridge-arg=--delay-us=2000",
+            "--bridge-arg=--delay-from=3",
+            "--bridge-arg=--delay-until=4",
+        ],
+    );
+    assert!(o.status.success(), "{}", describe(&o));
+    let plant = report(&out, "plant");
+    let d = &plant["deadlines"];
+    let transitions = plant
+        .pointer("/failsafe/transitions")
+        .and_then(Value::as_array)
+        .expect("transitions");
+    let entered = transitions
+        .iter()
+        .find(|t| t["entered"] == true)
+        .unwrap_or_else(|| panic!("no failsafe: {plant}"));
+    let trip = entered["tick"].as_u64().unwrap();
+    assert!(
+        (3000..=3003).contains(&trip),
+        "the failsafe took over at tick {trip}, not within 3 cycles of tick 3000: {transitions:?}"
+    );
+    let back = transitions
+        .iter()
+        .find(|t| t["entered"] == false && t["tick"].as_u64().unwrap() > trip)
+        .unwrap_or_else(|| panic!("control never came back: {transitions:?}"));
+    let back = back["tick"].as_u64().unwrap();
+    assert!(
+        (4000..4100).contains(&back),
+        "control came back at tick {back}"
+    );
+    // The delayed ticks are the link's: about 1000 of them, and few of any other kind.
+    let link = num(d, "/link_misses");
+    assert!((950..=1010).contains(&link), "link misses {link}: {d}");
+    assert!(
+        num(&plant, "/misses") - link < 50,
+        "misses other than the link's: {d}"
+    );
+    let a = report(&out, "bridge-plant-host");
+    assert!(count(service(&a, "command"), "delayed") >= 990, "{a}");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn one_percent_of_link_loss_is_counted_and_nothing_crashes() {
+    let hosts = Hosts::new();
+    let out = fresh_dir("bridge-loss");
+    let o = hosts.launch(
+        &out,
+        &[
+            "--duration",
+            "6",
+            "--bridge-arg=--loss=0.01",
+            "--bridge-arg=--loss-on=state",
+            "--remote-bridge-arg=--loss=0.01",
+            "--remote-bridge-arg=--loss-on=command",
+        ],
+    );
+    // Exit status 3: frames were lost on the link (counted).
+    assert_eq!(o.status.code(), Some(3), "{}", describe(&o));
+    let plant = report(&out, "plant");
+    assert_eq!(plant["outcome"], "completed", "{plant}");
+    let controller = report(&out, "controller");
+    assert_eq!(controller["outcome"], "end of run", "{controller}");
+    let a = report(&out, "bridge-plant-host");
+    let b = report(&out, "bridge-remote-host");
+    let states_dropped = count(service(&a, "state"), "injected_losses");
+    let commands_dropped = count(service(&b, "command"), "injected_losses");
+    assert!((20..=110).contains(&states_dropped), "{a}");
+    assert!((20..=110).contains(&commands_dropped), "{b}");
+    // Each side counts what the other dropped.
+    assert_eq!(count(service(&b, "state"), "lost"), states_dropped, "{b}");
+    assert_eq!(
+        count(service(&a, "command"), "lost"),
+        commands_dropped,
+        "{a}"
+    );
+    assert!(num(&controller, "/state_gaps") >= 1, "{controller}");
+    // Every lost command (and every unanswered lost state) is a miss of the plant.
+    assert!(
+        num(&plant, "/misses") >= commands_dropped,
+        "{}",
+        plant["deadlines"]
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn a_bridge_of_another_contract_is_refused_naming_both_versions() {
+    // Two bridges on the loopback of one fresh namespace: no run, only the hello.
+    let hosts = Hosts::new();
+    let out = fresh_dir("bridge-contract");
+    let o = out.to_str().unwrap();
+    let bridge = bin("quadsim-bridge");
+    let spawn = |here: &str, prefix: &str, extra: &[&str]| {
+        Command::new("ip")
+            .args(["netns", "exec", &hosts.a])
+            .arg(&bridge)
+            .args([
+                "--here", here, "--prefix", prefix, "--run", "contract", "--out", o,
+            ])
+            .args(["--peer-timeout", "10"])
+            .args(extra)
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .expect("quadsim-bridge runs")
+    };
+    let mut plant_side = spawn(
+        "plant,planner",
+        &unique_prefix("bca"),
+        &["--listen", "tcp/127.0.0.1:7448"],
+    );
+    let mut remote = spawn(
+        "controller",
+        &unique_prefix("bcb"),
+        &[
+            "--connect",
+            "tcp/127.0.0.1:7448",
+            "--contract-version",
+            "99",
+        ],
+    );
+    let (code, err) = wait_exit(&mut remote, std::time::Duration::from_secs(20));
+    let (code_a, err_a) = wait_exit(&mut plant_side, std::time::Duration::from_secs(20));
+    assert_eq!(code, Some(1), "{err}");
+    assert!(
+        err.contains("the peer bridge has contract v3, this one v99"),
+        "{err}"
+    );
+    assert_eq!(code_a, Some(1), "{err_a}");
+    assert!(
+        err_a.contains("the peer bridge has contract v99, this one v3"),
+        "{err_a}"
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
