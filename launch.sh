@@ -54,6 +54,8 @@ Options:
                        tcp/0.0.0.0:7447)
   --bridge-connect ENDPOINT  Zenoh endpoint the other host's bridge connects to (default:
                        the listen endpoint; give this host's address when it listens on 0.0.0.0)
+  --bridge-core N      CPU of both bridges (default: the plant's in real time, the planner's
+                       in lockstep)
   --bridge-arg ARG     one more argument for this host's bridge, e.g. fault injection
                        (--delay-us 2000, --loss 0.01; quadsim-bridge --help); repeatable
   --remote-bridge-arg ARG  the same for the other host's bridge
@@ -84,7 +86,7 @@ EOF
 
 lockstep=0 duration="" vehicles="" config="" out="" prefix="" rt=auto build=1 poll_us="" record=1 trajectory=1 restarts=3 mlock=on-fault allow_log_loss=0 log_segment=""
 plant_core="" controller_core="" planner_core="" threads="" controller_cmd=""
-remote_controller="" remote_prefix="" bridge_listen="" bridge_connect=""
+remote_controller="" remote_prefix="" bridge_listen="" bridge_connect="" bridge_core=""
 bridge_args=() remote_bridge_args=()
 need_value() { [ $# -ge 2 ] && [ -n "$2" ] || { echo "launch.sh: $1 needs a value (try --help)" >&2; exit 2; }; }
 while [ $# -gt 0 ]; do
@@ -114,6 +116,7 @@ while [ $# -gt 0 ]; do
     --remote-prefix) need_value "$@"; remote_prefix=$2; shift ;;
     --bridge-listen) need_value "$@"; bridge_listen=$2; shift ;;
     --bridge-connect) need_value "$@"; bridge_connect=$2; shift ;;
+    --bridge-core) need_value "$@"; bridge_core=$2; shift ;;
     --bridge-arg) need_value "$@"; bridge_args+=("$2"); shift ;;
     --remote-bridge-arg) need_value "$@"; remote_bridge_args+=("$2"); shift ;;
     -h | --help) usage; exit 0 ;;
@@ -154,7 +157,7 @@ if [ -n "$poll_us" ] && ! [[ $poll_us =~ ^[0-9]+$ ]]; then
   echo "launch.sh: --poll-us '$poll_us' is not a whole number of microseconds" >&2
   exit 2
 fi
-for v in "$plant_core" "$controller_core" "$planner_core"; do
+for v in "$plant_core" "$controller_core" "$planner_core" "$bridge_core"; do
   if [ -n "$v" ] && ! [[ $v =~ ^[0-9]+$ ]]; then
     echo "launch.sh: CPU '$v' is not a CPU number (0..$(($(nproc) - 1)))" >&2
     exit 2
@@ -213,6 +216,7 @@ mkdir -p "$out" || exit 1
 # 50-100 us here), FIFO, event wake-ups. Lockstep: a CPU each and busy polling, SCHED_OTHER
 # (a FIFO spinner is throttled by the kernel).
 cpus=$(nproc)
+rt_option=$rt
 if [ "$lockstep" = 1 ]; then
   [ "$cpus" -ge 2 ] && : "${plant_core:=1}" "${controller_core:=0}" "${planner_core:=0}"
   if [ -z "$poll_us" ]; then poll_us=$([ "$cpus" -ge 2 ] && echo 200 || echo 0); fi
@@ -370,8 +374,15 @@ if [ -n "$remote_controller" ]; then
   controller_common[1]=$remote_prefix
   here="plant,planner"
   [ "$record" = 1 ] && here+=",recorder"
-  bridge_common=("${common[@]}" --run "$prefix" $(core "$planner_core"))
-  remote_bridge=("$bin/quadsim-bridge" "${controller_common[@]}" --run "$prefix" $(core "$planner_core") --here controller --connect "$bridge_connect" "${remote_bridge_args[@]}")
+  # Every hop of the loop crosses the bridges: SCHED_FIFO below the loop (also in lockstep, as
+  # root: they never spin), and in real time on the loop's CPU (no wake-up across vCPUs; the
+  # loop's processes sleep most of each tick).
+  bridge_rt=()
+  if [ "$rt" = on ] || { [ "$rt_option" = auto ] && [ "$(id -u)" = 0 ]; }; then bridge_rt=(--fifo 80); fi
+  [ "$lockstep" = 1 ] || : "${bridge_core:=$plant_core}"
+  : "${bridge_core:=$planner_core}"
+  bridge_common=("${common[@]}" --run "$prefix" $(core "$bridge_core") "${bridge_rt[@]}")
+  remote_bridge=("$bin/quadsim-bridge" "${controller_common[@]}" --run "$prefix" $(core "$bridge_core") "${bridge_rt[@]}" --here controller --connect "$bridge_connect" "${remote_bridge_args[@]}")
   remote_controller_cmd=("${controller_argv[@]}" "${controller_common[@]}" "${controller_rt[@]}" --poll-us "$poll_us" $(core "$controller_core") $(helper "$controller_core"))
   announce=()
   [ "$remote_controller" = print ] && announce=(--announce-ready --peer-timeout 3600)

@@ -135,13 +135,14 @@ fn priority(service: Service) -> Priority {
     }
 }
 
-/// Real time: a full link drops (counted by the receiver's sequence check), never waits;
-/// lockstep: it waits, nothing is lost.
-fn congestion(lockstep: bool) -> CongestionControl {
-    if lockstep {
-        CongestionControl::Block
-    } else {
+/// The loop's samples in real time: a full link drops (counted by the receiver's sequence
+/// check), never waits. Everything else, and everything in lockstep, waits: nothing is lost
+/// (a planner's burst of references, 500 ahead, must not be dropped).
+fn congestion(service: Service, lockstep: bool) -> CongestionControl {
+    if !lockstep && matches!(service, Service::State | Service::Command) {
         CongestionControl::Drop
+    } else {
+        CongestionControl::Block
     }
 }
 
@@ -170,14 +171,19 @@ fn run() -> Result<()> {
     }
     let cfg = ipc::config(&cli.common.prefix, cli.common.delivery())?;
     // Every thread of the process (Zenoh's runtime too, started by the session) inherits
-    // the CPU of the thread that starts it.
+    // the CPU and the scheduling (--fifo) of the thread that starts it.
     if let Some(core) = cli.common.core {
-        let id = core_affinity::get_core_ids()
-            .unwrap_or_default()
-            .into_iter()
-            .find(|c| c.id == core)
-            .ok_or_else(|| anyhow!("--core {core}: no such CPU on this machine"))?;
-        core_affinity::set_for_current(id);
+        if core >= runtime::realtime::online_cpus() {
+            bail!("--core {core}: no such CPU on this machine");
+        }
+    }
+    let early = runtime::realtime::RtSettings {
+        core: cli.common.core,
+        fifo_priority: cli.common.fifo,
+        ..Default::default()
+    };
+    for w in runtime::realtime::apply(&early) {
+        eprintln!("quadsim-bridge: warning: {w}");
     }
     let session = open_zenoh(&cli).context("opening the Zenoh session")?;
     let my_side = side(&here);
@@ -338,7 +344,7 @@ fn run() -> Result<()> {
             "mode": "peer", "listen": cli.listen, "connect": cli.connect,
             "multicast_scouting": false, "express": !cli.no_express,
             "priority": { "state": "RealTime", "command": "RealTime", "reference": "InteractiveHigh", "request": "InteractiveHigh", "cycle": "DataHigh" },
-            "congestion_control": if lockstep { "Block" } else { "Drop" },
+            "congestion_control": if lockstep { "Block" } else { "Drop for states and commands, Block for the rest" },
             "reliability": "reliable (TCP link)",
         },
         "faults": {
@@ -431,6 +437,8 @@ fn wait_for_hello(
 /// Keeps a Zenoh liveliness token for each process of this host whose iceoryx2 node is alive,
 /// and an iceoryx2 node of the name of each process of the other host whose token is alive.
 fn mirror_liveness(s: &Shared, here: &[Role]) {
+    // A registry scan takes hundreds of microseconds: never at the forwarding threads' priority.
+    runtime::realtime::demote_current_thread(None);
     let key = format!("quadsim/{}/alive/*", s.run);
     let Ok(sub) = s
         .session
@@ -506,7 +514,7 @@ fn mirror_liveness(s: &Shared, here: &[Role]) {
                 }
             }
         }
-        std::thread::sleep(Duration::from_millis(10));
+        std::thread::sleep(Duration::from_millis(20));
     }
 }
 
@@ -620,7 +628,7 @@ fn export<T: Wire>(
         .declare_publisher(key.clone())
         .express(s.express)
         .priority(priority(service))
-        .congestion_control(congestion(s.lockstep))
+        .congestion_control(congestion(service, s.lockstep))
         .wait()
     {
         Ok(p) => p,
@@ -708,10 +716,15 @@ fn import<T: Wire>(
         Err(e) => return setup_failed(&ready, e),
     };
     let key = service.zenoh_key(&s.run);
-    let subscriber = match s
+    // Stamped on arrival, in Zenoh's thread: the injected delay counts from there (a sample
+    // that waited in the queue behind a delayed one is not delayed twice).
+    let (arrivals, inbox) = mpsc::sync_channel::<(u64, zenoh::sample::Sample)>(buffer.max(64));
+    let _subscriber = match s
         .session
         .declare_subscriber(key.clone())
-        .with(zenoh::handlers::FifoChannel::new(buffer.max(64)))
+        .callback(move |sample| {
+            let _ = arrivals.send((monotonic_ns(), sample));
+        })
         .wait()
     {
         Ok(x) => x,
@@ -725,12 +738,11 @@ fn import<T: Wire>(
     let (_, entry) = service.entry();
     let mut refusal_shown = false;
     while !s.stop.load(Ordering::Relaxed) {
-        let sample = match subscriber.recv_timeout(Duration::from_millis(20)) {
-            Ok(Some(x)) => x,
-            Ok(None) => continue,
-            Err(_) => break,
+        let (arrived, sample) = match inbox.recv_timeout(Duration::from_millis(20)) {
+            Ok(x) => x,
+            Err(mpsc::RecvTimeoutError::Timeout) => continue,
+            Err(mpsc::RecvTimeoutError::Disconnected) => break,
         };
-        let arrived = monotonic_ns();
         let bytes = sample.payload().to_bytes();
         let frame = match decode(&bytes, entry, max) {
             Ok(f) => f,

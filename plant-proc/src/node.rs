@@ -1167,6 +1167,36 @@ mod tests {
     }
 
     #[test]
+    fn commands_published_in_time_that_arrive_two_ticks_late_are_link_misses() {
+        let mut n = node(Settings::default());
+        let mut in_flight: Vec<ActuatorCommand> = Vec::new();
+        for _ in 0..200 {
+            let t = n.deadline() - MS;
+            let s = out(&mut n, t).unwrap();
+            // Published 100 us after the state, delivered 2 ms later.
+            in_flight.push(answer(&s, hover(&n), t + 10_000, t + 100_000));
+            let due: Vec<_> = in_flight
+                .iter()
+                .filter(|c| c.header.publish_time_ns + 2 * MS <= t + 50_000)
+                .copied()
+                .collect();
+            in_flight.retain(|c| c.header.publish_time_ns + 2 * MS > t + 50_000);
+            for c in &due {
+                n.on_command(c, t + 50_000).unwrap();
+            }
+            let d = n.deadline();
+            settle(&mut n, d, false);
+            n.step().unwrap();
+        }
+        n.close();
+        assert!(n.supervisor(0).in_failsafe());
+        assert_eq!(n.counts().deadlines, 200);
+        assert_eq!(n.counts().on_time, 0);
+        assert!(n.counts().link_misses >= 195, "{:?}", n.counts());
+        assert!(n.counts().controller_absent <= 3, "{:?}", n.counts());
+    }
+
+    #[test]
     fn three_misses_trip_the_failsafe_and_ten_timely_commands_hand_back() {
         let mut n = node(Settings::default());
         for _ in 0..3 {
