@@ -208,8 +208,8 @@ fn two_ms_of_link_delay_hands_the_vehicle_to_the_failsafe_and_back() {
     // tick 3003 and not handed back before it (this busy machine may have tripped it earlier).
     let last_before = transitions
         .iter()
-        .filter(|t| tick(t) <= 3003)
-        .last()
+        .rev()
+        .find(|t| tick(t) <= 3003)
         .unwrap_or_else(|| panic!("no failsafe by tick 3003: {transitions:?}"));
     assert!(
         last_before["entered"] == true,
