@@ -188,7 +188,7 @@ if [ -n "$remote_controller" ] && [ "$remote_controller" != print ]; then
     exit 2
   fi
 fi
-if [ -z "$remote_controller" ] && { [ -n "$remote_prefix" ] || [ -n "$bridge_listen" ] || [ -n "$bridge_connect" ] || [ "${#bridge_args[@]}" -gt 0 ] || [ "${#remote_bridge_args[@]}" -gt 0 ]; }; then
+if [ -z "$remote_controller" ] && { [ -n "$remote_prefix" ] || [ -n "$bridge_core" ] || [ -n "$bridge_listen" ] || [ -n "$bridge_connect" ] || [ "${#bridge_args[@]}" -gt 0 ] || [ "${#remote_bridge_args[@]}" -gt 0 ]; }; then
   echo "launch.sh: --remote-prefix, --bridge-* and --remote-bridge-arg need --remote-controller" >&2
   exit 2
 fi
