@@ -48,9 +48,9 @@ ip netns exec "$a" ./launch.sh --no-build --no-record --duration "$duration" --o
   --remote-controller "ip netns exec $b" --remote-prefix "brtb$$_" \
   --bridge-listen tcp/10.77.0.1:7447 --bridge-connect tcp/10.77.0.1:7447 "$@" >/dev/null || true
 echo "bridge-rtt: 3/3 raw Zenoh ping-pong, $duration s" >&2
-ip netns exec "$b" "$bin/quadsim-zenoh-pingpong" pong --connect tcp/10.77.0.1:7448 --core 0 &
+ip netns exec "$b" "$bin/quadsim-zenoh-pingpong" pong --connect tcp/10.77.0.1:7448 --core 1 --fifo 80 &
 pong=$!
-ip netns exec "$a" "$bin/quadsim-zenoh-pingpong" ping --listen tcp/10.77.0.1:7448 --core 0 \
+ip netns exec "$a" "$bin/quadsim-zenoh-pingpong" ping --listen tcp/10.77.0.1:7448 --core 1 --fifo 80 \
   --seconds "$duration" --json "$out/zenoh.json" >/dev/null
 kill "$pong" 2>/dev/null || true
 wait "$pong" 2>/dev/null || true

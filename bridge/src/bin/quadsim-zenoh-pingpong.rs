@@ -40,6 +40,9 @@ struct Cli {
     /// Pin every thread (Zenoh's too) to this CPU.
     #[arg(long, value_name = "CPU")]
     core: Option<usize>,
+    /// SCHED_FIFO with this priority for every thread (Zenoh's too), as the bridge under --rt.
+    #[arg(long, value_name = "PRIO", value_parser = clap::value_parser!(i32).range(1..=99))]
+    fifo: Option<i32>,
     /// ping: write the histogram's summary as JSON here.
     #[arg(long, value_name = "FILE")]
     json: Option<std::path::PathBuf>,
@@ -59,12 +62,17 @@ fn main() {
 fn run() -> Result<()> {
     let cli = Cli::parse();
     if let Some(core) = cli.core {
-        let id = core_affinity::get_core_ids()
-            .unwrap_or_default()
-            .into_iter()
-            .find(|c| c.id == core)
-            .ok_or_else(|| anyhow!("--core {core}: no such CPU"))?;
-        core_affinity::set_for_current(id);
+        if core >= runtime::realtime::online_cpus() {
+            bail!("--core {core}: no such CPU");
+        }
+    }
+    let settings = runtime::realtime::RtSettings {
+        core: cli.core,
+        fifo_priority: cli.fifo,
+        ..Default::default()
+    };
+    for w in runtime::realtime::apply(&settings) {
+        eprintln!("quadsim-zenoh-pingpong: warning: {w}");
     }
     if cli.listen.is_empty() && cli.connect.is_empty() {
         bail!("give --listen or --connect (multicast scouting is off)");
