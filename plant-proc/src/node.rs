@@ -812,13 +812,14 @@ impl PlantNode {
         let timely = heard_all && in_time(self.answer_publish_ns);
         // A miss while the controller is dead, or while the failsafe flies every vehicle, is a
         // crash, not a lateness: counted apart.
-        let absent = controller_dead || self.fleet.iter().all(|v| v.supervisor.in_failsafe());
+        // Under the failsafe a command published in time that arrives late still is the link's.
+        let failsafe = self.fleet.iter().all(|v| v.supervisor.in_failsafe());
         if lockstep {
             self.book
-                .settle_with_peer(k, timely, woke_ns, woke_ns, absent);
+                .settle_flown(k, timely, woke_ns, woke_ns, controller_dead, failsafe);
         } else {
             self.book
-                .settle_with_peer(k, timely, deadline, woke_ns, absent);
+                .settle_flown(k, timely, deadline, woke_ns, controller_dead, failsafe);
         }
         if self.heard > 0 && !in_time(self.answer_publish_ns) {
             self.book.late_command();
@@ -1172,6 +1173,36 @@ mod tests {
         assert!(n.transitions()[0].entered);
         assert_eq!(n.transitions()[0].last_timely_tick, 0);
         assert_eq!(n.failsafe_cycles(0), 1);
+    }
+
+    #[test]
+    fn commands_published_in_time_that_arrive_two_ticks_late_are_link_misses() {
+        let mut n = node(Settings::default());
+        let mut in_flight: Vec<ActuatorCommand> = Vec::new();
+        for _ in 0..200 {
+            let t = n.deadline() - MS;
+            let s = out(&mut n, t).unwrap();
+            // Published 100 us after the state, delivered 2 ms later.
+            in_flight.push(answer(&s, hover(&n), t + 10_000, t + 100_000));
+            let due: Vec<_> = in_flight
+                .iter()
+                .filter(|c| c.header.publish_time_ns + 2 * MS <= t + 50_000)
+                .copied()
+                .collect();
+            in_flight.retain(|c| c.header.publish_time_ns + 2 * MS > t + 50_000);
+            for c in &due {
+                n.on_command(c, t + 50_000).unwrap();
+            }
+            let d = n.deadline();
+            settle(&mut n, d, false);
+            n.step().unwrap();
+        }
+        n.close();
+        assert!(n.supervisor(0).in_failsafe());
+        assert_eq!(n.counts().deadlines, 200);
+        assert_eq!(n.counts().on_time, 0);
+        assert!(n.counts().link_misses >= 195, "{:?}", n.counts());
+        assert!(n.counts().controller_absent <= 3, "{:?}", n.counts());
     }
 
     #[test]

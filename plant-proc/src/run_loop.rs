@@ -144,6 +144,8 @@ pub fn run(
                 .store(counts.loop_misses, Ordering::Relaxed);
             live.health_flagged
                 .store(node.health_flagged(), Ordering::Relaxed);
+            live.link_misses
+                .store(counts.link_misses, Ordering::Relaxed);
             // For recorders: what happened to the states of tick k (no wake-up event:
             // recorders poll).
             let t = monotonic_ns();
