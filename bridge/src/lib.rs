@@ -623,7 +623,12 @@ mod tests {
         let mut odd = Hello::new(1, false, &there);
         odd.entries[1].2 += 8;
         let e = ours.check(&odd).unwrap_err();
-        assert!(e.to_string().contains("command is quadsim::ActuatorCommand of 176 bytes, this one's quadsim::ActuatorCommand of 168 bytes"), "{e}");
+        let size = std::mem::size_of::<shared_types::ActuatorCommand>();
+        let expected = format!(
+            "command is quadsim::ActuatorCommand of {} bytes, this one's quadsim::ActuatorCommand of {size} bytes",
+            size + 8
+        );
+        assert!(e.to_string().contains(&expected), "{e}");
         let e = ours.check(&Hello::new(1, false, &here)).unwrap_err();
         assert_eq!(e, BridgeError::SameRole("plant"));
     }
