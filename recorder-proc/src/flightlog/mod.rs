@@ -1449,7 +1449,7 @@ mod tests {
 
             let seen = seen.lock().unwrap();
             assert_eq!(seen.channels, vec![infos.clone()]);
-            assert_eq!(infos.len(), if fleet.is_some() { 15 } else { 11 });
+            assert_eq!(infos.len(), if fleet.is_some() { 16 } else { 12 });
             let file: Vec<_> = mcap::MessageStream::new(&tapped)
                 .unwrap()
                 .map(|m| {
@@ -1468,7 +1468,9 @@ mod tests {
                 topics::CYCLE,
             ];
             for info in &infos {
-                if fleet.is_some() && single.contains(&info.topic) {
+                // Health messages are written for flagged commands only: none in this flight.
+                if info.topic == topics::HEALTH || (fleet.is_some() && single.contains(&info.topic))
+                {
                     continue;
                 }
                 assert!(file.iter().any(|m| m.0 == info.id), "{}", info.topic);
