@@ -1,6 +1,6 @@
 """quadsim: bring your own controller to a quadsim run (docs/BRING-YOUR-OWN.md).
 
-``quadsim.contract`` is the wire contract (v3) as ctypes structures; ``quadsim.run`` runs a
+``quadsim.contract`` is the wire contract as ctypes structures; ``quadsim.run`` runs a
 control law as the run's controller process, in place of controller-proc."""
 
 from . import contract

@@ -6,6 +6,7 @@
 //! Needs root (ip netns); run by tests/run.sh as root.
 
 use serde_json::Value;
+use shared_types::CONTRACT_VERSION;
 use std::path::Path;
 use std::process::{Command, Output};
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -321,12 +322,16 @@ fn a_bridge_of_another_contract_is_refused_naming_both_versions() {
     let (code_a, err_a) = wait_exit(&mut plant_side, std::time::Duration::from_secs(20));
     assert_eq!(code, Some(1), "{err}");
     assert!(
-        err.contains("the peer bridge has contract v3, this one v99"),
+        err.contains(&format!(
+            "the peer bridge has contract v{CONTRACT_VERSION}, this one v99"
+        )),
         "{err}"
     );
     assert_eq!(code_a, Some(1), "{err_a}");
     assert!(
-        err_a.contains("the peer bridge has contract v99, this one v3"),
+        err_a.contains(&format!(
+            "the peer bridge has contract v99, this one v{CONTRACT_VERSION}"
+        )),
         "{err_a}"
     );
     let _ = std::fs::remove_dir_all(&out);
