@@ -17,6 +17,10 @@ use shared_types::{services, CONTRACT_VERSION};
 
 mod run_loop;
 
+/// Counts the heap the recorder holds, so that its report proves a long run does not leak.
+#[global_allocator]
+static ALLOC: runtime::alloc::CountingAlloc = runtime::alloc::CountingAlloc;
+
 /// The flight recorder of quadsim (one MCAP file per run).
 #[derive(Parser, Debug)]
 #[command(version, about, long_about = None)]
@@ -207,6 +211,10 @@ fn run() -> Result<()> {
         "unlogged_commands": run.pairing.unlogged_commands(),
         "last_sim_time_s": run.last_sim_time_ns as f64 * 1e-9,
         "live": live,
+        "heap": {
+            "live_at_rolls_bytes": segments.live_heap_at_rolls,
+            "live_bytes": runtime::alloc::live_heap_bytes(),
+        },
     });
     process::write_report(&cli.common.out, "recorder", summary, &[])?;
     eprintln!(

@@ -61,6 +61,10 @@ pub struct Segments<'a> {
     pub files: Vec<String>,
     /// The longest roll-over from one segment to the next, ns of the recorder's loop.
     pub longest_roll_ns: u64,
+    /// The process's live heap bytes at each roll-over, once the segment before the previous
+    /// one is finished and freed (0s unless the binary installs `runtime::alloc::CountingAlloc`).
+    /// Every segment of a run is as long, so a flat series means no leak, whatever the RSS does.
+    pub live_heap_at_rolls: Vec<i64>,
     /// The thread writing the summary and footer of the previous segment and creating the
     /// next segment's file.
     closing: Option<std::thread::JoinHandle<Result<Option<Ahead>>>>,
@@ -84,6 +88,7 @@ impl<'a> Segments<'a> {
             segment: 0,
             files,
             longest_roll_ns: 0,
+            live_heap_at_rolls: Vec::new(),
             closing: None,
         }
     }
@@ -135,6 +140,8 @@ impl<'a> Segments<'a> {
                 File::create(&next).with_context(|| format!("cannot create {}", next.display()))?
             }
         };
+        self.live_heap_at_rolls
+            .push(runtime::alloc::live_heap_bytes());
         let mut info = self.run_info.clone();
         info["segment"] = serde_json::json!(self.segment);
         let (mut log, previous) =
@@ -164,6 +171,10 @@ impl<'a> Segments<'a> {
                 runtime::realtime::demote_current_thread(None);
                 if let Some(previous) = previous {
                     previous.finish().context("finishing a log segment")?;
+                    // What the summary took stays in this thread's malloc arena otherwise, and
+                    // a long run's recorder would grow by it (the soak's RSS check).
+                    // SAFETY: malloc_trim only releases free memory of the allocator's arenas.
+                    unsafe { libc::malloc_trim(0) };
                 }
                 if !needed {
                     return Ok(None);

@@ -43,7 +43,8 @@ fn soak(name: &str, stress: bool) {
     });
     // The flight log in six segments: the recorder's memory must stay as flat as everyone's
     // (one MCAP file would keep a chunk index per chunk until its end).
-    let segment = (seconds / 6).max(10).to_string();
+    let segment_seconds = (seconds / 6).max(10);
+    let segment = segment_seconds.to_string();
     let run = launch_in_background(
         &out,
         &prefix,
@@ -123,8 +124,31 @@ fn soak(name: &str, stress: bool) {
             "{who}: live heap {start} -> {end} bytes after the warm-up"
         );
     }
+    // The recorder's heap is as flat: the live bytes at each roll-over (each segment as long,
+    // its index freed when it is finished), the last within 64 KiB of the second. They vary
+    // by +-20 KB with how the drain batches the messages into chunks under load (a 3 min run
+    // under stress-ng on this machine kind, 2026-12-16: 2.69-2.73 MB, not rising); a leak of 1
+    // byte a tick would add 90 KB between the two.
+    let rolls: Vec<i64> = rec
+        .pointer("/heap/live_at_rolls_bytes")
+        .and_then(|v| v.as_array())
+        .unwrap_or_else(|| panic!("the recorder reports its heap at each roll-over\n{rec}"))
+        .iter()
+        .filter_map(|v| v.as_i64())
+        .collect();
+    let segments = seconds.div_ceil(segment_seconds);
+    assert_eq!(
+        rolls.len() as u64,
+        segments - 1,
+        "{segments} segments: {rolls:?}"
+    );
+    assert!(
+        rolls[rolls.len() - 1] - rolls[1] <= 64 * 1024,
+        "recorder: live heap at the roll-overs {rolls:?} bytes"
+    );
+    eprintln!("quadsim-recorder: live heap at the roll-overs {rolls:?} bytes");
     // RSS growth <= 1 % from the end of the first third on, for every process, the recorder
-    // included (its log is segmented). Shared memory is left out of the ratio: it is iceoryx2's
+    // included (its log is segmented; 256 KiB for it). Shared memory is left out of the ratio: it is iceoryx2's
     // fixed-size mapping, whose pages a process touches the first time the publisher hands it a
     // chunk it had not used before (under load more chunks are in flight, so the recorder's
     // shmem rose 240 -> 360 KiB in a 3 min run on CI); it cannot grow past the mapping, so it
@@ -142,8 +166,16 @@ fn soak(name: &str, stress: bool) {
             let private_from = a_anon + a_file;
             let private_to = b_anon + b_file;
             let growth = private_to as f64 / private_from as f64 - 1.0;
+            // The recorder's heap is checked above; its RSS may still rise by what the
+            // allocator keeps of a segment's high-water mark (+128 KiB, 1.1 %, in the run
+            // under stress-ng whose heap is quoted above).
+            let allowed = if names[i] == "quadsim-recorder" {
+                (256.0 / private_from as f64).max(0.01)
+            } else {
+                0.01
+            };
             assert!(
-                growth <= 0.01,
+                growth <= allowed,
                 "{}: RSS without shmem {private_from} -> {private_to} KiB (+{:.2} %; {breakdown})",
                 names[i],
                 growth * 100.0
