@@ -626,7 +626,7 @@ fn export<T: Wire>(
     let publisher = match s
         .session
         .declare_publisher(key.clone())
-        .express(s.express)
+        .express(s.express && matches!(service, Service::State | Service::Command))
         .priority(priority(service))
         .congestion_control(congestion(service, s.lockstep))
         .wait()
@@ -737,11 +737,29 @@ fn import<T: Wire>(
     let mut entries = vec![T::default(); max];
     let (_, entry) = service.entry();
     let mut refusal_shown = false;
+    // Samples published since the last notification: the receiver is woken once for all the
+    // samples that came together (a planner's answer is a burst of hundreds of references,
+    // notified once by the planner; one notification each woke the controller hundreds of
+    // times in a row, and the loop's states waited behind them).
+    let mut unnotified = 0usize;
     while !s.stop.load(Ordering::Relaxed) {
-        let (arrived, sample) = match inbox.recv_timeout(Duration::from_millis(20)) {
-            Ok(x) => x,
-            Err(mpsc::RecvTimeoutError::Timeout) => continue,
-            Err(mpsc::RecvTimeoutError::Disconnected) => break,
+        let next = if unnotified == 0 {
+            match inbox.recv_timeout(Duration::from_millis(20)) {
+                Ok(x) => Some(x),
+                Err(mpsc::RecvTimeoutError::Timeout) => continue,
+                Err(mpsc::RecvTimeoutError::Disconnected) => break,
+            }
+        } else {
+            match inbox.try_recv() {
+                Ok(x) => Some(x),
+                Err(mpsc::TryRecvError::Empty) => None,
+                Err(mpsc::TryRecvError::Disconnected) => break,
+            }
+        };
+        let Some((arrived, sample)) = next else {
+            sender.notify();
+            unnotified = 0;
+            continue;
         };
         let bytes = sample.payload().to_bytes();
         let frame = match decode(&bytes, entry, max) {
@@ -784,13 +802,17 @@ fn import<T: Wire>(
         }
         one_way.record(monotonic_ns().saturating_sub(frame.sent_ns));
         sender
-            .send(batch)
+            .publish(batch)
             .with_context(|| format!("publishing {} into iceoryx2", service.iceoryx_name()))?;
+        unnotified += 1;
         counts.forwarded += 1;
         if service == Service::Reference && counts.forwarded == 1 {
             s.first_reference.store(true, Ordering::Relaxed);
         }
         note_end(service, &s, batch);
+    }
+    if unnotified > 0 {
+        sender.notify();
     }
     Ok(Outcome::Import(service, counts, one_way))
 }

@@ -226,9 +226,13 @@ fn two_ms_of_link_delay_hands_the_vehicle_to_the_failsafe_and_back() {
         "control came back at tick {}",
         tick(back)
     );
-    // The delayed ticks are the link's: nearly all of the 1000.
+    // The delayed ticks are the link's: nearly all of the 1000 (were they counted as the
+    // controller's absence, as the failsafe flies, there would be a few hundred at most). The
+    // other 5000 ticks add the bridged loop's own late commands, link misses too: 16-190 in ten
+    // runs on a quiet machine of this kind (2026-12-16; round trip p50 450-520 us, p99
+    // 610-960 us through two bridges, issue 15), 0-10 on a busy one.
     let link = num(d, "/link_misses");
-    assert!((900..=1010).contains(&link), "link misses {link}: {d}");
+    assert!((990..=1300).contains(&link), "link misses {link}: {d}");
     let a = report(&out, "bridge-plant-host");
     assert!(count(service(&a, "command"), "delayed") >= 990, "{a}");
     let _ = std::fs::remove_dir_all(&out);
