@@ -155,6 +155,7 @@ async def watch(args):
         started = not start_sids
         end = t_subscribed + (args.seconds if started else args.connect_wait + args.seconds)
         closed = None
+        server_time = None  # the server's clock (simulated time, ns) at the window's end
         while True:
             left = end - time.monotonic()
             if left <= 0:
@@ -178,12 +179,16 @@ async def watch(args):
                     frames.append((sid, log_time, now, payload))
                 elif frame[0] == OP_TIME:
                     times += 1
+                    if started:
+                        (server_time,) = struct.unpack_from("<Q", frame, 1)
         t_window = time.monotonic() - t_subscribed
         if closed is None:
             await ws.send(json.dumps({"op": "unsubscribe", "subscriptionIds": list(subs)}))
             await ws.close()
-        sessions.append(report(info, channels, subs, frames, times, t_window,
-                               t_subscribed - t_connected, closed))
+        session = report(info, channels, subs, frames, times, t_window,
+                         t_subscribed - t_connected, closed)
+        session["server_time_end_ns"] = server_time
+        sessions.append(session)
         await asyncio.sleep(args.pause)
     return {"sessions": sessions}
 

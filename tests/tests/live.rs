@@ -144,10 +144,24 @@ fn check_states(session: &Value, rate_hz: f64, every: u64) {
     assert_eq!(state["schema_name"], "quadsim.VehicleState");
     let window = session["window_s"].as_f64().unwrap();
     let n = state["messages"].as_u64().unwrap() as f64;
-    let expected = window * rate_hz;
+    // The window's states are those the server's clock (the `time` messages: simulated time,
+    // sent in the same stream as the messages) passed during the window. Not the wall clock's:
+    // the plant's simulated time falls behind it by what its late wake-ups cost (slips; 8-20 %
+    // of the wall time in 10 s runs on a quiet machine of this kind, 2026-12-16, where a CI
+    // run got 214 states in a 2.50 s window at 100 Hz, every one of the 2.13 s it simulated).
+    let first_ns = state["first_log_time"].as_u64().unwrap();
+    let end_ns = session["server_time_end_ns"]
+        .as_u64()
+        .unwrap_or_else(|| panic!("the server's clock reached the client: {session}"));
+    let simulated = end_ns.saturating_sub(first_ns) as f64 * 1e-9;
+    assert!(
+        simulated >= 0.5 * window,
+        "the run simulated {simulated:.2} s of the {window:.2} s window"
+    );
+    let expected = simulated * rate_hz;
     assert!(
         n >= 0.95 * expected,
-        "{n} states in a {window:.2} s window, expected {expected:.0} (95 %: {:.0}): {state}",
+        "{n} states in a {window:.2} s window that simulated {simulated:.2} s, expected {expected:.0} (95 %: {:.0}): {state}",
         0.95 * expected
     );
     let (first, last) = (
@@ -163,10 +177,11 @@ fn check_states(session: &Value, rate_hz: f64, every: u64) {
     );
     assert_eq!(state["in_order"], true);
     assert_eq!(state["seq_steps"][0].as_u64(), Some(every), "{state}");
-    let rate = state["rate_hz"].as_f64().unwrap();
+    // They arrive at their rate, as the simulation makes them (not in one burst at the end).
+    let rate = state["rate_hz"].as_f64().unwrap() * window / simulated;
     assert!(
         (0.9 * rate_hz..1.1 * rate_hz).contains(&rate),
-        "states arrive at {rate:.1} Hz, sent at {rate_hz} Hz"
+        "states arrive at {rate:.1} Hz of simulated time, sent at {rate_hz} Hz"
     );
     // The transform of each state travels with it.
     let tf = decoded(session, "/tf");
@@ -177,6 +192,18 @@ fn check_states(session: &Value, rate_hz: f64, every: u64) {
         "{tf_n} transforms, expected {expected:.0}"
     );
     assert!(session["time_messages"].as_u64().unwrap() > 0, "the clock");
+}
+
+/// Simulated seconds between a topic's first message in the window and the server's clock at
+/// the window's end (see `check_states`).
+fn simulated_s(session: &Value, topic: &str) -> f64 {
+    let first = session["topics"][topic]["first_log_time"]
+        .as_u64()
+        .unwrap_or_else(|| panic!("{topic}: no message in the window: {session}"));
+    let end = session["server_time_end_ns"]
+        .as_u64()
+        .unwrap_or_else(|| panic!("the server's clock reached the client: {session}"));
+    end.saturating_sub(first) as f64 * 1e-9
 }
 
 /// The scene, written before the client came, reached it.
@@ -339,8 +366,11 @@ fn a_client_that_leaves_and_comes_back_sees_the_scene_again_and_every_topic_at_1
         ] {
             let t = &session["topics"][topic];
             let n = t["messages"].as_u64().unwrap() as f64;
-            let window = session["window_s"].as_f64().unwrap();
-            assert!(n >= 0.9 * window * 100.0, "{topic}: {n} in {window:.2} s");
+            let window = simulated_s(session, topic);
+            assert!(
+                n >= 0.9 * window * 100.0,
+                "{topic}: {n} in {window:.2} s simulated"
+            );
         }
         let references = &session["topics"]["/quadsim/reference"];
         assert!(references["messages"].as_u64().unwrap() > 0, "{references}");
@@ -394,7 +424,6 @@ fn a_fleet_is_served_live_with_its_scene_and_every_vehicle_in_protobuf() {
     }
     check_scene(session);
     check_layout(session, true);
-    let window = session["window_s"].as_f64().unwrap();
     for topic in [
         "/quadsim/fleet/state",
         "/quadsim/fleet/command",
@@ -404,9 +433,10 @@ fn a_fleet_is_served_live_with_its_scene_and_every_vehicle_in_protobuf() {
         assert_eq!(t["schema_encoding"], "protobuf", "{topic}: {t}");
         let n = t["messages"].as_u64().unwrap();
         assert_eq!(t["decoded"].as_u64(), Some(n), "{topic}: {}", t["invalid"]);
+        let window = simulated_s(session, topic);
         assert!(
             n as f64 >= 0.9 * window * 100.0,
-            "{topic}: {n} in {window:.2} s"
+            "{topic}: {n} in {window:.2} s simulated"
         );
         assert_eq!(t["seq_steps"][0].as_u64(), Some(10), "{topic}: {t}");
         assert_eq!(
