@@ -149,11 +149,7 @@ fn check_states(session: &Value, rate_hz: f64, every: u64) {
     // the plant's simulated time falls behind it by what its late wake-ups cost (slips; 8-20 %
     // of the wall time in 10 s runs on a quiet machine of this kind, 2026-12-16, where a CI
     // run got 214 states in a 2.50 s window at 100 Hz, every one of the 2.13 s it simulated).
-    let first_ns = state["first_log_time"].as_u64().unwrap();
-    let end_ns = session["server_time_end_ns"]
-        .as_u64()
-        .unwrap_or_else(|| panic!("the server's clock reached the client: {session}"));
-    let simulated = end_ns.saturating_sub(first_ns) as f64 * 1e-9;
+    let simulated = simulated_s(session, "/quadsim/state");
     assert!(
         simulated >= 0.5 * window,
         "the run simulated {simulated:.2} s of the {window:.2} s window"
