@@ -26,4 +26,5 @@ fi
 python3 -m pip install --quiet --disable-pip-version-check --root-user-action=ignore -r tests/requirements.txt
 python3 -m pip install --quiet --disable-pip-version-check --root-user-action=ignore --no-deps --force-reinstall ./python
 cargo build --release --locked --workspace --bins --benches
-cargo test --release --locked --workspace
+# Every test binary runs even when one fails, so that one run shows every failure.
+cargo test --release --locked --workspace --no-fail-fast

@@ -9,6 +9,8 @@
 //! * `fleet_tick/{1,100,1000}`: one in-process tick of a fleet of N vehicles in lanes (every
 //!   vehicle's controller and plant, the metrics and the separation sweep), throughput in
 //!   vehicle-steps.
+//! * `trajectory_row`: one fleet row of `trajectory.csv` formatted into the writer thread's line
+//!   buffer (the thread's cost per vehicle per tick), from the state of t = 5 s.
 //!
 //! Plots stay off (`without_plots`): no plotters backend is built.
 
@@ -183,9 +185,25 @@ fn fleet_tick(c: &mut Criterion) {
     group.finish();
 }
 
+fn trajectory_row(c: &mut Criterion) {
+    let scenario = Scenario::paper();
+    let sim = mid_flight_loop(&scenario, MID_FLIGHT_SECONDS).expect("the paper's run");
+    let row = sim.plant_node().rows()[0];
+    let mut line: Vec<u8> = Vec::with_capacity(512);
+    c.bench_function("trajectory_row", |b| {
+        b.iter(|| {
+            line.clear();
+            black_box(&row)
+                .write_csv_row(Some(black_box(42)), &mut line)
+                .expect("a Vec takes every byte");
+            black_box(line.len())
+        })
+    });
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default().without_plots();
-    targets = controller_step, plant_step, reference_sample, closed_loop_step, fleet_tick
+    targets = controller_step, plant_step, reference_sample, closed_loop_step, fleet_tick, trajectory_row
 }
 criterion_main!(benches);

@@ -45,6 +45,18 @@ pub struct Live {
 /// loop a futex wake per tick).
 pub const WAKE_EVERY: u64 = 1024;
 
+/// Records of the ring for a fleet of `vehicles`: one second of a fleet's rows at 1 kHz (at
+/// least 4096, 4 s of one vehicle's), at most [`MAX_RING`]. The writer thread runs below every
+/// loop and below the recorder: on a host that stalls the machine, it gets no CPU for as long as
+/// the loops catch up, and a ring of a fraction of a second dropped a 100-vehicle fleet's rows.
+pub fn ring_capacity(vehicles: usize) -> usize {
+    (vehicles.max(1) * 1000).clamp(1 << 12, MAX_RING)
+}
+
+/// Largest ring, in records (about 36 MB; 262 ms of a 1000-vehicle fleet's rows, whose
+/// trajectory.csv is off by default in real time).
+pub const MAX_RING: usize = 1 << 18;
+
 /// The CSV writer took no record within the timeout.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 #[error("the trajectory.csv writer thread took no row for the whole timeout (is the disk full or stuck?)")]
@@ -71,8 +83,8 @@ pub struct Written {
 }
 
 impl CsvWriter {
-    /// Starts the thread; `capacity` records of buffer (4 s at 1 kHz for 4096 records of one
-    /// vehicle; the thread drains it every 20 ms) for a fleet of `vehicles`. Without `csv`,
+    /// Starts the thread; `capacity` records of buffer ([`ring_capacity`]; the thread drains
+    /// it every 20 ms) for a fleet of `vehicles`. Without `csv`,
     /// only vehicle 0's record of each tick comes, for the status line.
     pub fn start(
         csv: Option<&Path>,
@@ -243,5 +255,19 @@ impl CsvWriter {
             Some(Err(_)) => Err(std::io::Error::other("the recorder thread panicked")),
             None => Err(std::io::Error::other("the recorder thread is gone")),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_ring_holds_a_second_of_a_fleet_within_its_bounds() {
+        assert_eq!(ring_capacity(0), 4096);
+        assert_eq!(ring_capacity(1), 4096);
+        assert_eq!(ring_capacity(100), 100_000);
+        assert_eq!(ring_capacity(1000), MAX_RING);
+        assert!(std::mem::size_of::<CycleRecord>() * MAX_RING <= 40 << 20);
     }
 }

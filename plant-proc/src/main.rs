@@ -102,7 +102,7 @@ fn run() -> Result<()> {
     let status_line = cli.status_line();
     let mut csv_writer = CsvWriter::start(
         (!cli.no_trajectory).then_some(csv.as_path()),
-        (1usize << 12).max(64 * vehicles as usize),
+        csv_writer::ring_capacity(vehicles as usize),
         node.ticks(),
         vehicles as usize,
         live.clone(),

@@ -42,8 +42,10 @@ impl Row {
         }
     }
 
-    /// Writes the row; f64 Display is the shortest text that parses back to the same bits, so
-    /// two runs' files are equal byte for byte exactly when their numbers are.
+    /// Writes the row; each number is the shortest text that parses back to the same bits
+    /// (zmij's Schubfach, with an exponent outside 1e-5..1e16: `5.5e-6`, `1.0`), so two runs'
+    /// files are equal byte for byte exactly when their numbers are. About three times as fast
+    /// as `Display` (docs/FLEET.md): a 100-vehicle fleet writes 100 000 rows a second.
     pub fn write_csv<W: Write>(&self, w: &mut W) -> io::Result<()> {
         self.write_csv_row(None, w)
     }
@@ -51,16 +53,21 @@ impl Row {
     /// Writes the row, with its vehicle's index first in a fleet's file.
     pub fn write_csv_row<W: Write>(&self, vehicle: Option<u32>, w: &mut W) -> io::Result<()> {
         if let Some(i) = vehicle {
-            write!(w, "{i},")?;
+            w.write_all(itoa::Buffer::new().format(i).as_bytes())?;
+            w.write_all(b",")?;
         }
-        let [x, y, z] = self.position;
-        let [phi, theta, psi] = self.euler;
-        let [xr, yr, zr, psr] = self.reference;
-        let [u1, u2, u3, u4] = self.u;
-        writeln!(
-            w,
-            "{},{x},{y},{z},{phi},{theta},{psi},{xr},{yr},{zr},{psr},{u1},{u2},{u3},{u4}",
-            self.t
-        )
+        let mut text = zmij::Buffer::new();
+        w.write_all(text.format(self.t).as_bytes())?;
+        let numbers = self
+            .position
+            .iter()
+            .chain(&self.euler)
+            .chain(&self.reference)
+            .chain(&self.u);
+        for &x in numbers {
+            w.write_all(b",")?;
+            w.write_all(text.format(x).as_bytes())?;
+        }
+        w.write_all(b"\n")
     }
 }
