@@ -136,14 +136,14 @@ fn lockstep_through_the_bridge_equals_the_in_process_run_bit_for_bit() {
 #[test]
 fn real_time_with_the_controller_on_another_host_accounts_for_every_sample() {
     let hosts = Hosts::new();
-    let out = fresh_dir("bridge-realtime15");
-    let o = hosts.launch(&out, &["--duration", "15"]);
+    let out = fresh_dir("bridge-realtime30");
+    let o = hosts.launch(&out, &["--duration", "30"]);
     assert!(o.status.success(), "{}", describe(&o));
     let plant = report(&out, "plant");
     let controller = report(&out, "controller");
     let a = report(&out, "bridge-plant-host");
     let b = report(&out, "bridge-remote-host");
-    assert_eq!(num(&plant, "/ticks"), 15_000);
+    assert_eq!(num(&plant, "/ticks"), 30_000);
     let d = &plant["deadlines"];
     assert_eq!(
         num(d, "/deadlines"),
@@ -159,7 +159,7 @@ fn real_time_with_the_controller_on_another_host_accounts_for_every_sample() {
         count(state_b, "forwarded") + count(state_b, "lost"),
         "{b}"
     );
-    assert!(count(state_a, "sent") >= 15_000);
+    assert!(count(state_a, "sent") >= 30_000);
     // Commands: the controller's, through host B's exporter, into host A.
     let (command_b, command_a) = (service(&b, "command"), service(&a, "command"));
     assert_eq!(

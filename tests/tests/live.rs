@@ -14,7 +14,8 @@
 //!   decoded.
 
 use serde_json::Value;
-use std::process::{Command, Stdio};
+use std::process::{Command, Output, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::Duration;
 use tests::*;
 
@@ -24,11 +25,26 @@ fn python() -> String {
 
 /// A TCP port nobody listens on now (the kernel's pick).
 fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .expect("bind a free port")
-        .port()
+    // Below the kernel's ephemeral range (ip_local_port_range, 32768-60999 here): bind(0) and
+    // every outgoing connection take their local port from that range, so a port picked there
+    // and released may be another socket's by the time the recorder binds it (in CI another
+    // test's client, retrying its connection every 50 ms, held one: the recorder could not
+    // listen and this test's client was refused for 15 s). A port below the range is taken only
+    // by a socket bound to it by number.
+    static NEXT: AtomicU32 = AtomicU32::new(0);
+    for _ in 0..PORTS {
+        let offset = (std::process::id() * 16 + NEXT.fetch_add(1, Ordering::Relaxed)) % PORTS;
+        let port = (FIRST_PORT + offset) as u16;
+        if std::net::TcpListener::bind(("127.0.0.1", port)).is_ok() {
+            return port;
+        }
+    }
+    panic!("no free port in {FIRST_PORT}..{}", FIRST_PORT + PORTS)
 }
+
+/// The live servers' ports: [FIRST_PORT, FIRST_PORT + PORTS), below the ephemeral range.
+const FIRST_PORT: u32 = 20_000;
+const PORTS: u32 = 12_000;
 
 /// Starts tests/live_client.py with `args`; its report is the JSON of its stdout.
 fn client(args: &[&str]) -> std::process::Child {
@@ -41,8 +57,9 @@ fn client(args: &[&str]) -> std::process::Child {
         .expect("python3 runs tests/live_client.py (tests/run.sh installs websockets)")
 }
 
-/// Waits for a client and parses the last line of its stdout.
-fn client_report(mut child: std::process::Child, within: Duration) -> Value {
+/// Waits for a client and parses the last line of its stdout; on failure, what it printed
+/// (the caller adds the run's output: a client refused for lack of a server is the run's story).
+fn client_report(mut child: std::process::Child, within: Duration) -> Result<Value, String> {
     let (code, err) = wait_exit(&mut child, within);
     let mut out = String::new();
     use std::io::Read;
@@ -52,9 +69,16 @@ fn client_report(mut child: std::process::Child, within: Duration) -> Value {
         .unwrap()
         .read_to_string(&mut out)
         .unwrap();
-    assert_eq!(code, Some(0), "live client failed:\n{out}\n{err}");
+    if code != Some(0) {
+        return Err(format!("live client failed ({code:?}):\n{out}\n{err}"));
+    }
     let last = out.lines().last().unwrap_or_default();
-    serde_json::from_str(last).unwrap_or_else(|e| panic!("{e}: {out}\n{err}"))
+    serde_json::from_str(last).map_err(|e| format!("{e}: {out}\n{err}"))
+}
+
+/// The client's report, or a failure that shows the client's and the run's output.
+fn reported(report: Result<Value, String>, run: &Output) -> Value {
+    report.unwrap_or_else(|e| panic!("{e}\n--- the run:\n{}", describe(run)))
 }
 
 /// The topics of a one-vehicle flight.mcap.
@@ -283,7 +307,8 @@ fn a_late_client_gets_every_state_at_1_khz_and_a_client_that_stops_reading_stall
     ]);
     let watched = client_report(watcher, Duration::from_secs(40));
     let o = run.join().expect("launch thread");
-    let stalled = client_report(slow, Duration::from_secs(40));
+    let watched = reported(watched, &o);
+    let stalled = reported(client_report(slow, Duration::from_secs(40)), &o);
     eprintln!("slow client: {stalled}");
     assert!(stalled["subscribed"].as_u64().unwrap() >= 11, "{stalled}");
     // The slow client was neither waited for nor cut off: once it reads again it gets the
@@ -342,6 +367,7 @@ fn a_client_that_leaves_and_comes_back_sees_the_scene_again_and_every_topic_at_1
     ]);
     let watched = client_report(watcher, Duration::from_secs(40));
     let o = run.join().expect("launch thread");
+    let watched = reported(watched, &o);
     let live = check_run(&out, &o, 10);
     assert_eq!(live["every"], 10);
     assert_eq!(num(&live, "/connections"), 2, "{live}");
@@ -405,6 +431,7 @@ fn a_fleet_is_served_live_with_its_scene_and_every_vehicle_in_protobuf() {
     ]);
     let watched = client_report(watcher, Duration::from_secs(40));
     let o = run.join().expect("launch thread");
+    let watched = reported(watched, &o);
     assert!(o.status.success(), "{}", describe(&o));
     let rec = report(&out, "recorder");
     assert_eq!(num(&rec, "/messages/missing"), 0, "{rec}");
