@@ -44,7 +44,7 @@ impl Row {
 
     /// Writes the row; each number is the shortest text that parses back to the same bits
     /// (zmij's Schubfach, with an exponent outside 1e-5..1e16: `5.5e-6`, `1.0`), so two runs'
-    /// files are equal byte for byte exactly when their numbers are. About three times as fast
+    /// files are equal byte for byte exactly when their numbers are. About five times as fast
     /// as `Display` (docs/FLEET.md): a 100-vehicle fleet writes 100 000 rows a second.
     pub fn write_csv<W: Write>(&self, w: &mut W) -> io::Result<()> {
         self.write_csv_row(None, w)

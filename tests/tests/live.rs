@@ -28,7 +28,7 @@ fn free_port() -> u16 {
     // Below the kernel's ephemeral range (ip_local_port_range, 32768-60999 here): bind(0) and
     // every outgoing connection take their local port from that range, so a port picked there
     // and released may be another socket's by the time the recorder binds it (in CI another
-    // test's client, retrying its connection every 50 ms, held one: the recorder could not
+    // test's client, retrying its connection every 50 ms, probably held one: the recorder could not
     // listen and this test's client was refused for 15 s). A port below the range is taken only
     // by a socket bound to it by number.
     static NEXT: AtomicU32 = AtomicU32::new(0);
