@@ -428,11 +428,11 @@ if [ -n "$remote_controller" ]; then
   [ "$lockstep" = 1 ] || : "${bridge_core:=$plant_core}"
   : "${bridge_core:=$planner_core}"
   bridge_common=("${common[@]}" --run "$prefix" $(core "$bridge_core") "${bridge_rt[@]}")
-  remote_bridge=("$bin/quadsim-bridge" "${controller_common[@]}" --run "$prefix" $(core "$bridge_core") "${bridge_rt[@]}" --here controller --connect "$bridge_connect" "${remote_bridge_args[@]}")
+  remote_bridge=("$bin/quadsim-bridge" "${controller_common[@]}" --run "$prefix" $(core "$bridge_core") "${bridge_rt[@]}" --here controller --there "$here" --connect "$bridge_connect" "${remote_bridge_args[@]}")
   remote_controller_cmd=("${controller_argv[@]}" "${controller_common[@]}" "${controller_rt[@]}" --poll-us "$poll_us" $(core "$controller_core") $(helper "$controller_core"))
   announce=()
   [ "$remote_controller" = print ] && announce=(--announce-ready --peer-timeout 3600)
-  spawn bridge "$bin/quadsim-bridge" "${bridge_common[@]}" --here "$here" --listen "$bridge_listen" "${announce[@]}" "${bridge_args[@]}"
+  spawn bridge "$bin/quadsim-bridge" "${bridge_common[@]}" --here "$here" --there controller --listen "$bridge_listen" "${announce[@]}" "${bridge_args[@]}"
   if [ "$remote_controller" = print ]; then
     echo "launch.sh: run these on the controller's host (in this order, from a checkout of the same commit):" >&2
     echo "  ${remote_bridge[*]} &" >&2

@@ -151,9 +151,9 @@ impl<P: Ping, Q: Pong> Link<P, Q> {
         let cfg = ipc::config(prefix, ipc::Delivery::Latest).expect("bench prefix");
         let node = ipc::node(&cfg, "bench").expect("bench node");
         let names = pingpong::names(mode);
-        let pings = ipc::publisher::<P>(&node, names.ping, pingpong::PING_BUFFER, 1, 1)
+        let pings = ipc::publisher::<P, _>(&node, names.ping, pingpong::PING_BUFFER, 1, 1)
             .expect("ping publisher");
-        let pongs = ipc::subscriber::<Q>(
+        let pongs = ipc::subscriber::<Q, _>(
             &node,
             names.pong,
             pingpong::PONG_BUFFER,
@@ -170,7 +170,7 @@ impl<P: Ping, Q: Pong> Link<P, Q> {
         };
         let fd = listener.as_ref().map(ipc::listener_fd);
         let (stray, _) =
-            ipc::peers::<P>(&node, names.ping, pingpong::PING_BUFFER, 1).expect("ping service");
+            ipc::peers::<P, _>(&node, names.ping, pingpong::PING_BUFFER, 1).expect("ping service");
         assert_eq!(
             stray, 0,
             "{label}: another process already answers on {prefix}"
@@ -202,10 +202,12 @@ impl<P: Ping, Q: Pong> Link<P, Q> {
         let start = Instant::now();
         loop {
             link.check_peer_alive();
-            let (ping_subs, _) = ipc::peers::<P>(&link._node, names.ping, pingpong::PING_BUFFER, 1)
-                .expect("ping service");
-            let (_, pong_pubs) = ipc::peers::<Q>(&link._node, names.pong, pingpong::PONG_BUFFER, 1)
-                .expect("pong service");
+            let (ping_subs, _) =
+                ipc::peers::<P, _>(&link._node, names.ping, pingpong::PING_BUFFER, 1)
+                    .expect("ping service");
+            let (_, pong_pubs) =
+                ipc::peers::<Q, _>(&link._node, names.pong, pingpong::PONG_BUFFER, 1)
+                    .expect("pong service");
             if ping_subs >= 1 && pong_pubs >= 1 {
                 break;
             }

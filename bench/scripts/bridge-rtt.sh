@@ -6,6 +6,8 @@
 #   3. raw Zenoh ping-pong of the same payloads (one state out, one command back, every 1 ms)
 #      with the bridge's Zenoh settings (quadsim-zenoh-pingpong).
 # Prints the round trips (p50 / p99 / p99.9 / max) and the misses; writes OUT/report.md.
+# --low-latency among the extra options: Zenoh's low-latency transport in the bridges and in
+# the ping-pong (quadsim-bridge --low-latency).
 # Takes the machine's real-time lock (QUADSIM_RT_LOCK, else target/realtime-tests.lock).
 #   bench/scripts/bridge-rtt.sh [DURATION] [OUT] [extra launch.sh options...]
 set -euo pipefail
@@ -15,6 +17,16 @@ case "${1:-}" in -h | --help) usage; exit 0 ;; esac
 duration=${1:-60}
 out=${2:-runs/bridge-rtt-$(date +%Y%m%d-%H%M%S)}
 shift $(($# >= 2 ? 2 : $#))
+extra=() zenoh=() bridged=()
+for arg in "$@"; do
+  if [ "$arg" = --low-latency ]; then
+    zenoh=(--low-latency)
+    bridged=(--bridge-arg --low-latency --remote-bridge-arg --low-latency)
+  else
+    extra+=("$arg")
+  fi
+done
+set -- "${extra[@]}"
 if ! [[ $duration =~ ^[0-9]+$ ]] || [ "$duration" -lt 5 ]; then
   echo "bridge-rtt: DURATION '$duration' must be a whole number of seconds >= 5" >&2
   exit 2
@@ -46,11 +58,11 @@ ip netns exec "$a" ./launch.sh --no-build --no-record --duration "$duration" --o
 echo "bridge-rtt: 2/3 controller in the other namespace through the bridge, $duration s" >&2
 ip netns exec "$a" ./launch.sh --no-build --no-record --duration "$duration" --out "$out/bridged" --prefix "brta$$_" \
   --remote-controller "ip netns exec $b" --remote-prefix "brtb$$_" \
-  --bridge-listen tcp/10.77.0.1:7447 --bridge-connect tcp/10.77.0.1:7447 "$@" >/dev/null || true
+  --bridge-listen tcp/10.77.0.1:7447 --bridge-connect tcp/10.77.0.1:7447 "${bridged[@]}" "$@" >/dev/null || true
 echo "bridge-rtt: 3/3 raw Zenoh ping-pong, $duration s" >&2
-ip netns exec "$b" "$bin/quadsim-zenoh-pingpong" pong --connect tcp/10.77.0.1:7448 --core 1 --fifo 80 &
+ip netns exec "$b" "$bin/quadsim-zenoh-pingpong" pong --connect tcp/10.77.0.1:7448 --core 1 --fifo 80 "${zenoh[@]}" &
 pong=$!
-ip netns exec "$a" "$bin/quadsim-zenoh-pingpong" ping --listen tcp/10.77.0.1:7448 --core 1 --fifo 80 \
+ip netns exec "$a" "$bin/quadsim-zenoh-pingpong" ping --listen tcp/10.77.0.1:7448 --core 1 --fifo 80 "${zenoh[@]}" \
   --seconds "$duration" --json "$out/zenoh.json" >/dev/null
 kill "$pong" 2>/dev/null || true
 wait "$pong" 2>/dev/null || true

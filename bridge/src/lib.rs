@@ -46,9 +46,9 @@ impl Role {
 /// Errors of the bridge's settings and of the peer's hello.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum BridgeError {
-    #[error("--here {0:?}: unknown process; valid: plant, controller, planner, recorder")]
+    #[error("--here/--there {0:?}: unknown process; valid: plant, controller, planner, recorder")]
     UnknownRole(String),
-    #[error("--here names no process; give the processes of this host, e.g. --here plant,planner,recorder")]
+    #[error("--here/--there names no process; give the processes of the host, e.g. --here plant,planner,recorder")]
     NoRole,
     #[error(
         "--{option} {value:?}: unknown service; valid: state, command, reference, request, cycle"
@@ -79,6 +79,8 @@ pub enum BridgeError {
     },
     #[error("both bridges say {0} runs on their host; a process runs on one host only")]
     SameRole(&'static str),
+    #[error("this bridge expects the other host to run {expected}, the peer bridge's host runs {theirs}; give both bridges matching --here and --there")]
+    Placement { expected: String, theirs: String },
 }
 
 /// The services a bridge forwards.
@@ -186,6 +188,23 @@ impl Service {
         }
     }
 
+    /// Does a frame of this service carry several samples (of one entry each)? References and
+    /// requests come in bursts (a planner's answer is hundreds of references): packed, a
+    /// burst is one Zenoh message, one write and one wake-up, instead of hundreds.
+    pub fn packs(self) -> bool {
+        matches!(self, Service::Reference | Service::Request)
+    }
+
+    /// Entries one frame may carry: a sample's for the loop's services, as many one-entry
+    /// samples as fit one Zenoh batch (at most [`MAX_PACK`]) for those that [`pack`](Self::packs).
+    pub fn frame_entries(self, vehicles: u32) -> usize {
+        if self.packs() {
+            ((ZENOH_BATCH - FRAME_HEADER) / self.entry().1).clamp(1, MAX_PACK)
+        } else {
+            self.max_entries(vehicles)
+        }
+    }
+
     /// The Zenoh key of the service in run `run`.
     pub fn zenoh_key(self, run: &str) -> String {
         format!("quadsim/{run}/{}", self.key())
@@ -220,14 +239,37 @@ pub fn parse_here(list: &str) -> Result<Vec<Role>, BridgeError> {
     Ok(roles)
 }
 
-/// What this host's bridge does with `service`, the processes of this host being `here`.
-pub fn direction(service: Service, here: &[Role]) -> Direction {
+/// The processes not in `here` (the other host's, unless told otherwise).
+pub fn others(here: &[Role]) -> Vec<Role> {
+    Role::ALL
+        .into_iter()
+        .filter(|r| !here.contains(r))
+        .collect()
+}
+
+/// Comma-separated node names of `roles` ("nothing" for none).
+pub fn role_list(roles: &[Role]) -> String {
+    if roles.is_empty() {
+        return "nothing".into();
+    }
+    roles
+        .iter()
+        .map(|r| r.node_name())
+        .collect::<Vec<_>>()
+        .join(",")
+}
+
+/// What this host's bridge does with `service`, the processes of this host being `here` and
+/// those of the other host `there` (a process on neither, e.g. a run without recorder, is
+/// nobody's to forward to).
+pub fn direction(service: Service, here: &[Role], there: &[Role]) -> Direction {
     let publisher_here = here.contains(&service.publisher());
+    let publisher_there = there.contains(&service.publisher());
     let subscriber_here = service.subscribers().iter().any(|r| here.contains(r));
-    let subscriber_there = service.subscribers().iter().any(|r| !here.contains(r));
+    let subscriber_there = service.subscribers().iter().any(|r| there.contains(r));
     if publisher_here && subscriber_there {
         Direction::Export
-    } else if !publisher_here && subscriber_here {
+    } else if publisher_there && subscriber_here {
         Direction::Import
     } else {
         Direction::Local
@@ -245,8 +287,9 @@ pub fn side(here: &[Role]) -> &'static str {
 
 /// Bytes of the [`Frame`] header in front of a sample's entries.
 pub const FRAME_HEADER: usize = 24;
-/// First four bytes of every frame ("QSB1": quadsim bridge, frame layout 1).
-pub const FRAME_MAGIC: u32 = u32::from_le_bytes(*b"QSB1");
+/// First four bytes of every frame ("QSB2": quadsim bridge, frame layout 2: a frame of a
+/// service that [packs](Service::packs) carries several one-entry samples).
+pub const FRAME_MAGIC: u32 = u32::from_le_bytes(*b"QSB2");
 
 /// One sample over Zenoh: a 24-byte header (magic, entries, the exporter's sequence number of
 /// the service, when the exporter sent it on CLOCK_MONOTONIC) and the entries as the
@@ -327,6 +370,8 @@ pub struct Hello {
     pub vehicles: u32,
     pub lockstep: bool,
     pub here: Vec<Role>,
+    /// The processes this bridge expects on the other host.
+    pub there: Vec<Role>,
     /// Every service's entry: (iceoryx2 type name, size in bytes).
     pub entries: Vec<(Service, String, usize)>,
 }
@@ -342,6 +387,7 @@ impl Hello {
             vehicles,
             lockstep,
             here: here.to_vec(),
+            there: others(here),
             entries: Service::ALL
                 .into_iter()
                 .map(|s| {
@@ -350,6 +396,12 @@ impl Hello {
                 })
                 .collect(),
         }
+    }
+
+    /// The same hello, expecting `there` on the other host (default: every process not here).
+    pub fn expecting(mut self, there: &[Role]) -> Self {
+        self.there = there.to_vec();
+        self
     }
 
     /// Refuses a peer that disagrees, naming both values.
@@ -391,8 +443,61 @@ impl Hello {
         if let Some(r) = self.here.iter().find(|r| peer.here.contains(r)) {
             return Err(BridgeError::SameRole(r.node_name()));
         }
+        if peer.here != self.there {
+            return Err(BridgeError::Placement {
+                expected: role_list(&self.there),
+                theirs: role_list(&peer.here),
+            });
+        }
         Ok(())
     }
+}
+
+/// Samples one frame of a packing service carries at most.
+pub const MAX_PACK: usize = 256;
+
+/// Zenoh's largest batch, bytes: a message of the low-latency transport must fit in one
+/// (it does not fragment).
+pub const ZENOH_BATCH: usize = 65_535;
+
+/// The Zenoh settings of a bridge's (and the ping-pong's) session, as (json5 key, value):
+/// a peer on exactly the given endpoints, no multicast scouting, no gossip. `low_latency`
+/// turns on Zenoh's low-latency unicast transport, which writes a message to the socket in
+/// the sender's own thread instead of handing it to Zenoh's transmission task; it has no
+/// priorities (QoS must be off) and no fragmentation (every frame must fit [`ZENOH_BATCH`]).
+pub fn zenoh_settings(
+    listen: &[String],
+    connect: &[String],
+    low_latency: bool,
+) -> Vec<(&'static str, String)> {
+    let list = |l: &[String]| {
+        let quoted: Vec<String> = l.iter().map(|e| format!("{e:?}")).collect();
+        format!("[{}]", quoted.join(", "))
+    };
+    let mut s = vec![
+        ("mode", "\"peer\"".to_string()),
+        ("listen/endpoints", list(listen)),
+        ("connect/endpoints", list(connect)),
+        (
+            "connect/retry",
+            "{ period_init_ms: 50, period_max_ms: 500, period_increase_factor: 2 }".to_string(),
+        ),
+        ("scouting/multicast/enabled", "false".to_string()),
+        ("scouting/gossip/enabled", "false".to_string()),
+    ];
+    if low_latency {
+        s.push(("transport/unicast/lowlatency", "true".to_string()));
+        s.push(("transport/unicast/qos/enabled", "false".to_string()));
+    }
+    s
+}
+
+/// Whether every frame of a fleet of `vehicles` fits one Zenoh batch (the low-latency
+/// transport's condition): the largest sample of any service, behind its frame header.
+pub fn fits_one_batch(vehicles: u32) -> bool {
+    Service::ALL
+        .iter()
+        .all(|s| FRAME_HEADER + s.frame_entries(vehicles) * s.entry().1 <= ZENOH_BATCH)
 }
 
 /// Faults injected by the bridge into the link (`tc netem` stand-in), off by default.
@@ -465,6 +570,8 @@ fn uniform(x: u64) -> f64 {
 pub struct ImportCounts {
     /// Frames received and published into iceoryx2.
     pub forwarded: u64,
+    /// Samples published into iceoryx2 (a packed frame of references carries several).
+    pub samples: u64,
     /// Frames the exporter sent that never came (gaps in its sequence numbers).
     pub lost: u64,
     /// Frames that came out of order or twice (not forwarded).
@@ -534,7 +641,13 @@ mod tests {
         use Direction::*;
         let table: Vec<_> = Service::ALL
             .iter()
-            .map(|&s| (s.key(), direction(s, &plant_host), direction(s, &remote)))
+            .map(|&s| {
+                (
+                    s.key(),
+                    direction(s, &plant_host, &remote),
+                    direction(s, &remote, &plant_host),
+                )
+            })
             .collect();
         assert_eq!(
             table,
@@ -551,10 +664,66 @@ mod tests {
     }
 
     #[test]
+    fn without_a_recorder_nothing_is_forwarded_for_it() {
+        let plant_host = parse_here("plant,planner").unwrap();
+        let remote = parse_here("controller").unwrap();
+        assert_eq!(
+            direction(Service::Cycle, &plant_host, &remote),
+            Direction::Local
+        );
+        assert_eq!(
+            direction(Service::Cycle, &plant_host, &others(&plant_host)),
+            Direction::Export
+        );
+        assert_eq!(
+            direction(Service::Reference, &remote, &plant_host),
+            Direction::Import
+        );
+    }
+
+    #[test]
+    fn the_zenoh_settings_name_only_the_given_endpoints_and_low_latency_turns_qos_off() {
+        let s = zenoh_settings(&["tcp/10.77.0.1:7447".into()], &[], false);
+        let get = |s: &[(&str, String)], k: &str| {
+            s.iter().find(|(key, _)| *key == k).map(|(_, v)| v.clone())
+        };
+        assert_eq!(
+            get(&s, "listen/endpoints").unwrap(),
+            r#"["tcp/10.77.0.1:7447"]"#
+        );
+        assert_eq!(get(&s, "connect/endpoints").unwrap(), "[]");
+        assert_eq!(get(&s, "scouting/multicast/enabled").unwrap(), "false");
+        assert_eq!(get(&s, "transport/unicast/lowlatency"), None);
+        let l = zenoh_settings(&[], &["tcp/10.77.0.1:7447".into()], true);
+        assert_eq!(get(&l, "transport/unicast/lowlatency").unwrap(), "true");
+        assert_eq!(get(&l, "transport/unicast/qos/enabled").unwrap(), "false");
+    }
+
+    #[test]
+    fn a_burst_of_references_fits_one_frame_and_the_loop_s_samples_one_each() {
+        assert!(Service::Reference.frame_entries(1) > 100);
+        assert!(Service::Request.frame_entries(1) > 1);
+        assert_eq!(Service::State.frame_entries(4), 4);
+        assert_eq!(Service::Command.frame_entries(1), 1);
+        for s in Service::ALL {
+            assert!(
+                FRAME_HEADER + s.frame_entries(1) * s.entry().1 <= ZENOH_BATCH,
+                "{s:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_small_fleet_fits_one_zenoh_batch_and_a_large_one_does_not() {
+        assert!(fits_one_batch(1));
+        assert!(!fits_one_batch(1000));
+    }
+
+    #[test]
     fn a_remote_recorder_gets_everything_and_sends_nothing() {
         let remote = parse_here("recorder").unwrap();
         for s in Service::ALL {
-            let d = direction(s, &remote);
+            let d = direction(s, &remote, &others(&remote));
             if s == Service::Request {
                 assert_eq!(d, Direction::Local);
             } else {
@@ -600,8 +769,19 @@ mod tests {
     fn a_peer_of_another_contract_fleet_or_mode_is_refused_naming_both() {
         let here = parse_here("plant,planner").unwrap();
         let there = parse_here("controller").unwrap();
-        let ours = Hello::new(1, false, &here);
+        let ours = Hello::new(1, false, &here).expecting(&there);
         assert_eq!(ours.check(&Hello::new(1, false, &there)), Ok(()));
+        let e = ours
+            .check(&Hello::new(
+                1,
+                false,
+                &parse_here("controller,recorder").unwrap(),
+            ))
+            .unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "this bridge expects the other host to run controller, the peer bridge's host runs controller,recorder; give both bridges matching --here and --there"
+        );
         let e = ours
             .check(&Hello::with_version(99, 1, false, &there))
             .unwrap_err();

@@ -19,7 +19,7 @@ use iceoryx2::prelude::ZeroCopySend;
 use runtime::cli::CommonArgs;
 use runtime::clock::{monotonic_ns, sleep_until};
 use runtime::histogram::Latency;
-use runtime::ipc::{self, Config, Sender};
+use runtime::ipc::{self, Config};
 use runtime::process;
 use serde_json::json;
 use shared_types::wire::Stamped;
@@ -44,6 +44,10 @@ struct Cli {
     /// The processes of this host, comma-separated: plant, controller, planner, recorder.
     #[arg(long, value_name = "LIST")]
     here: String,
+    /// The processes of the other host (default: every process not in --here; a run
+    /// without recorder says so here, and nothing is forwarded for it).
+    #[arg(long, value_name = "LIST")]
+    there: Option<String>,
     /// Name of the run on Zenoh (keys quadsim/RUN/...): the same on both hosts; default: --prefix.
     #[arg(long, value_name = "RUN")]
     run: Option<String>,
@@ -59,6 +63,11 @@ struct Cli {
     /// Send without Zenoh's express flag (batching allowed; for measurements).
     #[arg(long)]
     no_express: bool,
+    /// Zenoh's low-latency transport: a frame is written to the socket in the forwarding
+    /// thread (no hand-over to Zenoh's transmission task), without priorities and without
+    /// fragmentation (a fleet's frames must fit 64 KiB). Both bridges must agree.
+    #[arg(long)]
+    low_latency: bool,
     /// Write "<process> ready" to --ready-file when a process of the other host first comes
     /// up (launch.sh --remote-controller print waits for the controller so).
     #[arg(long)]
@@ -149,6 +158,16 @@ fn congestion(service: Service, lockstep: bool) -> CongestionControl {
 fn run() -> Result<()> {
     let cli = Cli::parse();
     let here = parse_here(&cli.here)?;
+    let there = match &cli.there {
+        Some(list) => parse_here(list)?,
+        None => bridge::others(&here),
+    };
+    if let Some(r) = here.iter().find(|r| there.contains(r)) {
+        bail!(
+            "--here and --there both name {}: a process runs on one host",
+            r.node_name()
+        );
+    }
     let scenario = cli.common.scenario()?;
     let vehicles = scenario.fleet.vehicles;
     let lockstep = cli.common.lockstep;
@@ -185,6 +204,9 @@ fn run() -> Result<()> {
     for w in runtime::realtime::apply(&early) {
         eprintln!("quadsim-bridge: warning: {w}");
     }
+    if cli.low_latency && !bridge::fits_one_batch(vehicles) {
+        bail!("--low-latency: a fleet of {vehicles} has frames over Zenoh's batch of {} bytes, which the low-latency transport cannot fragment; leave it off for this fleet", bridge::ZENOH_BATCH);
+    }
     let session = open_zenoh(&cli).context("opening the Zenoh session")?;
     let my_side = side(&here);
     let shared = Shared {
@@ -211,7 +233,7 @@ fn run() -> Result<()> {
     let mut threads = Vec::new();
     let mut table = BTreeMap::new();
     for service in Service::ALL {
-        let d = direction(service, &here);
+        let d = direction(service, &here, &there);
         table.insert(service.key(), d);
         if d == Direction::Local {
             continue;
@@ -234,7 +256,8 @@ fn run() -> Result<()> {
         r.map_err(|e| anyhow!(e))?;
     }
 
-    let ours = Hello::with_version(cli.common.version(), vehicles, lockstep, &here);
+    let ours =
+        Hello::with_version(cli.common.version(), vehicles, lockstep, &here).expecting(&there);
     let hello_text = serde_json::to_string(&ours)?;
     let hello_key = format!("quadsim/{run_name}/hello/{my_side}");
     let _queryable = session
@@ -270,9 +293,10 @@ fn run() -> Result<()> {
     let mirror = {
         let s = shared.clone();
         let here = here.clone();
+        let peer_there = there.clone();
         std::thread::Builder::new()
             .name("liveness".into())
-            .spawn(move || mirror_liveness(&s, &here))
+            .spawn(move || mirror_liveness(&s, &here, &peer_there))
             .context("starting the liveness thread")?
     };
     eprintln!(
@@ -335,6 +359,7 @@ fn run() -> Result<()> {
         "side": my_side,
         "here": here,
         "peer_here": peer.here,
+        "there": there,
         "run": run_name,
         "outcome": if failures.is_empty() { outcome } else { "failed" },
         "failures": failures,
@@ -343,6 +368,7 @@ fn run() -> Result<()> {
         "zenoh": {
             "mode": "peer", "listen": cli.listen, "connect": cli.connect,
             "multicast_scouting": false, "express": !cli.no_express,
+            "low_latency": cli.low_latency,
             "priority": { "state": "RealTime", "command": "RealTime", "reference": "InteractiveHigh", "request": "InteractiveHigh", "cycle": "DataHigh" },
             "congestion_control": if lockstep { "Block" } else { "Drop for states and commands, Block for the rest" },
             "reliability": "reliable (TCP link)",
@@ -380,28 +406,10 @@ fn names(roles: &[Role]) -> String {
 /// A Zenoh peer on exactly the endpoints given: no multicast scouting, no gossip.
 fn open_zenoh(cli: &Cli) -> Result<zenoh::Session> {
     let mut c = zenoh::Config::default();
-    let set = |c: &mut zenoh::Config, key: &str, value: String| {
+    for (key, value) in bridge::zenoh_settings(&cli.listen, &cli.connect, cli.low_latency) {
         c.insert_json5(key, &value)
-            .map_err(|e| anyhow!("zenoh setting {key} = {value}: {e}"))
-    };
-    set(&mut c, "mode", "\"peer\"".into())?;
-    set(
-        &mut c,
-        "listen/endpoints",
-        serde_json::to_string(&cli.listen)?,
-    )?;
-    set(
-        &mut c,
-        "connect/endpoints",
-        serde_json::to_string(&cli.connect)?,
-    )?;
-    set(
-        &mut c,
-        "connect/retry",
-        "{ period_init_ms: 50, period_max_ms: 500, period_increase_factor: 2 }".into(),
-    )?;
-    set(&mut c, "scouting/multicast/enabled", "false".into())?;
-    set(&mut c, "scouting/gossip/enabled", "false".into())?;
+            .map_err(|e| anyhow!("zenoh setting {key} = {value}: {e}"))?;
+    }
     zenoh::open(c).wait().map_err(|e| anyhow!("{e}"))
 }
 
@@ -436,7 +444,7 @@ fn wait_for_hello(
 
 /// Keeps a Zenoh liveliness token for each process of this host whose iceoryx2 node is alive,
 /// and an iceoryx2 node of the name of each process of the other host whose token is alive.
-fn mirror_liveness(s: &Shared, here: &[Role]) {
+fn mirror_liveness(s: &Shared, here: &[Role], there: &[Role]) {
     // A registry scan takes hundreds of microseconds: never at the forwarding threads' priority.
     runtime::realtime::demote_current_thread(None);
     let key = format!("quadsim/{}/alive/*", s.run);
@@ -453,7 +461,7 @@ fn mirror_liveness(s: &Shared, here: &[Role]) {
     let mut tokens: BTreeMap<Role, zenoh::liveliness::LivelinessToken> = BTreeMap::new();
     let mut mirrors: BTreeMap<Role, iceoryx2::node::Node<ipc::Svc>> = BTreeMap::new();
     let mut announced = Vec::new();
-    let references_in = direction(Service::Reference, here) == Direction::Import;
+    let references_in = direction(Service::Reference, here, there) == Direction::Import;
     while !s.stop.load(Ordering::Relaxed) {
         while let Ok(Some(sample)) = sub.try_recv() {
             let Some(role) = sample
@@ -602,6 +610,47 @@ fn note_end<T: Wire>(service: Service, s: &Shared, entries: &[T]) {
     }
 }
 
+/// The next sample of an exporter's subscriber, if any.
+fn next_sample<T: Wire>(
+    subscriber: &iceoryx2::port::subscriber::Subscriber<ipc::Svc, [T], ()>,
+    service: Service,
+) -> Result<Option<iceoryx2::sample::Sample<ipc::Svc, [T], ()>>> {
+    subscriber
+        .receive()
+        .map_err(|e| anyhow!("{}: receiving: {e:?}", service.iceoryx_name()))
+}
+
+/// Where an exporter's frames go: Zenoh, unless the injected loss takes them.
+struct Outbox<'a> {
+    service: Service,
+    faults: &'a LinkFaults,
+    publisher: &'a zenoh::pubsub::Publisher<'static>,
+}
+
+impl Outbox<'_> {
+    /// Sends `entries` entries (`bytes`) as the frame numbered `seq` (then incremented).
+    fn put(
+        &self,
+        frame: &mut Vec<u8>,
+        seq: &mut u64,
+        counts: &mut ExportCounts,
+        entries: usize,
+        bytes: &[u8],
+    ) {
+        let this = *seq;
+        *seq += 1;
+        if self.faults.drops(self.service, this) {
+            counts.injected_losses += 1;
+            return;
+        }
+        encode(frame, this, monotonic_ns(), entries as u32, bytes);
+        match self.publisher.put(frame.as_slice()).wait() {
+            Ok(()) => counts.sent += 1,
+            Err(_) => counts.send_errors += 1,
+        }
+    }
+}
+
 /// iceoryx2 -> Zenoh for one service.
 fn export<T: Wire>(
     service: Service,
@@ -614,7 +663,7 @@ fn export<T: Wire>(
     };
     let buffer = buffer_of(service, s.vehicles);
     let subscriber =
-        match ipc::subscriber::<T>(&node, service.iceoryx_name(), buffer, buffer, s.vehicles) {
+        match ipc::subscriber::<T, _>(&node, service.iceoryx_name(), buffer, buffer, s.vehicles) {
             Ok(x) => x,
             Err(e) => return setup_failed(&ready, e),
         };
@@ -637,11 +686,20 @@ fn export<T: Wire>(
     let _ = ready.send(Ok(()));
     drop(ready);
     let mut counts = ExportCounts::default();
-    let mut frame = Vec::with_capacity(
-        bridge::FRAME_HEADER + service.max_entries(s.vehicles) * std::mem::size_of::<T>(),
-    );
+    let limit = service.frame_entries(s.vehicles);
+    let mut frame = Vec::with_capacity(bridge::FRAME_HEADER + limit * std::mem::size_of::<T>());
+    let mut payload = Vec::with_capacity(if service.packs() {
+        limit * std::mem::size_of::<T>()
+    } else {
+        0
+    });
     let mut seq = 0u64;
     let mut last_state: Option<u64> = None;
+    let out = Outbox {
+        service,
+        faults: &s.faults,
+        publisher: &publisher,
+    };
     let fd = listener.as_ref().map(ipc::listener_fd);
     while !s.stop.load(Ordering::Relaxed) {
         match (fd, &listener) {
@@ -652,11 +710,31 @@ fn export<T: Wire>(
             }
             _ => std::thread::sleep(Duration::from_micros(200)),
         }
+        if service.packs() {
+            // A burst becomes frames of up to `limit` one-entry samples.
+            loop {
+                payload.clear();
+                let mut n = 0usize;
+                while n < limit {
+                    let Some(sample) = next_sample(&subscriber, service)? else {
+                        break;
+                    };
+                    let entries = sample.payload();
+                    counts.received += 1;
+                    note_end(service, &s, entries);
+                    payload.extend_from_slice(bytes_of(entries));
+                    n += entries.len();
+                }
+                if n == 0 {
+                    break;
+                }
+                out.put(&mut frame, &mut seq, &mut counts, n, &payload);
+            }
+            continue;
+        }
         loop {
-            let sample = match subscriber.receive() {
-                Ok(Some(x)) => x,
-                Ok(None) => break,
-                Err(e) => bail!("{}: receiving: {e:?}", service.iceoryx_name()),
+            let Some(sample) = next_sample(&subscriber, service)? else {
+                break;
             };
             let entries = sample.payload();
             counts.received += 1;
@@ -670,79 +748,230 @@ fn export<T: Wire>(
                 }
             }
             note_end(service, &s, entries);
-            let this = seq;
-            seq += 1;
-            if s.faults.drops(service, this) {
-                counts.injected_losses += 1;
-                continue;
-            }
-            encode(
+            out.put(
                 &mut frame,
-                this,
-                monotonic_ns(),
-                entries.len() as u32,
+                &mut seq,
+                &mut counts,
+                entries.len(),
                 bytes_of(entries),
             );
-            match publisher.put(frame.as_slice()).wait() {
-                Ok(()) => counts.sent += 1,
-                Err(_) => counts.send_errors += 1,
-            }
         }
     }
     Ok(Outcome::Export(service, counts))
 }
 
-/// Zenoh -> iceoryx2 for one service.
+/// The service variant of the importers' ports: its publisher and notifier may be used from
+/// Zenoh's thread (a mutex inside each port); it opens the same services as the processes'
+/// `ipc::Service` (the Python wheel's variant too).
+type Shareable = iceoryx2::service::ipc_threadsafe::Service;
+
+/// Does an importer of `service` publish from Zenoh's callback? The loop's samples do, unless
+/// their delay is injected (a delay must not hold Zenoh's receiving thread, or the samples
+/// behind a delayed one would be delayed twice). References, requests and cycle reports come
+/// in bursts that wake their receiver once: they go through the importer's thread.
+fn publishes_in_callback(service: Service, faults: &LinkFaults) -> bool {
+    matches!(service, Service::State | Service::Command)
+        && (faults.delay_us == 0 || !faults.delay_services.contains(&service))
+}
+
+/// The iceoryx2 side of an importer: frames in, samples out, and the accounting.
+struct Forward<T: Wire> {
+    service: Service,
+    key: String,
+    vehicles: u32,
+    max: usize,
+    publisher: iceoryx2::port::publisher::Publisher<Shareable, [T], ()>,
+    event: Option<iceoryx2::port::notifier::Notifier<Shareable>>,
+    counts: ImportCounts,
+    one_way: Latency,
+    entries: Vec<T>,
+    refusal_shown: bool,
+    /// Why publishing into iceoryx2 failed (the importer stops).
+    failure: Option<String>,
+    first_reference: Arc<AtomicBool>,
+    faults: Arc<LinkFaults>,
+    end_state: Arc<AtomicBool>,
+    end_request: Arc<AtomicBool>,
+    // Last: the ports above are dropped before their node.
+    node: iceoryx2::node::Node<Shareable>,
+}
+
+impl<T: Wire> Forward<T> {
+    /// Decodes, checks and publishes one frame that arrived at `arrived` (CLOCK_MONOTONIC),
+    /// after the injected delay if any. True when a sample was published (to be notified).
+    fn frame(&mut self, arrived: u64, bytes: &[u8]) -> bool {
+        if self.failure.is_some() {
+            return false;
+        }
+        let (_, entry) = self.service.entry();
+        let frame = match decode(bytes, entry, self.max) {
+            Ok(f) => f,
+            Err(e) => {
+                self.counts.refused += 1;
+                if !self.refusal_shown {
+                    self.refusal_shown = true;
+                    eprintln!("quadsim-bridge: {}: refused a frame: {e}", self.key);
+                }
+                return false;
+            }
+        };
+        if !self.counts.arrived(frame.seq) {
+            return false;
+        }
+        let n = read_entries(frame.payload, &mut self.entries);
+        let batch = &self.entries[..n];
+        if let Some(bad) = batch.iter().find(|e| {
+            e.header().version != shared_types::CONTRACT_VERSION
+                || e.header().vehicles != self.vehicles
+        }) {
+            self.counts.refused += 1;
+            if !self.refusal_shown {
+                self.refusal_shown = true;
+                eprintln!(
+                    "quadsim-bridge: {}: refused an entry of contract v{} for a fleet of {} (this bridge: v{}, {} vehicles)",
+                    self.key,
+                    bad.header().version,
+                    bad.header().vehicles,
+                    shared_types::CONTRACT_VERSION,
+                    self.vehicles
+                );
+            }
+            return false;
+        }
+        let delay = self
+            .faults
+            .delay_ns(self.service, batch[0].header().sim_time_ns);
+        if delay > 0 {
+            self.counts.delayed += 1;
+            sleep_until(arrived + delay);
+        }
+        self.one_way
+            .record(monotonic_ns().saturating_sub(frame.sent_ns));
+        // A packed frame is one sample per entry; any other frame is one sample.
+        let per_sample = if self.service.packs() { 1 } else { n };
+        for sample in batch.chunks(per_sample) {
+            if let Err(e) = ipc::publish(&self.publisher, sample) {
+                let e = ipc::name_stuck::<T, _>(&self.node, self.service.iceoryx_name(), e);
+                self.failure = Some(format!(
+                    "publishing {} into iceoryx2: {e}",
+                    self.service.iceoryx_name()
+                ));
+                return false;
+            }
+            self.counts.samples += 1;
+        }
+        self.counts.forwarded += 1;
+        if self.service == Service::Reference && self.counts.forwarded == 1 {
+            self.first_reference.store(true, Ordering::Relaxed);
+        }
+        let end = batch
+            .iter()
+            .any(|e| e.header().flags & FLAG_END_OF_RUN != 0);
+        if end {
+            match self.service {
+                Service::State => self.end_state.store(true, Ordering::Relaxed),
+                Service::Request => self.end_request.store(true, Ordering::Relaxed),
+                _ => {}
+            }
+        }
+        true
+    }
+
+    /// Wakes the receivers waiting on the service's event (a lost wake-up only delays them).
+    fn notify(&self) {
+        if let Some(n) = &self.event {
+            let _ = n.notify();
+        }
+    }
+}
+
+/// Zenoh -> iceoryx2 for one service: from Zenoh's callback for the loop's samples
+/// ([`publishes_in_callback`]: no hand-over between threads on the loop's path), else
+/// through this thread, which wakes the receiver once per burst.
 fn import<T: Wire>(
     service: Service,
     s: Shared,
     ready: mpsc::Sender<Result<(), String>>,
 ) -> Result<Outcome> {
-    let node = match ipc::node(&s.cfg, &format!("bridge-in-{}", service.key())) {
+    let node = match ipc::node_of::<Shareable>(&s.cfg, &format!("bridge-in-{}", service.key())) {
         Ok(n) => n,
         Err(e) => return setup_failed(&ready, e),
     };
-    let max = service.max_entries(s.vehicles);
+    let max = service.frame_entries(s.vehicles);
     let buffer = buffer_of(service, s.vehicles);
-    let mut sender = match Sender::<T>::new(
-        &node,
-        service.iceoryx_name(),
-        buffer,
-        s.vehicles,
-        max,
-        service.event(),
-    ) {
+    let name = service.iceoryx_name();
+    let sample_entries = service.max_entries(s.vehicles);
+    let publisher = match ipc::publisher::<T, _>(&node, name, buffer, s.vehicles, sample_entries) {
+        Ok(x) => x,
+        Err(e) => return setup_failed(&ready, e),
+    };
+    let event = match service.event().map(|e| ipc::notifier(&node, e)).transpose() {
         Ok(x) => x,
         Err(e) => return setup_failed(&ready, e),
     };
     let key = service.zenoh_key(&s.run);
+    let forward = Arc::new(std::sync::Mutex::new(Forward {
+        service,
+        key: key.clone(),
+        vehicles: s.vehicles,
+        max,
+        publisher,
+        event,
+        counts: ImportCounts::default(),
+        one_way: Latency::new("bridge_one_way"),
+        entries: vec![T::default(); max],
+        refusal_shown: false,
+        failure: None,
+        first_reference: s.first_reference.clone(),
+        faults: s.faults.clone(),
+        end_state: s.end_state.clone(),
+        end_request: s.end_request.clone(),
+        node,
+    }));
+    let direct = publishes_in_callback(service, &s.faults);
     // Stamped on arrival, in Zenoh's thread: the injected delay counts from there (a sample
     // that waited in the queue behind a delayed one is not delayed twice).
     let (arrivals, inbox) = mpsc::sync_channel::<(u64, zenoh::sample::Sample)>(buffer.max(64));
-    let _subscriber = match s
+    let in_callback = forward.clone();
+    let declared = s
         .session
         .declare_subscriber(key.clone())
         .callback(move |sample| {
-            let _ = arrivals.send((monotonic_ns(), sample));
+            let arrived = monotonic_ns();
+            if direct {
+                // Only Zenoh's receiving thread of this link takes the lock (and this thread
+                // at the end): it never waits.
+                let Ok(mut f) = in_callback.lock() else {
+                    return;
+                };
+                if f.frame(arrived, &sample.payload().to_bytes()) {
+                    f.notify();
+                }
+            } else {
+                let _ = arrivals.send((arrived, sample));
+            }
         })
-        .wait()
-    {
+        .wait();
+    let _subscriber = match declared {
         Ok(x) => x,
         Err(e) => return setup_failed(&ready, format!("Zenoh subscriber on {key}: {e}")),
     };
     let _ = ready.send(Ok(()));
     drop(ready);
-    let mut counts = ImportCounts::default();
-    let mut one_way = Latency::new("bridge_one_way");
-    let mut entries = vec![T::default(); max];
-    let (_, entry) = service.entry();
-    let mut refusal_shown = false;
     // Samples published since the last notification: the receiver is woken once for all the
     // samples that came together (a planner's answer is a burst of hundreds of references,
     // notified once by the planner; one notification each woke the controller hundreds of
     // times in a row, and the loop's states waited behind them).
     let mut unnotified = 0usize;
+    let failed = |f: &Forward<T>| f.failure.clone();
     while !s.stop.load(Ordering::Relaxed) {
+        if direct {
+            std::thread::sleep(Duration::from_millis(20));
+            if let Some(e) = forward.lock().ok().and_then(|f| failed(&f)) {
+                bail!("{e}");
+            }
+            continue;
+        }
         let next = if unnotified == 0 {
             match inbox.recv_timeout(Duration::from_millis(20)) {
                 Ok(x) => Some(x),
@@ -756,63 +985,31 @@ fn import<T: Wire>(
                 Err(mpsc::TryRecvError::Disconnected) => break,
             }
         };
+        let Ok(mut f) = forward.lock() else {
+            bail!("{key}: the importer's state was poisoned by a panic");
+        };
         let Some((arrived, sample)) = next else {
-            sender.notify();
+            f.notify();
             unnotified = 0;
             continue;
         };
-        let bytes = sample.payload().to_bytes();
-        let frame = match decode(&bytes, entry, max) {
-            Ok(f) => f,
-            Err(e) => {
-                counts.refused += 1;
-                if !refusal_shown {
-                    refusal_shown = true;
-                    eprintln!("quadsim-bridge: {key}: refused a frame: {e}");
-                }
-                continue;
-            }
-        };
-        if !counts.arrived(frame.seq) {
-            continue;
+        if f.frame(arrived, &sample.payload().to_bytes()) {
+            unnotified += 1;
         }
-        let n = read_entries(frame.payload, &mut entries);
-        let batch = &entries[..n];
-        if let Some(bad) = batch.iter().find(|e| {
-            e.header().version != shared_types::CONTRACT_VERSION
-                || e.header().vehicles != s.vehicles
-        }) {
-            counts.refused += 1;
-            if !refusal_shown {
-                refusal_shown = true;
-                eprintln!(
-                    "quadsim-bridge: {key}: refused an entry of contract v{} for a fleet of {} (this bridge: v{}, {} vehicles)",
-                    bad.header().version,
-                    bad.header().vehicles,
-                    shared_types::CONTRACT_VERSION,
-                    s.vehicles
-                );
-            }
-            continue;
+        if let Some(e) = failed(&f) {
+            bail!("{e}");
         }
-        let delay = s.faults.delay_ns(service, batch[0].header().sim_time_ns);
-        if delay > 0 {
-            counts.delayed += 1;
-            sleep_until(arrived + delay);
-        }
-        one_way.record(monotonic_ns().saturating_sub(frame.sent_ns));
-        sender
-            .publish(batch)
-            .with_context(|| format!("publishing {} into iceoryx2", service.iceoryx_name()))?;
-        unnotified += 1;
-        counts.forwarded += 1;
-        if service == Service::Reference && counts.forwarded == 1 {
-            s.first_reference.store(true, Ordering::Relaxed);
-        }
-        note_end(service, &s, batch);
     }
+    drop(_subscriber);
+    let Ok(mut f) = forward.lock() else {
+        bail!("{key}: the importer's state was poisoned by a panic");
+    };
     if unnotified > 0 {
-        sender.notify();
+        f.notify();
     }
-    Ok(Outcome::Import(service, counts, one_way))
+    if let Some(e) = failed(&f) {
+        bail!("{e}");
+    }
+    let one_way = std::mem::replace(&mut f.one_way, Latency::new("bridge_one_way"));
+    Ok(Outcome::Import(service, f.counts, one_way))
 }

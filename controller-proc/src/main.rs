@@ -55,7 +55,7 @@ fn run() -> Result<()> {
     let cfg = ipc::config(&cli.common.prefix, cli.common.delivery())?;
     let ipc_node = ipc::node(&cfg, "controller")?;
     let mut ports = run_loop::Ports {
-        states: ipc::subscriber::<VehicleState>(
+        states: ipc::subscriber::<VehicleState, _>(
             &ipc_node,
             services::STATE,
             buffers.state,
@@ -71,7 +71,7 @@ fn run() -> Result<()> {
             vehicles as usize,
             Some(services::COMMAND_EVENT),
         )?,
-        references: ipc::subscriber::<ReferenceSample>(
+        references: ipc::subscriber::<ReferenceSample, _>(
             &ipc_node,
             services::REFERENCE,
             buffers.reference,

@@ -72,7 +72,7 @@ fn run() -> Result<()> {
         1,
         Some(services::REFERENCE_EVENT),
     )?;
-    let requests = ipc::subscriber::<ReferenceRequest>(
+    let requests = ipc::subscriber::<ReferenceRequest, _>(
         &ipc_node,
         services::REFERENCE_REQUEST,
         buffers.request,

@@ -59,7 +59,7 @@ fn run() -> Result<()> {
             vehicles as usize,
             None,
         )?,
-        commands: ipc::subscriber::<ActuatorCommand>(
+        commands: ipc::subscriber::<ActuatorCommand, _>(
             &ipc_node,
             services::COMMAND,
             buffers.command,
@@ -75,8 +75,12 @@ fn run() -> Result<()> {
     let timeout = Duration::from_secs_f64(cli.startup_timeout);
     let controller_up = ipc::wait_until(timeout, || {
         let (subs, _) = ports.states.peers()?;
-        let (_, pubs) =
-            ipc::peers::<ActuatorCommand>(&ipc_node, services::COMMAND, buffers.command, vehicles)?;
+        let (_, pubs) = ipc::peers::<ActuatorCommand, _>(
+            &ipc_node,
+            services::COMMAND,
+            buffers.command,
+            vehicles,
+        )?;
         Ok(subs > 0 && pubs > 0)
     })?;
     if !controller_up {

@@ -153,12 +153,18 @@ pub fn config(prefix: &str, delivery: Delivery) -> Result<Config, IpcError> {
 
 /// A node named `name` under `cfg` (dead nodes of earlier runs are cleaned up on creation).
 pub fn node(cfg: &Config, name: &str) -> Result<Node<Svc>, IpcError> {
+    node_of::<Svc>(cfg, name)
+}
+
+/// A node of service variant `S` (e.g. `ipc_threadsafe::Service`, whose ports may be shared
+/// between threads; it opens the same services as [`Svc`]).
+pub fn node_of<S: Service>(cfg: &Config, name: &str) -> Result<Node<S>, IpcError> {
     let node_name = NodeName::new(name).map_err(|e| setup(format!("node name {name:?}"), e))?;
     NodeBuilder::new()
         .config(cfg)
         .name(&node_name)
         .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<Svc>()
+        .create::<S>()
         .map_err(|e| setup(format!("creating node {name}"), e))
 }
 
@@ -200,13 +206,12 @@ pub const MIN_BUFFER: usize = 16;
 /// Opens (or creates) a publish-subscribe service of the contract with its fixed QoS: slices of
 /// `T` (one entry per vehicle), for a fleet of `vehicles` (a service created for another N is
 /// refused, naming both).
-pub fn pubsub<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
-    node: &Node<Svc>,
+pub fn pubsub<T: std::fmt::Debug + ZeroCopySend + Copy + 'static, S: Service>(
+    node: &Node<S>,
     name: &str,
     buffer: usize,
     vehicles: u32,
-) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, [T], ()>, IpcError>
-{
+) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<S, [T], ()>, IpcError> {
     let value = AttributeValue::try_from(vehicles.to_string().as_str())
         .map_err(|e| setup(format!("fleet attribute of {name}"), e))?;
     let verifier = AttributeVerifier::new()
@@ -237,7 +242,7 @@ pub fn pubsub<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
                 ) => IpcError::FleetSize {
                     service: name.to_string(),
                     ours: vehicles,
-                    theirs: fleet_of::<T>(node, name),
+                    theirs: fleet_of::<T, _>(node, name),
                 },
                 e => setup(format!("opening service {name}"), e),
             }
@@ -245,8 +250,8 @@ pub fn pubsub<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
 }
 
 /// The fleet size a service was created for, as its attribute says ("?" when unreadable).
-fn fleet_of<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
-    node: &Node<Svc>,
+fn fleet_of<T: std::fmt::Debug + ZeroCopySend + Copy + 'static, S: Service>(
+    node: &Node<S>,
     name: &str,
 ) -> String {
     let Ok(service) = service_name(name) else {
@@ -265,10 +270,10 @@ fn fleet_of<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
 }
 
 /// Opens (or creates) an event service of the contract.
-pub fn event(
-    node: &Node<Svc>,
+pub fn event<S: Service>(
+    node: &Node<S>,
     name: &str,
-) -> Result<iceoryx2::service::port_factory::event::PortFactory<Svc>, IpcError> {
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<S>, IpcError> {
     node.service_builder(&service_name(name)?)
         .event()
         .max_listeners(EVENT_MAX_LISTENERS)
@@ -282,14 +287,14 @@ pub fn event(
 /// its oldest sample and sees the gap in the sequence numbers. On one of
 /// [`Delivery::Lossless`] it waits for room, up to [`LOSSLESS_TIMEOUT`] (or a termination
 /// request), then fails with [`IpcError::SubscriberStuck`].
-pub fn publisher<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
-    node: &Node<Svc>,
+pub fn publisher<T: std::fmt::Debug + ZeroCopySend + Copy + 'static, S: Service>(
+    node: &Node<S>,
     name: &str,
     buffer: usize,
     vehicles: u32,
     max_entries: usize,
-) -> Result<Publisher<Svc, [T], ()>, IpcError> {
-    pubsub::<T>(node, name, buffer, vehicles)?
+) -> Result<Publisher<S, [T], ()>, IpcError> {
+    pubsub::<T, _>(node, name, buffer, vehicles)?
         .publisher_builder()
         .initial_max_slice_len(max_entries.max(1))
         .max_loaned_samples(2)
@@ -311,15 +316,15 @@ pub fn publisher<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
 
 /// Names the service and the stuck subscriber's node of an [`IpcError::SubscriberStuck`]
 /// (registry look-ups: for the error path only); other errors pass through.
-pub fn name_stuck<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
-    node: &Node<Svc>,
+pub fn name_stuck<T: std::fmt::Debug + ZeroCopySend + Copy + 'static, S: Service>(
+    node: &Node<S>,
     name: &str,
     e: IpcError,
 ) -> IpcError {
     match e {
         IpcError::SubscriberStuck { port } => IpcError::Stuck {
             service: name.to_string(),
-            node: stuck_subscriber::<T>(node, name, port),
+            node: stuck_subscriber::<T, _>(node, name, port),
         },
         e => e,
     }
@@ -327,8 +332,8 @@ pub fn name_stuck<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
 
 /// The name of the node whose subscriber on service `name` is `port` (after
 /// [`IpcError::SubscriberStuck`]), or "an unknown subscriber" when it is gone.
-pub fn stuck_subscriber<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
-    node: &Node<Svc>,
+pub fn stuck_subscriber<T: std::fmt::Debug + ZeroCopySend + Copy + 'static, S: Service>(
+    node: &Node<S>,
     name: &str,
     port: u128,
 ) -> String {
@@ -356,7 +361,7 @@ pub fn stuck_subscriber<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
         return unknown();
     };
     let mut found = None;
-    let _ = Node::<Svc>::list(node.config(), |state| {
+    let _ = Node::<S>::list(node.config(), |state| {
         if let NodeState::Alive(view) = &state {
             if *view.id() == owner {
                 found = view.details().as_ref().map(|d| d.name().to_string());
@@ -369,28 +374,28 @@ pub fn stuck_subscriber<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
 }
 
 /// A subscriber with a buffer of `depth` samples.
-pub fn subscriber<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
-    node: &Node<Svc>,
+pub fn subscriber<T: std::fmt::Debug + ZeroCopySend + Copy + 'static, S: Service>(
+    node: &Node<S>,
     name: &str,
     buffer: usize,
     depth: usize,
     vehicles: u32,
-) -> Result<Subscriber<Svc, [T], ()>, IpcError> {
-    pubsub::<T>(node, name, buffer, vehicles)?
+) -> Result<Subscriber<S, [T], ()>, IpcError> {
+    pubsub::<T, _>(node, name, buffer, vehicles)?
         .subscriber_builder()
         .buffer_size(depth.min(buffer))
         .create()
         .map_err(|e| setup(format!("subscriber on {name}"), e))
 }
 
-pub fn notifier(node: &Node<Svc>, name: &str) -> Result<Notifier<Svc>, IpcError> {
+pub fn notifier<S: Service>(node: &Node<S>, name: &str) -> Result<Notifier<S>, IpcError> {
     event(node, name)?
         .notifier_builder()
         .create()
         .map_err(|e| setup(format!("notifier on {name}"), e))
 }
 
-pub fn listener(node: &Node<Svc>, name: &str) -> Result<Listener<Svc>, IpcError> {
+pub fn listener<S: Service>(node: &Node<S>, name: &str) -> Result<Listener<S>, IpcError> {
     event(node, name)?
         .listener_builder()
         .create()
@@ -400,8 +405,8 @@ pub fn listener(node: &Node<Svc>, name: &str) -> Result<Listener<Svc>, IpcError>
 /// Publishes one sample (a slice of `entries`) through a zero-copy loan. Returns the number of
 /// receivers.
 #[inline]
-pub fn publish<T: std::fmt::Debug + ZeroCopySend + Copy>(
-    publisher: &Publisher<Svc, [T], ()>,
+pub fn publish<T: std::fmt::Debug + ZeroCopySend + Copy, S: Service>(
+    publisher: &Publisher<S, [T], ()>,
     entries: &[T],
 ) -> Result<usize, IpcError> {
     let sample = publisher
@@ -420,13 +425,13 @@ pub fn publish<T: std::fmt::Debug + ZeroCopySend + Copy>(
 }
 
 /// Number of subscribers and publishers currently connected to a service.
-pub fn peers<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
-    node: &Node<Svc>,
+pub fn peers<T: std::fmt::Debug + ZeroCopySend + Copy + 'static, S: Service>(
+    node: &Node<S>,
     name: &str,
     buffer: usize,
     vehicles: u32,
 ) -> Result<(usize, usize), IpcError> {
-    let svc = pubsub::<T>(node, name, buffer, vehicles)?;
+    let svc = pubsub::<T, _>(node, name, buffer, vehicles)?;
     let d = svc.dynamic_config();
     Ok((d.number_of_subscribers(), d.number_of_publishers()))
 }
@@ -665,7 +670,7 @@ impl<'n, T: std::fmt::Debug + ZeroCopySend + Copy + 'static> Sender<'n, T> {
             name: name.to_string(),
             buffer,
             vehicles,
-            publisher: publisher::<T>(node, name, buffer, vehicles, max_entries)?,
+            publisher: publisher::<T, _>(node, name, buffer, vehicles, max_entries)?,
             event: event.map(|e| notifier(node, e)).transpose()?,
             sent: 0,
         })
@@ -674,7 +679,8 @@ impl<'n, T: std::fmt::Debug + ZeroCopySend + Copy + 'static> Sender<'n, T> {
     /// Publishes `entries` as one sample without waking anyone.
     #[inline]
     pub fn publish(&mut self, entries: &[T]) -> Result<(), IpcError> {
-        publish(&self.publisher, entries).map_err(|e| name_stuck::<T>(self.node, &self.name, e))?;
+        publish(&self.publisher, entries)
+            .map_err(|e| name_stuck::<T, _>(self.node, &self.name, e))?;
         self.sent += 1;
         Ok(())
     }
@@ -697,6 +703,6 @@ impl<'n, T: std::fmt::Debug + ZeroCopySend + Copy + 'static> Sender<'n, T> {
 
     /// (subscribers, publishers) connected to the service now.
     pub fn peers(&self) -> Result<(usize, usize), IpcError> {
-        peers::<T>(self.node, &self.name, self.buffer, self.vehicles)
+        peers::<T, _>(self.node, &self.name, self.buffer, self.vehicles)
     }
 }

@@ -110,8 +110,8 @@ fn serve<P: Ping, Q: Pong>(
     mut answer: impl FnMut(&P) -> Q,
 ) -> Res<(&'static str, u64)> {
     // Kept to watch the bench's publisher.
-    let ping_service = ipc::pubsub::<P>(node, names.ping, pingpong::PING_BUFFER, 1)?;
-    let pongs = ipc::publisher::<Q>(node, names.pong, pingpong::PONG_BUFFER, 1, 1)?;
+    let ping_service = ipc::pubsub::<P, _>(node, names.ping, pingpong::PING_BUFFER, 1)?;
+    let pongs = ipc::publisher::<Q, _>(node, names.pong, pingpong::PONG_BUFFER, 1, 1)?;
     let (listener, notifier) = match wake {
         WakeMode::Events => (
             Some(ipc::listener(node, names.ping_event)?),
@@ -121,7 +121,7 @@ fn serve<P: Ping, Q: Pong>(
     };
     let fd = listener.as_ref().map(ipc::listener_fd);
     // The subscriber comes last: the bench takes its appearance to mean "every port is up".
-    let pings = ipc::subscriber::<P>(
+    let pings = ipc::subscriber::<P, _>(
         node,
         names.ping,
         pingpong::PING_BUFFER,

@@ -49,6 +49,10 @@ struct Cli {
     /// Without Zenoh's express flag.
     #[arg(long)]
     no_express: bool,
+    /// Zenoh's low-latency transport (no priorities, no fragmentation), as `quadsim-bridge
+    /// --low-latency`; both ends must agree.
+    #[arg(long)]
+    low_latency: bool,
 }
 
 fn main() {
@@ -78,19 +82,10 @@ fn run() -> Result<()> {
         bail!("give --listen or --connect (multicast scouting is off)");
     }
     let mut c = zenoh::Config::default();
-    let mut set = |key: &str, value: String| {
+    for (key, value) in bridge::zenoh_settings(&cli.listen, &cli.connect, cli.low_latency) {
         c.insert_json5(key, &value)
-            .map_err(|e| anyhow!("zenoh setting {key} = {value}: {e}"))
-    };
-    set("mode", "\"peer\"".into())?;
-    set("listen/endpoints", serde_json::to_string(&cli.listen)?)?;
-    set("connect/endpoints", serde_json::to_string(&cli.connect)?)?;
-    set(
-        "connect/retry",
-        "{ period_init_ms: 50, period_max_ms: 500, period_increase_factor: 2 }".into(),
-    )?;
-    set("scouting/multicast/enabled", "false".into())?;
-    set("scouting/gossip/enabled", "false".into())?;
+            .map_err(|e| anyhow!("zenoh setting {key} = {value}: {e}"))?;
+    }
     let session = zenoh::open(c).wait().map_err(|e| anyhow!("{e}"))?;
     let (out_key, in_key) = match cli.role {
         Role::Ping => ("quadsim/pingpong/ping", "quadsim/pingpong/pong"),
@@ -184,7 +179,7 @@ fn run() -> Result<()> {
             let summary = rtt.summary();
             let text = serde_json::to_string_pretty(&serde_json::json!({
                 "sent": sent, "late_or_lost": lost, "round_trip_us": summary,
-                "express": !cli.no_express, "period_us": cli.period_us,
+                "express": !cli.no_express, "low_latency": cli.low_latency, "period_us": cli.period_us,
             }))?;
             println!("{text}");
             if let Some(p) = cli.json {

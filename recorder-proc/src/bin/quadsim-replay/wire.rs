@@ -207,7 +207,7 @@ pub fn replay(
         1,
         Some(services::STATE_EVENT),
     )?;
-    let commands = ipc::subscriber::<ActuatorCommand>(
+    let commands = ipc::subscriber::<ActuatorCommand, _>(
         &plant_node,
         services::COMMAND,
         b.command,
@@ -223,7 +223,7 @@ pub fn replay(
         1,
         Some(services::REFERENCE_EVENT),
     )?;
-    let requests = ipc::subscriber::<ReferenceRequest>(
+    let requests = ipc::subscriber::<ReferenceRequest, _>(
         &planner_node,
         services::REFERENCE_REQUEST,
         b.request,
