@@ -49,6 +49,11 @@ Options:
                        of that host (e.g. "ip netns exec B"; the host must see this folder,
                        as a network namespace does), or is "print": print the commands to run
                        there and wait for them
+  --remote LIST        the processes that run on the other host, comma-separated, from
+                       controller, planner, recorder (e.g. planner,recorder); with
+                       --remote-host. The plant stays here: it owns the clock
+  --remote-host HOSTCMD  how to reach the other host for --remote: as for
+                       --remote-controller (a command prefix, or print)
   --remote-prefix PREFIX  iceoryx2 prefix on the other host (default: --prefix)
   --bridge-listen ENDPOINT  Zenoh endpoint this host's bridge listens on (default
                        tcp/0.0.0.0:7447)
@@ -99,7 +104,7 @@ EOF
 lockstep=0 duration="" vehicles="" config="" out="" prefix="" rt=auto build=1 poll_us="" record=1 trajectory="" restarts=3 mlock=on-fault allow_log_loss=0 log_segment="" log_every=""
 live_addr="" live_every=""
 plant_core="" controller_core="" planner_core="" threads="" controller_cmd=""
-remote_controller="" remote_prefix="" bridge_listen="" bridge_connect="" bridge_core=""
+remote_host="" remote_roles="" remote_controller_given=0 remote_prefix="" bridge_listen="" bridge_connect="" bridge_core=""
 bridge_args=() remote_bridge_args=()
 need_value() { [ $# -ge 2 ] && [ -n "$2" ] || { echo "launch.sh: $1 needs a value (try --help)" >&2; exit 2; }; }
 while [ $# -gt 0 ]; do
@@ -131,7 +136,9 @@ while [ $# -gt 0 ]; do
     --live-every) need_value "$@"; live_every=$2; shift ;;
     --restarts) need_value "$@"; restarts=$2; shift ;;
     --controller) need_value "$@"; controller_cmd=$2; shift ;;
-    --remote-controller) need_value "$@"; remote_controller=$2; shift ;;
+    --remote-controller) need_value "$@"; remote_host=$2; remote_controller_given=1; shift ;;
+    --remote-host) need_value "$@"; remote_host=$2; shift ;;
+    --remote) need_value "$@"; remote_roles=$2; shift ;;
     --remote-prefix) need_value "$@"; remote_prefix=$2; shift ;;
     --bridge-listen) need_value "$@"; bridge_listen=$2; shift ;;
     --bridge-connect) need_value "$@"; bridge_connect=$2; shift ;;
@@ -214,17 +221,44 @@ if [ -n "$controller_cmd" ]; then
     exit 2
   fi
 fi
-# --remote-controller: HOSTCMD prefixes every command of the other host.
+# --remote-controller / --remote-host: HOSTCMD prefixes every command of the other host.
+if [ "$remote_controller_given" = 1 ] && [ -n "$remote_roles" ]; then
+  echo "launch.sh: give --remote-controller HOSTCMD, or --remote LIST with --remote-host HOSTCMD, not both" >&2
+  exit 2
+fi
+[ "$remote_controller_given" = 1 ] && remote_roles=controller
+if [ -n "$remote_roles" ] && [ -z "$remote_host" ]; then
+  echo "launch.sh: --remote '$remote_roles' needs --remote-host HOSTCMD (e.g. \"ip netns exec B\", or print)" >&2
+  exit 2
+fi
+if [ -n "$remote_host" ] && [ -z "$remote_roles" ]; then
+  echo "launch.sh: --remote-host needs --remote LIST (controller, planner, recorder)" >&2
+  exit 2
+fi
+IFS=, read -r -a remote_list <<<"$remote_roles"
+for r in "${remote_list[@]}"; do
+  case "$r" in
+    controller | planner | recorder) ;;
+    plant) echo "launch.sh: --remote '$remote_roles': the plant stays on this host (it owns the clock); valid: controller, planner, recorder" >&2; exit 2 ;;
+    *) echo "launch.sh: --remote '$remote_roles': unknown process '$r'; valid: controller, planner, recorder" >&2; exit 2 ;;
+  esac
+done
+# is_remote ROLE: does ROLE run on the other host?
+is_remote() { [[ ",$remote_roles," == *",$1,"* ]]; }
+if is_remote recorder && [ "$record" = 0 ]; then
+  echo "launch.sh: --remote names the recorder and --no-record turns it off: drop one" >&2
+  exit 2
+fi
 remote_argv=()
-if [ -n "$remote_controller" ] && [ "$remote_controller" != print ]; then
-  read -r -a remote_argv <<<"$remote_controller"
+if [ -n "$remote_host" ] && [ "$remote_host" != print ]; then
+  read -r -a remote_argv <<<"$remote_host"
   if ! command -v "${remote_argv[0]}" >/dev/null; then
-    echo "launch.sh: --remote-controller '$remote_controller': '${remote_argv[0]}' is not a command (e.g. \"ip netns exec B\", or print)" >&2
+    echo "launch.sh: --remote-host/--remote-controller '$remote_host': '${remote_argv[0]}' is not a command (e.g. \"ip netns exec B\", or print)" >&2
     exit 2
   fi
 fi
-if [ -z "$remote_controller" ] && { [ -n "$remote_prefix" ] || [ -n "$bridge_core" ] || [ -n "$bridge_listen" ] || [ -n "$bridge_connect" ] || [ "${#bridge_args[@]}" -gt 0 ] || [ "${#remote_bridge_args[@]}" -gt 0 ]; }; then
-  echo "launch.sh: --remote-prefix, --bridge-* and --remote-bridge-arg need --remote-controller" >&2
+if [ -z "$remote_host" ] && { [ -n "$remote_prefix" ] || [ -n "$bridge_core" ] || [ -n "$bridge_listen" ] || [ -n "$bridge_connect" ] || [ "${#bridge_args[@]}" -gt 0 ] || [ "${#remote_bridge_args[@]}" -gt 0 ]; }; then
+  echo "launch.sh: --remote-prefix, --bridge-* and --remote-bridge-arg need --remote-controller or --remote" >&2
   exit 2
 fi
 mode=$([ "$lockstep" = 1 ] && echo lockstep || echo realtime)
@@ -247,7 +281,7 @@ if [ "$build" = 1 ]; then
 fi
 bin="$root/target/release"
 bins=(plant-proc controller-proc planner-proc quadsim-recorder quadsim-log quadsim-summary)
-[ -n "$remote_controller" ] && bins+=(quadsim-bridge)
+[ -n "$remote_host" ] && bins+=(quadsim-bridge)
 for b in "${bins[@]}"; do
   [ -x "$bin/$b" ] || { echo "launch.sh: $bin/$b is missing; run without --no-build" >&2; exit 1; }
 done
@@ -402,24 +436,31 @@ start() {
 
 echo "launch.sh: $mode run, output $out, prefix $prefix, rt $rt, poll ${poll_us} us, threads $threads, CPUs plant ${plant_core:--} controller ${controller_core:--} planner ${planner_core:--}" >&2
 [ -n "$live_addr" ] && echo "launch.sh: live view on ws://$live_addr (open it in Foxglove; docs/LIVE.md)" >&2
-# shellcheck disable=SC2046
-start planner "$bin/planner-proc" "${common[@]}" --exclusive $(core "$planner_core")
-if [ "$record" = 1 ]; then
-  # shellcheck disable=SC2046
-  start recorder "$bin/quadsim-recorder" "${common[@]}" "${recorder_rt[@]}" "${recorder_args[@]}" $(core "$planner_core")
-fi
 declare -A cmd=() restarted=()
-# shellcheck disable=SC2206
-cmd[planner]="$bin/planner-proc ${common[*]} $(core "$planner_core")"
 [ "${#controller_argv[@]}" -gt 0 ] || controller_argv=("$bin/controller-proc")
-controller_common=("${common[@]}")
-if [ -n "$remote_controller" ]; then
-  # The controller on another host, linked by a bridge on each host (docs/BRIDGE.md).
-  : "${remote_prefix:=$prefix}" "${bridge_listen:=tcp/0.0.0.0:7447}" "${bridge_connect:=$bridge_listen}"
-  controller_common=("${common[@]}")
-  controller_common[1]=$remote_prefix
-  here="plant,planner"
-  [ "$record" = 1 ] && here+=",recorder"
+# The arguments every process gets on each host (the other host has its own prefix).
+remote_common=("${common[@]}")
+[ -n "$remote_host" ] && remote_common[1]=${remote_prefix:-$prefix}
+planner_args=($(core "$planner_core"))
+recorder_full=("$bin/quadsim-recorder" "${recorder_rt[@]}" "${recorder_args[@]}" $(core "$planner_core"))
+controller_args=("${controller_rt[@]}" --poll-us "$poll_us" $(core "$controller_core") $(helper "$controller_core"))
+# The processes here start first: the planner refuses a prefix already in use.
+if ! is_remote planner; then
+  # shellcheck disable=SC2046
+  start planner "$bin/planner-proc" "${common[@]}" --exclusive "${planner_args[@]}"
+  cmd[planner]="$bin/planner-proc ${common[*]} ${planner_args[*]}"
+fi
+if [ "$record" = 1 ] && ! is_remote recorder; then
+  start recorder "${recorder_full[0]}" "${common[@]}" "${recorder_full[@]:1}"
+fi
+if [ -n "$remote_host" ]; then
+  # The other host's processes, linked by a bridge on each host (docs/BRIDGE.md).
+  : "${bridge_listen:=tcp/0.0.0.0:7447}" "${bridge_connect:=$bridge_listen}"
+  here=plant there=""
+  for r in controller planner recorder; do
+    if is_remote "$r"; then there+=${there:+,}$r
+    elif [ "$r" != recorder ] || [ "$record" = 1 ]; then here+=,$r; fi
+  done
   # Every hop of the loop crosses the bridges: SCHED_FIFO below the loop (also in lockstep, as
   # root: they never spin), and in real time on the loop's CPU (no wake-up across vCPUs; the
   # loop's processes sleep most of each tick).
@@ -427,32 +468,55 @@ if [ -n "$remote_controller" ]; then
   if [ "$rt" = on ] || { [ "$rt_option" = auto ] && [ "$(id -u)" = 0 ]; }; then bridge_rt=(--fifo 80); fi
   [ "$lockstep" = 1 ] || : "${bridge_core:=$plant_core}"
   : "${bridge_core:=$planner_core}"
-  bridge_common=("${common[@]}" --run "$prefix" $(core "$bridge_core") "${bridge_rt[@]}")
-  remote_bridge=("$bin/quadsim-bridge" "${controller_common[@]}" --run "$prefix" $(core "$bridge_core") "${bridge_rt[@]}" --here controller --there "$here" --connect "$bridge_connect" "${remote_bridge_args[@]}")
-  remote_controller_cmd=("${controller_argv[@]}" "${controller_common[@]}" "${controller_rt[@]}" --poll-us "$poll_us" $(core "$controller_core") $(helper "$controller_core"))
+  remote_bridge=("$bin/quadsim-bridge" "${remote_common[@]}" --run "$prefix" $(core "$bridge_core") "${bridge_rt[@]}" --here "$there" --there "$here" --connect "$bridge_connect" "${remote_bridge_args[@]}")
   announce=()
-  [ "$remote_controller" = print ] && announce=(--announce-ready --peer-timeout 3600)
-  spawn bridge "$bin/quadsim-bridge" "${bridge_common[@]}" --here "$here" --there controller --listen "$bridge_listen" "${announce[@]}" "${bridge_args[@]}"
-  if [ "$remote_controller" = print ]; then
-    echo "launch.sh: run these on the controller's host (in this order, from a checkout of the same commit):" >&2
+  [ "$remote_host" = print ] && announce=(--announce-ready --peer-timeout 3600)
+  spawn bridge "$bin/quadsim-bridge" "${common[@]}" --run "$prefix" $(core "$bridge_core") "${bridge_rt[@]}" --here "$here" --there "$there" --listen "$bridge_listen" "${announce[@]}" "${bridge_args[@]}"
+  if [ "$remote_host" = print ]; then
+    echo "launch.sh: run these on the other host (in this order, from a checkout of the same commit):" >&2
     echo "  ${remote_bridge[*]} &" >&2
-    echo "  ${remote_controller_cmd[*]}" >&2
-    echo "launch.sh: waiting for them (the bridge says when the controller is up) ..." >&2
+    is_remote planner && echo "  $bin/planner-proc ${remote_common[*]} ${planner_args[*]} &" >&2
+    is_remote recorder && echo "  ${recorder_full[0]} ${remote_common[*]} ${recorder_full[*]:1} &" >&2
+    is_remote controller && echo "  ${controller_argv[*]} ${remote_common[*]} ${controller_args[*]}" >&2
+    echo "launch.sh: waiting for them (the bridge says when each is up) ..." >&2
     await_ready "bridge ready" bridge
-    await_ready "controller ready" bridge
+    # The bridge announces the other host's processes as they come up, in any order.
+    waiting=" ${there//,/ } "
+    while [ -n "${waiting// /}" ]; do
+      if read -r -t 1 -u 3 line; then
+        r=${line% ready}
+        [ "$line" = "$r ready" ] && [[ $waiting == *" $r "* ]] || fail "unexpected readiness line '$line' while waiting for ${waiting}" bridge
+        waiting=${waiting/ $r / }
+        echo "launch.sh: $r is up on the other host" >&2
+      elif [ "$stopping" = 1 ]; then
+        fail "stopped while waiting for the other host"
+      elif ! kill -0 "${pid[bridge]}" 2>/dev/null; then
+        fail "$(label bridge) exited while waiting for the other host" bridge
+      fi
+    done
   else
     spawn remote-bridge "${remote_argv[@]}" "${remote_bridge[@]}"
     await_ready "bridge ready" bridge remote-bridge
     await_ready "bridge ready" bridge remote-bridge
-    controller_argv=("${remote_argv[@]}" "${controller_argv[@]}")
-    # shellcheck disable=SC2046
-    start controller "${controller_argv[@]}" "${controller_common[@]}" "${controller_rt[@]}" --poll-us "$poll_us" $(core "$controller_core") $(helper "$controller_core")
+    if is_remote planner; then
+      start planner "${remote_argv[@]}" "$bin/planner-proc" "${remote_common[@]}" "${planner_args[@]}"
+      cmd[planner]="${remote_argv[*]} $bin/planner-proc ${remote_common[*]} ${planner_args[*]}"
+    fi
+    if is_remote recorder; then
+      start recorder "${remote_argv[@]}" "${recorder_full[0]}" "${remote_common[@]}" "${recorder_full[@]:1}"
+    fi
+    if is_remote controller; then
+      controller_argv=("${remote_argv[@]}" "${controller_argv[@]}")
+      start controller "${controller_argv[@]}" "${remote_common[@]}" "${controller_args[@]}"
+    fi
   fi
-else
-  # shellcheck disable=SC2046
-  start controller "${controller_argv[@]}" "${common[@]}" "${controller_rt[@]}" --poll-us "$poll_us" $(core "$controller_core") $(helper "$controller_core")
 fi
-cmd[controller]="${controller_argv[*]} ${controller_common[*]} ${controller_rt[*]} --poll-us $poll_us $(core "$controller_core") $(helper "$controller_core")"
+controller_common=("${common[@]}")
+is_remote controller && controller_common=("${remote_common[@]}")
+if ! is_remote controller; then
+  start controller "${controller_argv[@]}" "${common[@]}" "${controller_args[@]}"
+fi
+cmd[controller]="${controller_argv[*]} ${controller_common[*]} ${controller_args[*]}"
 plant_args=("${common[@]}" "${plant_rt[@]}" --poll-us "$poll_us")
 [ "$trajectory" = 0 ] && plant_args+=(--no-trajectory)
 # The plant's stderr goes through tee (for plant.log): tell it whether a person is watching.

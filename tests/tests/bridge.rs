@@ -56,27 +56,35 @@ impl Hosts {
 
     /// launch.sh in host A with the controller in host B, under the machine lock.
     fn launch(&self, out: &Path, args: &[&str]) -> Output {
+        let remote = format!("ip netns exec {}", self.b);
+        self.launch_with(out, &["--remote-controller", &remote], args)
+    }
+
+    /// launch.sh in host A with `placement` (the --remote* options) and `args`, under the
+    /// machine lock.
+    fn launch_with(&self, out: &Path, placement: &[&str], args: &[&str]) -> Output {
         let _lock = machine_lock();
+        self.command(out, placement, args)
+            .output()
+            .expect("launch.sh runs")
+    }
+
+    /// The launch.sh command line in host A (prefixes of this test, the veth's endpoints).
+    fn command(&self, out: &Path, placement: &[&str], args: &[&str]) -> Command {
         let prefix = unique_prefix("bra");
         let remote_prefix = unique_prefix("brb");
-        let remote = format!("ip netns exec {}", self.b);
         let out = out.to_str().expect("UTF-8 test folders");
-        Command::new("ip")
-            .args(["netns", "exec", &self.a])
+        let mut c = Command::new("ip");
+        c.args(["netns", "exec", &self.a])
             .arg(root().join("launch.sh"))
             .args(["--no-build", "--out", out, "--prefix", &prefix])
-            .args([
-                "--remote-controller",
-                &remote,
-                "--remote-prefix",
-                &remote_prefix,
-            ])
+            .args(placement)
+            .args(["--remote-prefix", &remote_prefix])
             .args(["--bridge-listen", "tcp/10.77.0.1:7447"])
             .args(["--bridge-connect", "tcp/10.77.0.1:7447"])
             .args(args)
-            .current_dir(root())
-            .output()
-            .expect("launch.sh runs")
+            .current_dir(root());
+        c
     }
 }
 
@@ -129,6 +137,146 @@ fn lockstep_through_the_bridge_equals_the_in_process_run_bit_for_bit() {
     assert_eq!(
         count(service(&b, "command"), "received"),
         num(&controller, "/commands_sent")
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn a_remote_planner_and_recorder_fly_the_lockstep_run_bit_for_bit_and_log_all_of_it() {
+    // Host B runs the planner and the recorder, host A the plant and the controller: the
+    // references cross one way, every state, command, reference and cycle report to the
+    // recorder the other.
+    let hosts = Hosts::new();
+    let out = fresh_dir("bridge-remote-planner");
+    let remote = format!("ip netns exec {}", hosts.b);
+    let o = hosts.launch_with(
+        &out,
+        &["--remote", "planner,recorder", "--remote-host", &remote],
+        &["--lockstep", "--duration", "10"],
+    );
+    assert!(o.status.success(), "{}", describe(&o));
+    let multi = std::fs::read(out.join("trajectory.csv")).unwrap();
+    assert!(
+        multi == in_process_csv(10.0),
+        "the lockstep trajectory with the planner on another host differs from the in-process one"
+    );
+    let a = report(&out, "bridge-plant-host");
+    let b = report(&out, "bridge-remote-host");
+    assert_eq!(num(&a, "/lost_frames") + num(&b, "/lost_frames"), 0);
+    for (service_name, exported, imported) in [
+        ("reference", &b, &a),
+        ("state", &a, &b),
+        ("command", &a, &b),
+        ("cycle", &a, &b),
+    ] {
+        let (out_counts, in_counts) = (
+            service(exported, service_name),
+            service(imported, service_name),
+        );
+        assert_eq!(
+            count(out_counts, "sent"),
+            count(in_counts, "forwarded"),
+            "{service_name}: {exported} {imported}"
+        );
+    }
+    // A reference burst travels packed: fewer frames than references.
+    let references = service(&b, "reference");
+    assert!(
+        count(references, "sent") < count(references, "received"),
+        "{references}"
+    );
+    assert_eq!(
+        count(service(&a, "reference"), "samples"),
+        count(references, "received")
+    );
+    // The remote recorder logged every sample of the run, as `quadsim-log check` verifies.
+    let check = Command::new(bin("quadsim-log"))
+        .args(["check", "--mcap"])
+        .arg(out.join("flight.mcap"))
+        .output()
+        .expect("quadsim-log runs");
+    assert!(check.status.success(), "{}", describe(&check));
+    let recorder = report(&out, "recorder");
+    assert_eq!(num(&recorder, "/messages/missing"), 0, "{recorder}");
+    assert_eq!(num(&recorder, "/messages/states"), 10_001, "{recorder}");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn launch_prints_the_other_host_s_commands_and_flies_once_they_run() {
+    // --remote-host print: launch.sh prints the commands for the other host and waits; the
+    // test runs them in host B as a person would on the other computer.
+    use std::io::BufRead;
+    let hosts = Hosts::new();
+    let out = fresh_dir("bridge-print");
+    let _lock = machine_lock();
+    let mut launch = hosts
+        .command(
+            &out,
+            &["--remote", "controller,planner", "--remote-host", "print"],
+            &["--lockstep", "--duration", "5", "--no-record"],
+        )
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("launch.sh runs");
+    let mut err = std::io::BufReader::new(launch.stderr.take().unwrap());
+    let mut printed = Vec::new();
+    let mut seen = String::new();
+    let mut line = String::new();
+    loop {
+        line.clear();
+        let n = err.read_line(&mut line).unwrap();
+        assert!(
+            n > 0,
+            "launch.sh ended before printing the commands:\n{seen}"
+        );
+        seen.push_str(&line);
+        if line.starts_with("launch.sh: waiting for them") {
+            break;
+        }
+        if let Some(command) = line.strip_prefix("  ") {
+            printed.push(command.trim().trim_end_matches('&').trim().to_string());
+        }
+    }
+    assert_eq!(printed.len(), 3, "bridge, planner, controller:\n{seen}");
+    assert!(
+        printed[0].contains("quadsim-bridge") && printed[0].contains("--here controller,planner"),
+        "{seen}"
+    );
+    assert!(
+        printed[1].contains("planner-proc") && printed[2].contains("controller-proc"),
+        "{seen}"
+    );
+    let mut others: Vec<std::process::Child> = printed
+        .iter()
+        .map(|c| {
+            Command::new("ip")
+                .args(["netns", "exec", &hosts.b])
+                .args(c.split_whitespace())
+                .current_dir(root())
+                .stderr(std::process::Stdio::null())
+                .spawn()
+                .expect("the printed command runs")
+        })
+        .collect();
+    let mut rest = String::new();
+    use std::io::Read;
+    err.read_to_string(&mut rest).unwrap();
+    let status = launch.wait().unwrap();
+    let codes: Vec<_> = others
+        .iter_mut()
+        .map(|c| c.wait().unwrap().code())
+        .collect();
+    assert!(status.success(), "{seen}{rest}");
+    assert_eq!(
+        codes,
+        vec![Some(0); 3],
+        "the other host's processes:\n{seen}{rest}"
+    );
+    let multi = std::fs::read(out.join("trajectory.csv")).unwrap();
+    assert!(
+        multi == in_process_csv(5.0),
+        "the printed setup's trajectory differs from the in-process one"
     );
     let _ = std::fs::remove_dir_all(&out);
 }
