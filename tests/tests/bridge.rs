@@ -203,6 +203,45 @@ fn a_remote_planner_and_recorder_fly_the_lockstep_run_bit_for_bit_and_log_all_of
 }
 
 #[test]
+fn a_fleet_of_eight_in_lockstep_through_the_bridge_equals_the_in_process_fleet() {
+    // Every sample carries the 8 vehicles, one entry each, as one frame.
+    let hosts = Hosts::new();
+    let out = fresh_dir("bridge-fleet8");
+    let o = hosts.launch(
+        &out,
+        &[
+            "--lockstep",
+            "--vehicles",
+            "8",
+            "--duration",
+            "5",
+            "--no-record",
+        ],
+    );
+    assert!(o.status.success(), "{}", describe(&o));
+    let sim = out.join("sim");
+    let s = Command::new(bin("quadsim-sim"))
+        .args(["--vehicles", "8", "--duration", "5", "--out"])
+        .arg(&sim)
+        .output()
+        .expect("quadsim-sim runs");
+    assert!(s.status.success(), "{}", describe(&s));
+    let multi = std::fs::read(out.join("trajectory.csv")).unwrap();
+    assert!(
+        multi == std::fs::read(sim.join("trajectory.csv")).unwrap(),
+        "the lockstep fleet through the bridge differs from the in-process one"
+    );
+    let a = report(&out, "bridge-plant-host");
+    let b = report(&out, "bridge-remote-host");
+    assert_eq!(num(&a, "/lost_frames") + num(&b, "/lost_frames"), 0);
+    assert_eq!(
+        count(service(&a, "state"), "sent"),
+        count(service(&b, "state"), "forwarded")
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
 fn launch_prints_the_other_host_s_commands_and_flies_once_they_run() {
     // --remote-host print: launch.sh prints the commands for the other host and waits; the
     // test runs them in host B as a person would on the other computer.
