@@ -632,7 +632,11 @@ class Runtime:
                 if t_wake - last_state_ns > STATE_TIMEOUT_S * 1e9:
                     # No state for 20 ms: is the plant still there?
                     if not args.wait_for_plant:
-                        if ports.peer("plant") != "alive":
+                        # Absent before the first state is a plant not up yet (across hosts its
+                        # node appears when the bridge mirrors it); dead, or absent after states
+                        # came, is a plant gone.
+                        peer = ports.peer("plant")
+                        if peer == "dead" or (peer == "absent" and self.expected is not None):
                             return "the plant is gone"
                         if t_wake - last_state_ns > args.plant_timeout * 1e9:
                             raise RunError(f"no state from the plant for {args.plant_timeout:g} s; is plant-proc "
