@@ -166,11 +166,12 @@ fn soak(name: &str, stress: bool) {
             let private_from = a_anon + a_file;
             let private_to = b_anon + b_file;
             let growth = private_to as f64 / private_from as f64 - 1.0;
-            // The recorder's heap is checked above; its RSS may still rise by what the
-            // allocator keeps of a segment's high-water mark (+128 KiB, 1.1 %, in the run
-            // under stress-ng whose heap is quoted above).
+            // The recorder's heap is checked above (flat across roll-overs: the leak test);
+            // its RSS may still rise by what the allocator keeps of a segment's high-water
+            // mark: +128 KiB (1.1 %) in one run under stress-ng, +400 KiB (3.5 %) with the
+            // heap flat at 2.69-2.74 MB in a fresh-clone CI run of 2026-12-16.
             let allowed = if names[i] == "quadsim-recorder" {
-                (256.0 / private_from as f64).max(0.01)
+                (512.0 / private_from as f64).max(0.01)
             } else {
                 0.01
             };
