@@ -35,6 +35,13 @@ pub fn bin(name: &str) -> PathBuf {
     p
 }
 
+/// `quadsim SUB`: the front command with its subcommand (`sim`, `log`, `replay`, `run`, ...).
+pub fn quadsim(sub: &str) -> Command {
+    let mut c = Command::new(bin("quadsim"));
+    c.arg(sub);
+    c
+}
+
 static COUNTER: AtomicU32 = AtomicU32::new(0);
 
 /// A run prefix no other test or run uses.

@@ -189,12 +189,12 @@ fn a_remote_planner_and_recorder_fly_the_lockstep_run_bit_for_bit_and_log_all_of
         count(service(&a, "reference"), "samples"),
         count(references, "received")
     );
-    // The remote recorder logged every sample of the run, as `quadsim-log check` verifies.
-    let check = Command::new(bin("quadsim-log"))
+    // The remote recorder logged every sample of the run, as `quadsim log check` verifies.
+    let check = quadsim("log")
         .args(["check", "--mcap"])
         .arg(out.join("flight.mcap"))
         .output()
-        .expect("quadsim-log runs");
+        .expect("quadsim log runs");
     assert!(check.status.success(), "{}", describe(&check));
     let recorder = report(&out, "recorder");
     assert_eq!(num(&recorder, "/messages/missing"), 0, "{recorder}");
@@ -220,11 +220,11 @@ fn a_fleet_of_eight_in_lockstep_through_the_bridge_equals_the_in_process_fleet()
     );
     assert!(o.status.success(), "{}", describe(&o));
     let sim = out.join("sim");
-    let s = Command::new(bin("quadsim-sim"))
+    let s = quadsim("sim")
         .args(["--vehicles", "8", "--duration", "5", "--out"])
         .arg(&sim)
         .output()
-        .expect("quadsim-sim runs");
+        .expect("quadsim sim runs");
     assert!(s.status.success(), "{}", describe(&s));
     let multi = std::fs::read(out.join("trajectory.csv")).unwrap();
     assert!(
@@ -270,7 +270,7 @@ fn launch_prints_the_other_host_s_commands_and_flies_once_they_run() {
             "launch.sh ended before printing the commands:\n{seen}"
         );
         seen.push_str(&line);
-        if line.starts_with("launch.sh: waiting for them") {
+        if line.starts_with("quadsim run: waiting for them") {
             break;
         }
         if let Some(command) = line.strip_prefix("  ") {

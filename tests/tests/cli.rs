@@ -1,36 +1,135 @@
-//! The binaries and the launch script answer --help and refuse bad input with clear messages.
+//! The binaries, the `quadsim` command and the launch script answer --help and refuse bad
+//! input with clear messages; `launch.sh` and `quadsim run` are one front door.
 
-use std::process::Command;
+use std::process::{Command, Output};
 use tests::*;
 
 #[test]
-fn every_binary_has_help() {
-    for b in [
-        "plant-proc",
-        "controller-proc",
-        "planner-proc",
-        "quadsim-sim",
-        "quadsim-summary",
-    ] {
+fn every_binary_and_subcommand_has_help() {
+    for b in ["plant-proc", "controller-proc", "planner-proc", "quadsim"] {
         let o = Command::new(bin(b)).arg("--help").output().unwrap();
         assert!(o.status.success(), "{b}: {}", describe(&o));
         assert!(String::from_utf8_lossy(&o.stdout).contains("Usage"), "{b}");
     }
+    for sub in ["run", "sim", "log", "replay", "summary", "contract"] {
+        let o = quadsim(sub).arg("--help").output().unwrap();
+        assert!(o.status.success(), "quadsim {sub}: {}", describe(&o));
+        let text = String::from_utf8_lossy(&o.stdout);
+        assert!(
+            text.contains(&format!("Usage: quadsim {sub}")),
+            "{sub}: {text}"
+        );
+    }
     let o = launch(&["--help"]);
     assert!(o.status.success());
-    assert!(String::from_utf8_lossy(&o.stdout).contains("--lockstep"));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("--lockstep") && text.contains("Usage: quadsim run"),
+        "{text}"
+    );
+}
+
+/// The front door's answers, through launch.sh and through `quadsim run`.
+fn both(args: &[&str]) -> [Output; 2] {
+    [
+        launch(args),
+        quadsim("run")
+            .args(args)
+            .current_dir(root())
+            .output()
+            .unwrap(),
+    ]
 }
 
 #[test]
-fn launch_script_refuses_bad_options() {
-    let o = launch(&["--frobnicate"]);
-    assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("unknown option '--frobnicate'"));
-    let o = launch(&["--duration", "ten"]);
-    assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("'ten' is not a number"));
-    let o = launch(&["--config", "/nonexistent.toml"]);
-    assert_eq!(o.status.code(), Some(2));
+fn the_front_door_refuses_bad_options_naming_them() {
+    for o in both(&["--frobnicate"]) {
+        assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
+        assert!(
+            String::from_utf8_lossy(&o.stderr).contains("'--frobnicate'"),
+            "{}",
+            describe(&o)
+        );
+    }
+    for o in both(&["--duration", "ten"]) {
+        assert_eq!(o.status.code(), Some(2));
+        assert!(
+            String::from_utf8_lossy(&o.stderr).contains("'ten' is not a number"),
+            "{}",
+            describe(&o)
+        );
+    }
+    for o in both(&["--config", "/nonexistent.toml"]) {
+        assert_eq!(o.status.code(), Some(2));
+        assert!(
+            String::from_utf8_lossy(&o.stderr).contains("/nonexistent.toml"),
+            "{}",
+            describe(&o)
+        );
+    }
+    for o in both(&["--remote", "plant", "--remote-host", "print"]) {
+        assert_eq!(o.status.code(), Some(2));
+        assert!(
+            String::from_utf8_lossy(&o.stderr).contains("valid: controller, planner, recorder"),
+            "{}",
+            describe(&o)
+        );
+    }
+    for o in both(&["--plant-core", "7"]) {
+        assert_eq!(o.status.code(), Some(2));
+        assert!(
+            String::from_utf8_lossy(&o.stderr).contains("CPU 7 of --plant-core"),
+            "{}",
+            describe(&o)
+        );
+    }
+    // A bad scenario is refused before any process starts, naming the key.
+    let dir = fresh_dir("run-badcfg");
+    let cfg = scenario_file(&dir, "bad.toml", "[vehicle]\nmass = -1.0\n");
+    for o in both(&[
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        dir.to_str().unwrap(),
+    ]) {
+        assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
+        assert!(
+            String::from_utf8_lossy(&o.stderr).contains("vehicle.mass"),
+            "{}",
+            describe(&o)
+        );
+    }
+}
+
+#[test]
+fn quadsim_run_flies_a_lockstep_run_like_launch_sh() {
+    let out = fresh_dir("quadsim-run");
+    let prefix = unique_prefix("qrun");
+    let _lock = machine_lock();
+    let o = quadsim("run")
+        .args([
+            "--lockstep",
+            "--duration",
+            "2",
+            "--no-record",
+            "--prefix",
+            &prefix,
+        ])
+        .arg("--out")
+        .arg(&out)
+        .current_dir(root())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", describe(&o));
+    let plant = report(&out, "plant");
+    assert_eq!(plant["outcome"], "completed", "{plant}");
+    let summary = report(&out, "summary");
+    assert_eq!(
+        summary["processes"]["plant"]["ended"], "exit status 0",
+        "{summary}"
+    );
+    let rows = csv_rows(&out.join("trajectory.csv"));
+    assert_eq!(rows.len(), 2001);
 }
 
 #[test]
@@ -42,9 +141,14 @@ fn a_bad_config_is_refused_naming_the_key_and_its_place() {
         "plant-proc",
         "controller-proc",
         "planner-proc",
-        "quadsim-sim",
+        "quadsim sim",
     ] {
-        let o = Command::new(bin(b))
+        let mut c = if b == "quadsim sim" {
+            quadsim("sim")
+        } else {
+            Command::new(bin(b))
+        };
+        let o = c
             .args([
                 "--config",
                 cfg.to_str().unwrap(),
@@ -58,7 +162,7 @@ fn a_bad_config_is_refused_naming_the_key_and_its_place() {
         assert!(err.contains("kx_1") && err.contains("line 3"), "{b}: {err}");
     }
     std::fs::write(&cfg, "[vehicle]\nmass = 0.0\n").unwrap();
-    let o = Command::new(bin("quadsim-sim"))
+    let o = quadsim("sim")
         .args([
             "--config",
             cfg.to_str().unwrap(),

@@ -22,7 +22,7 @@ fn lockstep_through_three_processes_equals_the_in_process_run_bit_for_bit() {
     );
     // The release in-process command agrees too.
     let sim_out = out.join("sim");
-    let s = std::process::Command::new(bin("quadsim-sim"))
+    let s = quadsim("sim")
         .args(["--out", sim_out.to_str().unwrap()])
         .output()
         .unwrap();
@@ -198,7 +198,7 @@ fn the_realistic_presets_fly_through_the_three_processes() {
         );
         assert!(o.status.success(), "{preset}: {}", describe(&o));
         let sim = out.join("sim");
-        let s = std::process::Command::new(bin("quadsim-sim"))
+        let s = quadsim("sim")
             .args([
                 "--config",
                 cfg.to_str().unwrap(),
@@ -230,9 +230,9 @@ fn the_realistic_presets_fly_through_the_three_processes() {
     assert_eq!(num(&report(&out, "plant"), "/ticks"), 8000);
 }
 
-/// `quadsim-log check`'s completeness line of `topic`: (present, expected, missing).
+/// `quadsim log check`'s completeness line of `topic`: (present, expected, missing).
 fn completeness(mcap: &std::path::Path, topic: &str) -> (u64, u64, u64) {
-    let o = std::process::Command::new(bin("quadsim-log"))
+    let o = quadsim("log")
         .args(["check", "--mcap", mcap.to_str().unwrap()])
         .output()
         .unwrap();
@@ -252,7 +252,7 @@ fn completeness(mcap: &std::path::Path, topic: &str) -> (u64, u64, u64) {
 fn five_lockstep_runs_under_stress_record_every_sample_and_equal_the_in_process_run() {
     let _lock = machine_lock();
     let sim = fresh_dir("lossless-sim");
-    let s = std::process::Command::new(bin("quadsim-sim"))
+    let s = quadsim("sim")
         .args(["--out", sim.to_str().unwrap()])
         .output()
         .unwrap();
@@ -276,7 +276,7 @@ fn five_lockstep_runs_under_stress_record_every_sample_and_equal_the_in_process_
         );
         assert!(
             csv == reference,
-            "run {i}: trajectory differs from quadsim-sim"
+            "run {i}: trajectory differs from quadsim sim"
         );
         let mcap = out.join("flight.mcap");
         for (topic, expected) in [

@@ -19,7 +19,7 @@ fn seed() -> u64 {
 }
 
 fn check_log_reads(out: &std::path::Path) -> String {
-    let o = Command::new(bin("quadsim-log"))
+    let o = quadsim("log")
         .args(["check", "--mcap", out.join("flight.mcap").to_str().unwrap()])
         .output()
         .unwrap();

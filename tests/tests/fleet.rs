@@ -7,9 +7,9 @@ use std::path::Path;
 use std::process::Command;
 use tests::*;
 
-/// `quadsim-sim` with `args`, into `out`.
+/// `quadsim sim` with `args`, into `out`.
 fn in_process(out: &Path, args: &[&str]) {
-    let s = Command::new(bin("quadsim-sim"))
+    let s = quadsim("sim")
         .args(args)
         .args(["--out", out.to_str().unwrap()])
         .output()
@@ -206,7 +206,7 @@ fn a_decimated_fleet_log_counts_every_sample_it_leaves_out() {
     assert_eq!(num(m, "/states"), 4000 / 7 + 2, "{rec}");
     assert_eq!(num(m, "/state_entries"), 16 * (4000 / 7 + 2), "{rec}");
     // The log's own check agrees: one tick in 7, nothing missing.
-    let check = Command::new(bin("quadsim-log"))
+    let check = quadsim("log")
         .args(["check", "--mcap"])
         .arg(out.join("flight.mcap"))
         .output()

@@ -17,7 +17,7 @@ fn python_validate(file: &std::path::Path, extra: &[&str]) -> std::process::Outp
 }
 
 fn export(mcap: &std::path::Path) -> Vec<u8> {
-    let o = Command::new(bin("quadsim-log"))
+    let o = quadsim("log")
         .args(["export", "--mcap", mcap.to_str().unwrap(), "--csv", "-"])
         .output()
         .unwrap();
@@ -26,7 +26,7 @@ fn export(mcap: &std::path::Path) -> Vec<u8> {
 }
 
 fn count(flight: &std::path::Path, topic: &str) -> u64 {
-    let o = Command::new(bin("quadsim-log"))
+    let o = quadsim("log")
         .args(["check", "--mcap", flight.to_str().unwrap()])
         .output()
         .unwrap();
@@ -43,7 +43,7 @@ fn count(flight: &std::path::Path, topic: &str) -> u64 {
 #[test]
 fn in_process_log_holds_every_sample_and_decodes_to_the_simulated_values() {
     let out = fresh_dir("mcap-inproc");
-    let o = Command::new(bin("quadsim-sim"))
+    let o = quadsim("sim")
         .args(["--out", out.to_str().unwrap()])
         .output()
         .unwrap();
@@ -140,7 +140,7 @@ fn a_paused_recorder_records_the_gap_counts_the_loss_per_topic_and_the_exit_stat
         "the summary shows the loss: {stdout}"
     );
     let mcap = out.join("flight.mcap");
-    let check = Command::new(bin("quadsim-log"))
+    let check = quadsim("log")
         .args(["check", "--mcap", mcap.to_str().unwrap()])
         .output()
         .unwrap();
@@ -201,7 +201,7 @@ fn a_recorder_killed_with_sigkill_leaves_a_readable_file() {
     assert!(!o.status.success(), "{}", describe(&o));
     assert_eq!(report(&out, "plant")["outcome"], "completed");
     let mcap = out.join("flight.mcap");
-    let check = Command::new(bin("quadsim-log"))
+    let check = quadsim("log")
         .args(["check", "--mcap", mcap.to_str().unwrap()])
         .output()
         .unwrap();

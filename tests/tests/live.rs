@@ -252,7 +252,7 @@ fn check_run(out: &std::path::Path, o: &std::process::Output, seconds: u64) -> V
     assert_eq!(num(&rec, "/messages/missing"), 0, "{rec}");
     assert!(num(&rec, "/messages/states") >= ticks, "{rec}");
     assert!(num(&rec, "/messages/commands") >= ticks, "{rec}");
-    let check = Command::new(bin("quadsim-log"))
+    let check = quadsim("log")
         .args(["check", "--mcap", out.join("flight.mcap").to_str().unwrap()])
         .output()
         .unwrap();

@@ -1,4 +1,4 @@
-//! `quadsim-replay` (issue 16): flight logs of real runs replayed through the real
+//! `quadsim replay` (issue 16): flight logs of real runs replayed through the real
 //! controller-proc over iceoryx2, compared bit for bit; and the Lyapunov health monitor on the
 //! runs that keep the design's assumptions and on one that breaks them.
 
@@ -11,11 +11,11 @@ use std::time::Duration;
 use tests::*;
 
 fn quadsim_replay(flight: &Path, extra: &[&str]) -> Output {
-    Command::new(bin("quadsim-replay"))
+    quadsim("replay")
         .arg(flight)
         .args(extra)
         .output()
-        .expect("quadsim-replay runs")
+        .expect("quadsim replay runs")
 }
 
 fn stdout(o: &Output) -> String {
@@ -34,10 +34,10 @@ fn number_before(text: &str, suffix: &str) -> u64 {
         .unwrap_or_else(|| panic!("no number before {suffix:?} in {text}"))
 }
 
-/// `quadsim-sim` with `config` (None: the paper) for `duration` seconds; the log's path.
+/// `quadsim sim` with `config` (None: the paper) for `duration` seconds; the log's path.
 fn in_process_log(name: &str, config: Option<&Path>, duration: &str) -> PathBuf {
     let out = fresh_dir(name);
-    let mut c = Command::new(bin("quadsim-sim"));
+    let mut c = quadsim("sim");
     c.args(["--out", out.to_str().unwrap(), "--duration", duration]);
     if let Some(config) = config {
         c.arg("--config").arg(config);

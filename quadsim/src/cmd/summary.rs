@@ -1,4 +1,4 @@
-//! `quadsim-summary`: merges the processes' reports of a run into `summary.json` and prints the
+//! `quadsim summary`: merges the processes' reports of a run into `summary.json` and prints the
 //! one-screen summary ([`recorder::summary`]). It works from the reports that exist: a process
 //! that wrote none (it was killed, or failed) is named with how it ended (`--ended`, from the
 //! launch script). It counts what the logs lost (CSV rows, MCAP messages per topic), repairs a
@@ -6,15 +6,13 @@
 //! unless `--allow-log-loss`.
 
 use anyhow::{Context, Result};
-use clap::Parser;
 use recorder::summary::summarize;
 use std::path::PathBuf;
 
 /// Merges plant.json, controller.json, planner.json and recorder.json of a run folder into
 /// summary.json and prints a one-screen summary; exits 3 when a log lost samples.
-#[derive(Parser, Debug)]
-#[command(version, about, long_about = None)]
-struct Cli {
+#[derive(clap::Args, Debug)]
+pub struct Cli {
     /// The run's output folder.
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
@@ -33,21 +31,12 @@ fn parse_ended(s: &str) -> Result<(String, String), String> {
         .ok_or_else(|| format!("'{s}' is not NAME=HOW (e.g. plant=exit status 0)"))
 }
 
-fn main() {
-    match run() {
-        Ok(code) => std::process::exit(code),
-        Err(e) => {
-            eprintln!(
-                "quadsim-summary: error: {}",
-                runtime::cli::error_text(e.as_ref())
-            );
-            std::process::exit(1);
-        }
-    }
+/// `quadsim summary`: exit status 0, 3 when a log lost samples, 1 on an error.
+pub fn main(cli: Cli) -> i32 {
+    crate::report_error("summary", run(cli))
 }
 
-fn run() -> Result<i32> {
-    let cli = Cli::parse();
+fn run(cli: Cli) -> Result<i32> {
     let ended = cli.ended.iter().cloned().collect();
     let s = summarize(&cli.out, &ended, cli.allow_log_loss)?;
     let path = cli.out.join("summary.json");

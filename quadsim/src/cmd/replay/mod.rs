@@ -1,4 +1,4 @@
-//! `quadsim-replay`: replays a flight log through the controller and compares every command
+//! `quadsim replay`: replays a flight log through the controller and compares every command
 //! with the recorded one, bit for bit (`recorder::replay`).
 //!
 //! By default the real `controller-proc` answers, over iceoryx2 in lockstep: this tool plays
@@ -10,7 +10,6 @@
 mod wire;
 
 use anyhow::{Context, Result};
-use clap::Parser;
 use recorder::replay::{self, Controller, InProcess, Plan, Recorded};
 use shared_types::config::Scenario;
 use std::path::{Path, PathBuf};
@@ -24,9 +23,8 @@ use std::time::Instant;
 /// differs (the tick, the time, the field and both values are printed) or the replay failed;
 /// 2 every compared command is identical but some ticks could not be replayed or compared (a
 /// log with gaps: they are listed).
-#[derive(Parser, Debug)]
-#[command(version)]
-struct Cli {
+#[derive(clap::Args, Debug)]
+pub struct Cli {
     /// The flight log (flight.mcap; later segments are read with it).
     flight: PathBuf,
     /// Run the controller library in this process instead of controller-proc over iceoryx2.
@@ -52,19 +50,11 @@ struct Cli {
     timeout: f64,
 }
 
-fn main() {
+/// `quadsim replay`: exit status 0, 1 or 2 (see [`Cli`]).
+pub fn main(cli: Cli) -> i32 {
     runtime::ipc::quiet_logs();
     runtime::ipc::install_termination_handler();
-    match run() {
-        Ok(code) => std::process::exit(code),
-        Err(e) => {
-            eprintln!(
-                "quadsim-replay: error: {}",
-                runtime::cli::error_text(e.as_ref())
-            );
-            std::process::exit(1);
-        }
-    }
+    crate::report_error("replay", run(cli))
 }
 
 /// "3, 7-9, 12" for sorted ticks (at most `max` ranges shown).
@@ -126,13 +116,12 @@ fn describe(rec: &Recorded, plan: &Plan) {
     }
 }
 
-fn run() -> Result<i32> {
-    let cli = Cli::parse();
+fn run(cli: Cli) -> Result<i32> {
     let started = Instant::now();
     let rec =
         replay::read(&cli.flight).with_context(|| format!("reading {}", cli.flight.display()))?;
     println!(
-        "quadsim-replay: {} ({}, contract v{}{}): {} commands, {} states, {} references",
+        "quadsim replay: {} ({}, contract v{}{}): {} commands, {} states, {} references",
         cli.flight.display(),
         rec.mode,
         rec.contract_version,
@@ -240,7 +229,7 @@ fn run() -> Result<i32> {
         }
     };
     eprintln!(
-        "quadsim-replay: done in {:.2} s",
+        "quadsim replay: done in {:.2} s",
         started.elapsed().as_secs_f64()
     );
     Ok(code)

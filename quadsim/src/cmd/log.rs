@@ -1,7 +1,7 @@
-//! `quadsim-log`: tools for a run's flight log (`flight.mcap`) — figures, CSV export, a check.
+//! `quadsim log`: tools for a run's flight log (`flight.mcap`) — figures, CSV export, a check.
 
 use anyhow::{bail, Context, Result};
-use clap::{Parser, Subcommand};
+use clap::Subcommand;
 use recorder::figures::{render_all, FigureData, LatencyCurve};
 use recorder::fleet_figures::{read_fleet, render_fleet, FleetFigures};
 use recorder::flightlog::read::{fleet_tracks, read_flight, Flight};
@@ -11,9 +11,8 @@ use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 
 /// Reads a quadsim flight log (MCAP), finished or cut short by a killed recorder.
-#[derive(Parser, Debug)]
-#[command(version, about, long_about = None)]
-struct Cli {
+#[derive(clap::Args, Debug)]
+pub struct Cli {
     #[command(subcommand)]
     command: Command,
 }
@@ -81,21 +80,16 @@ fn output(csv: &std::path::Path) -> Result<Box<dyn Write>> {
     })
 }
 
-fn main() {
-    if let Err(e) = run() {
-        eprintln!(
-            "quadsim-log: error: {}",
-            runtime::cli::error_text(e.as_ref())
-        );
-        std::process::exit(1);
-    }
+/// `quadsim log`: exit status 0, or 1 with the error printed.
+pub fn main(cli: Cli) -> i32 {
+    crate::report_error("log", run(cli).map(|()| 0))
 }
 
 fn read(path: &std::path::Path) -> Result<Flight> {
     let flight = read_flight(path).with_context(|| format!("reading {}", path.display()))?;
     if flight.truncated {
         eprintln!(
-            "quadsim-log: {} has no summary (its writer was stopped hard); read {} rows up to: {}",
+            "quadsim log: {} has no summary (its writer was stopped hard); read {} rows up to: {}",
             path.display(),
             flight.rows.len(),
             flight
@@ -137,7 +131,7 @@ fn curve(name: &str, values_us: &[f64]) -> Option<LatencyCurve> {
 fn plot_fleet(mcap: &std::path::Path, out: &std::path::Path, fleet: &FleetFigures) -> Result<()> {
     if fleet.read.truncated {
         eprintln!(
-            "quadsim-log: {} has no summary (its writer was stopped hard); read {} ticks up to: {}",
+            "quadsim log: {} has no summary (its writer was stopped hard); read {} ticks up to: {}",
             mcap.display(),
             fleet.ticks,
             fleet
@@ -157,39 +151,41 @@ fn plot_fleet(mcap: &std::path::Path, out: &std::path::Path, fleet: &FleetFigure
     Ok(())
 }
 
-fn run() -> Result<()> {
-    match Cli::parse().command {
-        Command::Plot { mcap, out } => {
-            if let Some(fleet) =
-                read_fleet(&mcap).with_context(|| format!("reading {}", mcap.display()))?
-            {
-                return plot_fleet(&mcap, &out, &fleet);
-            }
-            let flight = read(&mcap)?;
-            if flight.rows.is_empty() {
-                bail!("{} holds no complete cycle to plot", mcap.display());
-            }
-            let latencies: Vec<_> = [
-                curve("round trip", &flight.round_trip_us),
-                curve("plant wake jitter", &flight.wake_jitter_us),
-                curve("deadline slack", &flight.deadline_slack_us),
-            ]
-            .into_iter()
-            .flatten()
-            .collect();
-            let title = mcap.display().to_string();
-            let data = FigureData {
-                rows: &flight.rows,
-                trees: &flight.trees,
-                path: &flight.path,
-                latencies: &latencies,
-                title: &title,
-            };
-            let files = render_all(&out, &data)?;
-            for f in files {
-                println!("{}", f.display());
-            }
-        }
+/// `quadsim log plot`: the figures of a flight log (one vehicle's, or a fleet's) into `out`.
+pub fn plot(mcap: &std::path::Path, out: &std::path::Path) -> Result<()> {
+    if let Some(fleet) = read_fleet(mcap).with_context(|| format!("reading {}", mcap.display()))? {
+        return plot_fleet(mcap, out, &fleet);
+    }
+    let flight = read(&mcap)?;
+    if flight.rows.is_empty() {
+        bail!("{} holds no complete cycle to plot", mcap.display());
+    }
+    let latencies: Vec<_> = [
+        curve("round trip", &flight.round_trip_us),
+        curve("plant wake jitter", &flight.wake_jitter_us),
+        curve("deadline slack", &flight.deadline_slack_us),
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
+    let title = mcap.display().to_string();
+    let data = FigureData {
+        rows: &flight.rows,
+        trees: &flight.trees,
+        path: &flight.path,
+        latencies: &latencies,
+        title: &title,
+    };
+    let files = render_all(&out, &data)?;
+    for f in files {
+        println!("{}", f.display());
+    }
+    Ok(())
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Plot { mcap, out } => plot(&mcap, &out)?,
         Command::Export { mcap, csv } => {
             let flight = read(&mcap)?;
             let mut w = output(&csv)?;
@@ -273,7 +269,7 @@ fn run() -> Result<()> {
                 .with_context(|| format!("reading {}", mcap.display()))?;
             if fleet.read.truncated {
                 eprintln!(
-                    "quadsim-log: {} has no summary (its writer was stopped hard); read up to: {}",
+                    "quadsim log: {} has no summary (its writer was stopped hard); read up to: {}",
                     mcap.display(),
                     fleet
                         .read

@@ -1,7 +1,7 @@
 //! Prints or writes the wire contract for other languages (`runtime::foreign`): the C header
 //! and the Python module, from the Rust definitions.
 
-use clap::{Parser, ValueEnum};
+use clap::ValueEnum;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -16,9 +16,8 @@ enum Language {
 }
 
 /// The quadsim wire contract for C, C++ and Python, written from the Rust definitions.
-#[derive(Debug, Parser)]
-#[command(version)]
-struct Cli {
+#[derive(Debug, clap::Args)]
+pub struct Cli {
     /// Print this language's file to standard output.
     #[arg(value_enum)]
     language: Option<Language>,
@@ -41,12 +40,12 @@ fn write(root: &Path, rel: &str, text: &str) -> std::io::Result<()> {
         std::fs::create_dir_all(dir)?;
     }
     std::fs::write(&path, text)?;
-    eprintln!("quadsim-contract: wrote {}", path.display());
+    eprintln!("quadsim contract: wrote {}", path.display());
     Ok(())
 }
 
-fn main() -> ExitCode {
-    let cli = Cli::parse();
+/// `quadsim contract`: exit status 0, 1 (a file not written) or 2 (nothing asked).
+pub fn main(cli: Cli) -> ExitCode {
     if cli.write {
         let root = cli
             .root
@@ -57,7 +56,7 @@ fn main() -> ExitCode {
         ] {
             if let Err(e) = write(&root, rel, &text) {
                 eprintln!(
-                    "quadsim-contract: cannot write {}: {e}",
+                    "quadsim contract: cannot write {}: {e}",
                     root.join(rel).display()
                 );
                 return ExitCode::FAILURE;
@@ -67,7 +66,7 @@ fn main() -> ExitCode {
     }
     let Some(language) = cli.language else {
         eprintln!(
-            "quadsim-contract: name a language (c, python, json) or give --write; see --help"
+            "quadsim contract: name a language (c, python, json) or give --write; see --help"
         );
         return ExitCode::from(2);
     };

@@ -1,7 +1,6 @@
-//! `quadsim-sim`: the paper's scenario in one process, no IPC, deterministic.
+//! `quadsim sim`: the paper's scenario in one process, no IPC, deterministic.
 
 use anyhow::{Context, Result};
-use clap::Parser;
 use recorder::flightlog::FlightLog;
 use shared_types::config::Scenario;
 use sim::run_recorded;
@@ -11,9 +10,8 @@ use std::path::PathBuf;
 
 /// Runs a scenario in process (plant, controller and planner in one thread) and writes
 /// trajectory.csv and summary.json into the output folder.
-#[derive(Parser, Debug)]
-#[command(version, about, long_about = None)]
-struct Cli {
+#[derive(clap::Args, Debug)]
+pub struct Cli {
     /// Scenario file (TOML); the paper's scenario when omitted.
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
@@ -28,18 +26,12 @@ struct Cli {
     vehicles: Option<u32>,
 }
 
-fn main() {
-    if let Err(e) = run() {
-        eprintln!(
-            "quadsim-sim: error: {}",
-            runtime::cli::error_text(e.as_ref())
-        );
-        std::process::exit(1);
-    }
+/// `quadsim sim`: exit status 0, or 1 with the error printed.
+pub fn main(cli: Cli) -> i32 {
+    crate::report_error("sim", run(cli).map(|()| 0))
 }
 
-fn run() -> Result<()> {
-    let cli = Cli::parse();
+fn run(cli: Cli) -> Result<()> {
     let mut scenario = Scenario::load_or_paper(cli.config.as_deref())?;
     if let Some(d) = cli.duration {
         scenario.run.duration = d;
