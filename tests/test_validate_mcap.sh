@@ -245,7 +245,7 @@ with open(dst.replace(".mcap", "_inprogress.mcap"), "wb") as f:
 print(cut, expected)
 PYEOF
 
-"$py" "$tmp/gen.py" "$root/recorder-proc/schemas" "$tmp"
+"$py" "$tmp/gen.py" "$root/flightlog/schemas" "$tmp"
 total="$(cat "$tmp/good.count")"
 read -r cut_at cut_expected < <("$py" "$tmp/cut.py" "$tmp/good_zstd.mcap" "$tmp/truncated.mcap")
 echo "generated: $total messages per good file; truncated copy cut at byte $cut_at (expect $cut_expected messages)"

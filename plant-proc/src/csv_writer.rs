@@ -8,8 +8,8 @@
 //! file of complete rows (but for a kill inside a write(2) itself, which the launch script's
 //! summary repairs and reports).
 
-use plant::trajectory::{csv_header, Row};
 use runtime::histogram::Latency;
+use shared_types::trajectory::{csv_header, Row};
 use std::fs::File;
 use std::io::{BufWriter, IsTerminal, Write};
 use std::path::Path;

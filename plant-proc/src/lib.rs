@@ -12,7 +12,6 @@ pub mod node;
 pub mod outcomes;
 pub mod plant;
 pub mod separation;
-pub mod trajectory;
 pub mod wind;
 
 pub use plant::{Plant, PlantError};

@@ -4,9 +4,9 @@
 //! trees (when given with [`Metrics::with_trees`]).
 
 use crate::dynamics::inputs_to_forces;
-use crate::trajectory::Row;
 use serde::Serialize;
 use shared_types::config::Scenario;
+use shared_types::trajectory::Row;
 
 /// Settle band of the paper's comparison, m (and rad for psi).
 pub const SETTLE_BAND: f64 = 0.05;

@@ -22,12 +22,12 @@ use crate::dynamics::euler_rates;
 use crate::failsafe::{Policy, SafeDescent, Supervisor, Transition};
 use crate::metrics::Metrics;
 use crate::separation::Separation;
-use crate::trajectory::Row;
 use crate::{Plant, PlantError};
 use runtime::crew::{pieces, Crew, Split};
 use runtime::fault_injection::{Action, Injector};
 use runtime::inbox::{check_contract, Refusal};
 use shared_types::config::Scenario;
+use shared_types::trajectory::Row;
 use shared_types::{
     ActuatorCommand, CycleReport, Finite, Header, VehicleState, FLAG_END_OF_RUN, FLAG_LOCKSTEP,
     NO_DURATION, OUTCOME_HELD, OUTCOME_ON_TIME,

@@ -1,4 +1,4 @@
-//! `plant.json`: what the plant's run did, for `quadsim-summary` and the tests.
+//! `plant.json`: what the plant's run did, for `quadsim summary` and the tests.
 
 use crate::run_loop::Run;
 use plant::metrics::Metrics;

@@ -3,6 +3,8 @@
 
 pub mod cmd;
 pub mod launch;
+pub mod replay;
+pub mod summary;
 
 /// Prints `quadsim <sub>: error: ...` (with the error's sources) and gives exit status 1; an
 /// `Ok` status passes through.

@@ -22,7 +22,7 @@
 //! The server advertises the `time` capability and broadcasts the simulated time of the states
 //! it forwards (at most every 10 ms of it), the clock of every message's log time.
 
-use crate::flightlog::{topics, ChannelInfo, Tap};
+use flightlog::{topics, ChannelInfo, Tap};
 use foxglove::websocket::{Capability, ChannelView, Client, ServerListener};
 use foxglove::{ChannelId, Context, PartialMetadata, RawChannel, Schema, WebSocketServer};
 use serde::Serialize;

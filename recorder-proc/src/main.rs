@@ -6,7 +6,7 @@
 //! sequence numbers and records any gap as a `/quadsim/gap` message. Chunks are flushed at least
 //! every `--flush-ms`; SIGINT/SIGTERM finish the file properly. A recorder killed with SIGKILL
 //! leaves the flushed chunks readable by a streaming reader (`tests/validate_mcap.py
-//! --allow-unfinished`, or `quadsim-log export` which reads sequentially).
+//! --allow-unfinished`, or `quadsim log export` which reads sequentially).
 
 use anyhow::{bail, Context, Result};
 use clap::Parser;
@@ -41,8 +41,8 @@ struct Cli {
     /// Length of one log segment, seconds of simulated time (0: one file). A long run's log is a
     /// series of complete MCAP files, flight.mcap, flight.001.mcap, ..., each with its own
     /// summary and index, so that the recorder's memory stays flat for any run length and a
-    /// crash loses at most the open segment's index. `quadsim-log` reads them as one. Default:
-    /// 600 s, shorter for a fleet of more than 100 vehicles (recorder::flightlog::
+    /// crash loses at most the open segment's index. `quadsim log` reads them as one. Default:
+    /// 600 s, shorter for a fleet of more than 100 vehicles (flightlog::
     /// default_segment_seconds), whose chunks come faster.
     #[arg(long, value_name = "SECONDS")]
     segment_seconds: Option<f64>,
@@ -133,7 +133,7 @@ fn run() -> Result<()> {
     let fleet_every = fleet_log_every(cli.fleet_log_every, vehicles, cli.common.lockstep);
     let segment_seconds = cli
         .segment_seconds
-        .unwrap_or_else(|| recorder::flightlog::default_segment_seconds(scenario.fleet.vehicles));
+        .unwrap_or_else(|| flightlog::default_segment_seconds(scenario.fleet.vehicles));
     let run_info = serde_json::json!({
         "mode": "recorded",
         "prefix": cli.common.prefix,

@@ -3,10 +3,8 @@
 //! the plant's cycle reports ([`Pairing`]), rolls the log over into segments, and flushes.
 
 use anyhow::{Context, Result};
+use flightlog::{segment_path, topics, FlightLog, SeqCheck, Tap, Unfinished, FLEET_SCENE_EVERY};
 use planner::Planner;
-use recorder::flightlog::{
-    segment_path, topics, FlightLog, SeqCheck, Tap, Unfinished, FLEET_SCENE_EVERY,
-};
 use recorder::pairing::Pairing;
 use runtime::clock::{monotonic_ns, sleep_until};
 use runtime::ipc::{self, Svc};

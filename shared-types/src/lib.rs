@@ -3,6 +3,7 @@
 //! * [`wire`]: `#[repr(C)]`, `Copy`, fixed-size samples exchanged through iceoryx2 shared memory.
 //! * [`services`]: service names, derived from a per-run prefix so that runs never collide.
 //! * [`mixer`]: eq. (3) and its inverse, the meaning of a command's u.
+//! * [`trajectory`]: a row of `trajectory.csv`, the run's plain-text file contract.
 //! * [`config`]: the scenario file schema shared by all three processes (TOML, unknown keys rejected).
 //!
 //! Nothing heavy lives here: no maths library, no transport logic.
@@ -10,6 +11,7 @@
 pub mod config;
 pub mod mixer;
 pub mod services;
+pub mod trajectory;
 pub mod wire;
 
 pub use wire::*;

@@ -16,7 +16,7 @@ pub const FLAG_END_OF_RUN: u32 = 1 << 0;
 /// [`Header::flags`]: the sample was produced in lockstep mode.
 pub const FLAG_LOCKSTEP: u32 = 1 << 1;
 
-/// The layout of a wire type, for its mirrors in other languages (`quadsim-contract` writes the
+/// The layout of a wire type, for its mirrors in other languages (`quadsim contract` writes the
 /// C header and the Python module from these): every field's name, Rust type, offset and size,
 /// and the doc comments (units) of the definitions below, which are the one source.
 #[derive(Debug, Clone, Copy)]

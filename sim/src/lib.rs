@@ -14,17 +14,17 @@
 
 use controller::node::{ControllerNode, Taken, Window};
 use controller::{Backstepping, ControllerError};
+use flightlog::{FlightLog, LogError, FLEET_SCENE_EVERY};
 use planner::node::{Next, NotFinite, PlannerNode};
 use planner::{Planner, PlannerError};
 use plant::metrics::Metrics;
 use plant::node::{PlantNode, Settings};
 use plant::separation::Separation;
-use plant::trajectory::Row;
 use plant::{Plant, PlantError};
-use recorder::flightlog::{FlightLog, LogError, FLEET_SCENE_EVERY};
 use runtime::crew::Crew;
 use runtime::inbox::Refusal;
 use shared_types::config::{FaultsConfig, Scenario};
+use shared_types::trajectory::Row;
 use shared_types::{
     ActuatorCommand, CycleReport, ReferenceSample, VehicleState, CONTRACT_VERSION, NO_DURATION,
     OUTCOME_ON_TIME,
@@ -332,7 +332,7 @@ pub fn run_recorded<W: std::io::Write, L: std::io::Write + std::io::Seek>(
     let mut sim = ClosedLoop::new(scenario)?;
     let vehicles = sim.vehicles();
     let fleet = vehicles > 1;
-    writeln!(csv, "{}", plant::trajectory::csv_header(vehicles))?;
+    writeln!(csv, "{}", shared_types::trajectory::csv_header(vehicles))?;
     if let Some(log) = log.as_deref_mut() {
         log.write_scene(sim.planner(), scenario.run.duration)?;
     }

@@ -1,9 +1,9 @@
 //! The flight figures: rendered from a real in-process run of the paper's scenario, checked as
 //! PNG files (signature, IHDR size) and against a render of empty data (not blank).
 
-use plant::trajectory::Row;
-use recorder::figures::{self, FigureData, FigureError, LatencyCurve, Tree, FIGURES};
+use figures::{self, FigureData, FigureError, LatencyCurve, Tree, FIGURES};
 use shared_types::config::Scenario;
+use shared_types::trajectory::Row;
 use sim::ClosedLoop;
 use std::path::{Path, PathBuf};
 

@@ -3,8 +3,8 @@
 //! swept value.
 
 use plant::outcomes;
-use plant::trajectory::Row;
 use shared_types::config::{Layout, Scenario, Sweep};
+use shared_types::trajectory::Row;
 use sim::ClosedLoop;
 use std::path::Path;
 

@@ -9,8 +9,7 @@ fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
-const REGENERATE: &str =
-    "regenerate with: cargo run --release -p runtime --bin quadsim-contract -- --write";
+const REGENERATE: &str = "regenerate with: cargo run --release -p quadsim -- contract --write";
 
 #[test]
 fn the_committed_header_and_module_are_what_the_rust_definitions_write() {

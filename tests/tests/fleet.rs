@@ -4,7 +4,6 @@
 
 use std::collections::BTreeMap;
 use std::path::Path;
-use std::process::Command;
 use tests::*;
 
 /// `quadsim sim` with `args`, into `out`.

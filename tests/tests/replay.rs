@@ -2,10 +2,10 @@
 //! controller-proc over iceoryx2, compared bit for bit; and the Lyapunov health monitor on the
 //! runs that keep the design's assumptions and on one that breaks them.
 
-use recorder::replay::{self, Recorded};
+use quadsim::replay::{self, Recorded};
 use shared_types::health;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 use std::thread;
 use std::time::Duration;
 use tests::*;

@@ -2,10 +2,10 @@
 
 use anyhow::{bail, Context, Result};
 use clap::Subcommand;
-use recorder::figures::{render_all, FigureData, LatencyCurve};
-use recorder::fleet_figures::{read_fleet, render_fleet, FleetFigures};
-use recorder::flightlog::read::{fleet_tracks, read_flight, Flight};
-use recorder::flightlog::topics;
+use figures::fleet::{read_fleet, render_fleet, FleetFigures};
+use figures::{render_all, FigureData, LatencyCurve};
+use flightlog::read::{fleet_tracks, read_flight, Flight};
+use flightlog::topics;
 use runtime::histogram::Latency;
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
@@ -189,7 +189,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Export { mcap, csv } => {
             let flight = read(&mcap)?;
             let mut w = output(&csv)?;
-            writeln!(w, "{}", plant::trajectory::CSV_HEADER)?;
+            writeln!(w, "{}", shared_types::trajectory::CSV_HEADER)?;
             for r in &flight.rows {
                 r.write_csv(&mut w)?;
             }
@@ -260,8 +260,8 @@ fn run(cli: Cli) -> Result<()> {
             }
         }
         Command::ScalePlot { csv, out } => {
-            let rows = recorder::scale_plot::read_table(&csv)?;
-            recorder::scale_plot::render(&rows, &out)?;
+            let rows = figures::scale::read_table(&csv)?;
+            figures::scale::render(&rows, &out)?;
             println!("{}", out.display());
         }
         Command::Fleet { mcap, csv, vehicle } => {

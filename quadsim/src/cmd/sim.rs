@@ -1,7 +1,7 @@
 //! `quadsim sim`: the paper's scenario in one process, no IPC, deterministic.
 
 use anyhow::{Context, Result};
-use recorder::flightlog::FlightLog;
+use flightlog::FlightLog;
 use shared_types::config::Scenario;
 use sim::run_recorded;
 use std::fs;

@@ -1,12 +1,12 @@
 //! `quadsim summary`: merges the processes' reports of a run into `summary.json` and prints the
-//! one-screen summary ([`recorder::summary`]). It works from the reports that exist: a process
+//! one-screen summary ([`crate::summary`]). It works from the reports that exist: a process
 //! that wrote none (it was killed, or failed) is named with how it ended (`--ended`, from the
 //! launch script). It counts what the logs lost (CSV rows, MCAP messages per topic), repairs a
 //! `trajectory.csv` whose last row a kill tore, and exits with status 3 when anything was lost,
 //! unless `--allow-log-loss`.
 
+use crate::summary::summarize;
 use anyhow::{Context, Result};
-use recorder::summary::summarize;
 use std::path::PathBuf;
 
 /// Merges plant.json, controller.json, planner.json and recorder.json of a run folder into

@@ -40,7 +40,7 @@ fn local_stamp() -> String {
 /// Writes `summary.json` from the reports that exist, prints the one-screen summary and draws
 /// the figures: 0, 3 when a log lost samples (unless allowed), 1 when the summary failed.
 fn summarize(out: &Path, ended: &std::collections::BTreeMap<String, String>, a: &RunArgs) -> i32 {
-    let s = match recorder::summary::summarize(out, ended, a.allow_log_loss) {
+    let s = match crate::summary::summarize(out, ended, a.allow_log_loss) {
         Ok(s) => s,
         Err(e) => {
             say(&format!("the summary failed: {e}"));

@@ -1,5 +1,5 @@
 //! `quadsim replay`: replays a flight log through the controller and compares every command
-//! with the recorded one, bit for bit (`recorder::replay`).
+//! with the recorded one, bit for bit (`crate::replay`).
 //!
 //! By default the real `controller-proc` answers, over iceoryx2 in lockstep: this tool plays
 //! the plant (it publishes the recorded states and waits for each command) and the planner (it
@@ -9,8 +9,8 @@
 
 mod wire;
 
+use crate::replay::{self, Controller, InProcess, Plan, Recorded};
 use anyhow::{Context, Result};
-use recorder::replay::{self, Controller, InProcess, Plan, Recorded};
 use shared_types::config::Scenario;
 use std::path::{Path, PathBuf};
 use std::time::Instant;

@@ -3,8 +3,8 @@
 //! the recorded references), over iceoryx2 in lockstep (lossless delivery).
 
 use super::Cli;
+use crate::replay::{self, Controller, Outcome, Plan, Recorded, ReplayError};
 use anyhow::{anyhow, bail, Context, Result};
-use recorder::replay::{self, Controller, Outcome, Plan, Recorded, ReplayError};
 use runtime::clock::monotonic_ns;
 use runtime::ipc::{self, Delivery, Sender, Svc};
 use shared_types::config::Scenario;

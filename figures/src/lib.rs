@@ -15,7 +15,7 @@
 //!
 //! As in the paper, measured quantities are solid lines and references dashed.
 //!
-//! Text is drawn with DejaVu Sans, embedded from `recorder-proc/assets/DejaVuSans.ttf` (license
+//! Text is drawn with DejaVu Sans, embedded from `figures/assets/DejaVuSans.ttf` (license
 //! next to it) and registered with plotters' `ab_glyph` backend as the `"sans-serif"` family, so
 //! rendering needs no system fonts.
 //!
@@ -25,7 +25,6 @@
 //! axis ranges never degenerate. Empty input is not an error: an empty `rows` slice renders the
 //! figures with empty axes, an empty `latencies` slice skips the latency figure.
 
-use plant::trajectory::Row;
 use plotters::coord::ranged1d::{KeyPointHint, NoDefaultFormatting, Ranged, ValueFormatter};
 use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
@@ -33,6 +32,7 @@ use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use plotters::style::FontStyle;
+use shared_types::trajectory::Row;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
@@ -65,23 +65,10 @@ pub const FIGURES: [(&str, (u32, u32)); 5] = [
 /// Upper bound on the points drawn per series (per line of a figure).
 pub const MAX_POINTS_PER_SERIES: usize = 6 * BUCKETS;
 
-/// A tree's footprint: an axis-aligned rectangle in the x-y plane.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Tree {
-    /// Centre (x, y), m.
-    pub centre: [f64; 2],
-    /// Size (along x, along y), m.
-    pub size: [f64; 2],
-}
+pub use flightlog::read::Tree;
 
-impl From<&planner::Tree> for Tree {
-    fn from(t: &planner::Tree) -> Self {
-        Self {
-            centre: t.centre,
-            size: t.size,
-        }
-    }
-}
+pub mod fleet;
+pub mod scale;
 
 /// One latency distribution: (percentile p in [0, 1), latency in us) points, p ascending.
 #[derive(Debug, Clone, PartialEq)]
@@ -156,7 +143,7 @@ pub fn render_all(out_dir: &Path, data: &FigureData) -> Result<Vec<PathBuf>, Fig
 
 /// Draws one figure of `size` pixels with `draw` (on a white background) into the PNG `path`;
 /// a figure that fails half-way is removed rather than left half drawn.
-pub(crate) fn write_png(
+pub fn write_png(
     path: &Path,
     size: (u32, u32),
     draw: impl FnOnce(&Area) -> Result<(), BoxError>,
@@ -246,16 +233,16 @@ const FONT: &str = "sans-serif";
 const FONT_TTF: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 
 /// Registers the embedded font once; false when the bytes are not a font.
-pub(crate) fn register_font() -> bool {
+pub fn register_font() -> bool {
     static REGISTERED: OnceLock<bool> = OnceLock::new();
     *REGISTERED
         .get_or_init(|| plotters::style::register_font(FONT, FontStyle::Normal, FONT_TTF).is_ok())
 }
 
 const CAPTION_PX: u32 = 26;
-pub(crate) const STRIP_TEXT_PX: u32 = 19;
-pub(crate) const AXIS_DESC_PX: u32 = 19;
-pub(crate) const TICK_PX: u32 = 16;
+pub const STRIP_TEXT_PX: u32 = 19;
+pub const AXIS_DESC_PX: u32 = 19;
+pub const TICK_PX: u32 = 16;
 /// Height of the strip above each panel holding its label and legend, per legend row.
 const STRIP_ROW_PX: u32 = 30;
 /// Left edge of the plotting area inside a panel: chart margin plus y label area.
@@ -264,21 +251,21 @@ const Y_LABEL_AREA: u32 = 95;
 const X_LABEL_AREA: u32 = 55;
 
 // Matplotlib's "tab10" colours: distinguishable, also in greyscale order.
-pub(crate) const BLUE: RGBColor = RGBColor(31, 119, 180);
-pub(crate) const ORANGE: RGBColor = RGBColor(255, 127, 14);
-pub(crate) const GREEN: RGBColor = RGBColor(44, 160, 44);
-pub(crate) const RED: RGBColor = RGBColor(214, 39, 40);
-pub(crate) const PURPLE: RGBColor = RGBColor(148, 103, 189);
-pub(crate) const GREY: RGBColor = RGBColor(90, 90, 90);
-pub(crate) const TREE_FILL: RGBColor = RGBColor(60, 150, 60);
-pub(crate) const TREE_EDGE: RGBColor = RGBColor(20, 90, 20);
+pub const BLUE: RGBColor = RGBColor(31, 119, 180);
+pub const ORANGE: RGBColor = RGBColor(255, 127, 14);
+pub const GREEN: RGBColor = RGBColor(44, 160, 44);
+pub const RED: RGBColor = RGBColor(214, 39, 40);
+pub const PURPLE: RGBColor = RGBColor(148, 103, 189);
+pub const GREY: RGBColor = RGBColor(90, 90, 90);
+pub const TREE_FILL: RGBColor = RGBColor(60, 150, 60);
+pub const TREE_EDGE: RGBColor = RGBColor(20, 90, 20);
 
 /// How a line is stroked.
 #[derive(Clone, Copy)]
-pub(crate) struct Pen {
-    pub(crate) colour: RGBColor,
-    pub(crate) width: u32,
-    pub(crate) dashed: bool,
+pub struct Pen {
+    pub colour: RGBColor,
+    pub width: u32,
+    pub dashed: bool,
 }
 
 /// Measured quantities: solid.
@@ -288,7 +275,7 @@ const MEASURED: Pen = Pen {
     dashed: false,
 };
 /// References: dashed, drawn over the measured line so both stay visible where they coincide.
-pub(crate) const REFERENCE: Pen = Pen {
+pub const REFERENCE: Pen = Pen {
     colour: BLACK,
     width: 2,
     dashed: true,
@@ -296,9 +283,9 @@ pub(crate) const REFERENCE: Pen = Pen {
 const DASH_PX: i32 = 9;
 const GAP_PX: i32 = 8;
 
-pub(crate) type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
+pub type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
 
-pub(crate) fn text_style(px: u32) -> TextStyle<'static> {
+pub fn text_style(px: u32) -> TextStyle<'static> {
     (FONT, px).into_font().color(&BLACK)
 }
 
@@ -311,7 +298,7 @@ const BUCKETS: usize = 1000;
 /// and risk overflowing the axis arithmetic).
 const USABLE: f64 = 1e100;
 
-pub(crate) fn usable(v: f64) -> bool {
+pub fn usable(v: f64) -> bool {
     v.is_finite() && v.abs() < USABLE
 }
 
@@ -348,14 +335,14 @@ fn polylines(n: usize, sample: impl Fn(usize) -> (f64, f64)) -> Vec<Vec<(f64, f6
 /// The kept samples of one decimation bucket: first, last, min x, max x, min y, max y
 /// (index, point).
 #[derive(Debug, Clone, Copy)]
-pub(crate) struct Bucket(pub(crate) [(u64, (f64, f64)); 6]);
+pub struct Bucket(pub [(u64, (f64, f64)); 6]);
 
 impl Bucket {
-    pub(crate) fn new(i: u64, p: (f64, f64)) -> Self {
+    pub fn new(i: u64, p: (f64, f64)) -> Self {
         Self([(i, p); 6])
     }
 
-    pub(crate) fn add(&mut self, i: u64, p: (f64, f64)) {
+    pub fn add(&mut self, i: u64, p: (f64, f64)) {
         let k = &mut self.0;
         k[1] = (i, p);
         if p.0 < k[2].1 .0 {
@@ -373,7 +360,7 @@ impl Bucket {
     }
 
     /// This bucket followed by `next`.
-    pub(crate) fn merge(self, next: &Bucket) -> Bucket {
+    pub fn merge(self, next: &Bucket) -> Bucket {
         let mut m = self;
         m.0[1] = next.0[1];
         for j in [2, 4] {
@@ -390,7 +377,7 @@ impl Bucket {
     }
 
     /// The kept points in sample order, each once.
-    pub(crate) fn points(self, out: &mut Vec<(f64, f64)>) {
+    pub fn points(self, out: &mut Vec<(f64, f64)>) {
         let mut k = self.0;
         k.sort_unstable_by_key(|&(i, _)| i);
         let mut previous = None;
@@ -426,31 +413,31 @@ impl Extremes {
 
 /// The smallest interval holding some values (empty: lo > hi).
 #[derive(Clone, Copy, Debug)]
-pub(crate) struct Extent {
-    pub(crate) lo: f64,
-    pub(crate) hi: f64,
+pub struct Extent {
+    pub lo: f64,
+    pub hi: f64,
 }
 
 impl Extent {
-    pub(crate) const EMPTY: Extent = Extent {
+    pub const EMPTY: Extent = Extent {
         lo: f64::INFINITY,
         hi: f64::NEG_INFINITY,
     };
 
-    pub(crate) fn include(&mut self, v: f64) {
+    pub fn include(&mut self, v: f64) {
         if usable(v) {
             self.lo = self.lo.min(v);
             self.hi = self.hi.max(v);
         }
     }
 
-    pub(crate) fn is_empty(&self) -> bool {
+    pub fn is_empty(&self) -> bool {
         self.lo > self.hi
     }
 
     /// The extent plus `pad` of its span on both sides; `empty` when it holds nothing; a
     /// single value v becomes v +- 5 % (or +- 1 for v = 0).
-    pub(crate) fn padded(self, pad: f64, empty: Range<f64>) -> Range<f64> {
+    pub fn padded(self, pad: f64, empty: Range<f64>) -> Range<f64> {
         if self.is_empty() {
             return empty;
         }
@@ -464,7 +451,7 @@ impl Extent {
     }
 
     /// For a log axis: positive values only, widened by `factor` on both sides.
-    pub(crate) fn log_range(self, factor: f64, empty: Range<f64>) -> Range<f64> {
+    pub fn log_range(self, factor: f64, empty: Range<f64>) -> Range<f64> {
         if self.is_empty() || self.lo <= 0.0 {
             return empty;
         }
@@ -476,9 +463,7 @@ impl Extent {
 }
 
 /// The x and y extents of some polylines.
-pub(crate) fn extents<'a>(
-    lines: impl IntoIterator<Item = &'a Vec<(f64, f64)>>,
-) -> (Extent, Extent) {
+pub fn extents<'a>(lines: impl IntoIterator<Item = &'a Vec<(f64, f64)>>) -> (Extent, Extent) {
     let (mut x, mut y) = (Extent::EMPTY, Extent::EMPTY);
     for &(px, py) in lines.into_iter().flatten() {
         x.include(px);
@@ -503,14 +488,14 @@ fn tracking_error(row: &Row, ch: usize) -> f64 {
 }
 
 /// A named polyline set with its pen.
-pub(crate) struct Series {
+pub struct Series {
     name: String,
     lines: Vec<Vec<(f64, f64)>>,
     pen: Pen,
 }
 
 impl Pen {
-    pub(crate) const fn solid(colour: RGBColor, width: u32) -> Self {
+    pub const fn solid(colour: RGBColor, width: u32) -> Self {
         Self {
             colour,
             width,
@@ -518,7 +503,7 @@ impl Pen {
         }
     }
 
-    pub(crate) const fn dashed(colour: RGBColor, width: u32) -> Self {
+    pub const fn dashed(colour: RGBColor, width: u32) -> Self {
         Self {
             colour,
             width,
@@ -529,12 +514,7 @@ impl Pen {
 
 impl Series {
     /// `n` samples `sample(i) = (x, y)` (split where not usable, decimated as every series).
-    pub(crate) fn of_points(
-        name: &str,
-        n: usize,
-        pen: Pen,
-        sample: impl Fn(usize) -> (f64, f64),
-    ) -> Self {
+    pub fn of_points(name: &str, n: usize, pen: Pen, sample: impl Fn(usize) -> (f64, f64)) -> Self {
         Self {
             name: name.to_string(),
             lines: polylines(n, sample),
@@ -558,7 +538,7 @@ fn time_range(rows: &[Row]) -> Range<f64> {
 }
 
 /// The time axis of some times (0..1 s when empty).
-pub(crate) fn time_extent(times: impl Iterator<Item = f64>) -> Range<f64> {
+pub fn time_extent(times: impl Iterator<Item = f64>) -> Range<f64> {
     let mut t = Extent::EMPTY;
     for x in times {
         t.include(x);
@@ -576,7 +556,7 @@ pub(crate) fn time_extent(times: impl Iterator<Item = f64>) -> Range<f64> {
 // Drawing helpers.
 
 /// Strokes polylines on a chart with any f64 coordinates.
-pub(crate) fn draw_lines<X, Y>(
+pub fn draw_lines<X, Y>(
     chart: &mut ChartContext<'_, BitMapBackend<'_>, Cartesian2d<X, Y>>,
     lines: &[Vec<(f64, f64)>],
     pen: Pen,
@@ -603,7 +583,7 @@ where
 
 /// A legend entry's sample.
 #[derive(Clone, Copy)]
-pub(crate) enum Swatch {
+pub enum Swatch {
     Line(Pen),
     Fill(RGBColor),
 }
@@ -685,7 +665,7 @@ fn draw_strip(area: &Area, label: &str, entries: &[(String, Swatch)]) -> Result<
 }
 
 /// Splits a panel into its strip (label and legend) and the chart area below, and draws the strip.
-pub(crate) fn panel_with_strip<'a>(
+pub fn panel_with_strip<'a>(
     panel: &Area<'a>,
     label: &str,
     entries: &[(String, Swatch)],
@@ -697,7 +677,7 @@ pub(crate) fn panel_with_strip<'a>(
 }
 
 /// The chart layout shared by all panels.
-pub(crate) fn chart_builder<'a, 'b>(area: &'a Area<'b>) -> ChartBuilder<'a, 'b, BitMapBackend<'b>> {
+pub fn chart_builder<'a, 'b>(area: &'a Area<'b>) -> ChartBuilder<'a, 'b, BitMapBackend<'b>> {
     let mut b = ChartBuilder::on(area);
     b.margin_left(CHART_MARGIN_LEFT)
         .margin_right(30)
@@ -709,12 +689,12 @@ pub(crate) fn chart_builder<'a, 'b>(area: &'a Area<'b>) -> ChartBuilder<'a, 'b, 
 }
 
 /// Draws the figure caption and returns the area below it.
-pub(crate) fn captioned<'a>(root: &Area<'a>, caption: &str) -> Result<Area<'a>, BoxError> {
+pub fn captioned<'a>(root: &Area<'a>, caption: &str) -> Result<Area<'a>, BoxError> {
     let below = root.titled(caption, text_style(CAPTION_PX))?;
     Ok(below.margin(4, 0, 0, 0))
 }
 
-pub(crate) fn caption(figure: &str, title: &str) -> String {
+pub fn caption(figure: &str, title: &str) -> String {
     if title.is_empty() {
         figure.to_string()
     } else {
@@ -723,11 +703,11 @@ pub(crate) fn caption(figure: &str, title: &str) -> String {
 }
 
 /// Tick labels per axis (plotters picks "nice" values, at most this many).
-pub(crate) const TICKS: usize = 11;
+pub const TICKS: usize = 11;
 
 /// Tick labels for a linear axis over `range`: the same number of decimals on every tick, as
 /// many as the tick spacing needs; scientific notation for tiny or huge magnitudes; never "-0".
-pub(crate) fn tick_labels(range: &Range<f64>) -> impl Fn(&f64) -> String {
+pub fn tick_labels(range: &Range<f64>) -> impl Fn(&f64) -> String {
     let ticks = RangedCoordf64::from(range.clone()).key_points(TICKS);
     let span = (range.end - range.start).abs();
     let step = ticks
@@ -790,7 +770,7 @@ macro_rules! styled_mesh {
 pub(crate) use styled_mesh;
 
 /// One time panel: label and legend strip, then the series against t with a linear y axis.
-pub(crate) fn time_panel(
+pub fn time_panel(
     panel: &Area,
     label: &str,
     y_desc: &str,
@@ -824,11 +804,7 @@ pub(crate) fn time_panel(
 const MAX_ASPECT_CORRECTION: f64 = 6.0;
 
 /// Widens one of the ranges so both axes have the same metres per pixel on a `w` x `h` plot.
-pub(crate) fn equal_scaling(
-    x: Range<f64>,
-    y: Range<f64>,
-    (w, h): (u32, u32),
-) -> (Range<f64>, Range<f64>) {
+pub fn equal_scaling(x: Range<f64>, y: Range<f64>, (w, h): (u32, u32)) -> (Range<f64>, Range<f64>) {
     let (w, h) = (f64::from(w.max(1)), f64::from(h.max(1)));
     let ux = (x.end - x.start) / w;
     let uy = (y.end - y.start) / h;
@@ -845,7 +821,7 @@ pub(crate) fn equal_scaling(
 }
 
 /// The trees' footprints as (lower-left, upper-right) corners, usable numbers only.
-pub(crate) fn footprints(trees: &[Tree]) -> Vec<[(f64, f64); 2]> {
+pub fn footprints(trees: &[Tree]) -> Vec<[(f64, f64); 2]> {
     trees
         .iter()
         .filter(|t| t.centre.iter().chain(&t.size).all(|&v| usable(v)))
@@ -859,7 +835,7 @@ pub(crate) fn footprints(trees: &[Tree]) -> Vec<[(f64, f64); 2]> {
 
 /// An x-y map at equal scale over the lines' extents `x`, `y` and the tree footprints, its mesh
 /// and the trees drawn: Fig. 5's chart, for one vehicle or a fleet.
-pub(crate) fn xy_map<'a, 'b>(
+pub fn xy_map<'a, 'b>(
     area: &'a Area<'b>,
     mut x: Extent,
     mut y: Extent,

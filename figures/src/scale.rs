@@ -2,8 +2,8 @@
 //! the deadline misses (all, and the loop's own) of a real-time run against the fleet size N,
 //! from the script's `table.csv`.
 
-use crate::figures::{
-    self, captioned, chart_builder, draw_lines, panel_with_strip, styled_mesh, text_style, Area,
+use crate::{
+    captioned, chart_builder, draw_lines, panel_with_strip, styled_mesh, text_style, Area,
     BoxError, Extent, FigureError, Pen, Swatch, AXIS_DESC_PX, BLUE, GREY, ORANGE, RED, TICKS,
     TICK_PX,
 };
@@ -77,7 +77,7 @@ pub fn read_table(path: &Path) -> Result<Vec<ScaleRow>, ScaleError> {
 
 /// Draws the figure into `out` (a PNG).
 pub fn render(rows: &[ScaleRow], out: &Path) -> Result<(), ScaleError> {
-    figures::write_png(out, figures::SIZE, |root| draw(root, rows))?;
+    crate::write_png(out, crate::SIZE, |root| draw(root, rows))?;
     Ok(())
 }
 

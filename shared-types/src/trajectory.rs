@@ -1,6 +1,6 @@
 //! `trajectory.csv`: one row per 1 ms step, the reference every multi-process run is compared to.
 
-use shared_types::{ActuatorCommand, VehicleState};
+use crate::{ActuatorCommand, VehicleState};
 use std::io::{self, Write};
 
 /// The CSV header (SI units, radians).

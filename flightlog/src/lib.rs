@@ -1,8 +1,8 @@
 //! The flight log: one MCAP file per run that Foxglove opens with no plugin.
 //!
 //! Every message is JSON with an embedded `jsonschema` schema (the quadsim schemas in
-//! `recorder-proc/schemas/quadsim/`, Foxglove's well-known `FrameTransform` and `SceneUpdate` in
-//! `recorder-proc/schemas/foxglove/`, vendored, MIT). Log time is the simulation time. The same
+//! `flightlog/schemas/quadsim/`, Foxglove's well-known `FrameTransform` and `SceneUpdate` in
+//! `flightlog/schemas/foxglove/`, vendored, MIT). Log time is the simulation time. The same
 //! writer serves the in-process run and the recorder process, so every run leaves the same kind
 //! of file. Chunks are zstd-compressed; [`FlightLog::flush`] closes the open chunk so that a
 //! writer killed afterwards leaves a file whose flushed part a streaming reader still reads.
@@ -76,17 +76,17 @@ pub mod topics {
 
 /// The schemas, embedded at build time.
 mod schemas {
-    pub const VEHICLE_STATE: &str = include_str!("../../schemas/quadsim/VehicleState.json");
-    pub const REFERENCE: &str = include_str!("../../schemas/quadsim/ReferenceSample.json");
-    pub const COMMAND: &str = include_str!("../../schemas/quadsim/ActuatorCommand.json");
-    pub const TRACKING_ERROR: &str = include_str!("../../schemas/quadsim/TrackingError.json");
-    pub const CYCLE: &str = include_str!("../../schemas/quadsim/Cycle.json");
-    pub const GAP: &str = include_str!("../../schemas/quadsim/Gap.json");
-    pub const HEALTH: &str = include_str!("../../schemas/quadsim/Health.json");
-    pub const SCENE: &str = include_str!("../../schemas/quadsim/Scene.json");
-    pub const RUN: &str = include_str!("../../schemas/quadsim/RunInfo.json");
-    pub const FRAME_TRANSFORM: &str = include_str!("../../schemas/foxglove/FrameTransform.json");
-    pub const SCENE_UPDATE: &str = include_str!("../../schemas/foxglove/SceneUpdate.json");
+    pub const VEHICLE_STATE: &str = include_str!("../schemas/quadsim/VehicleState.json");
+    pub const REFERENCE: &str = include_str!("../schemas/quadsim/ReferenceSample.json");
+    pub const COMMAND: &str = include_str!("../schemas/quadsim/ActuatorCommand.json");
+    pub const TRACKING_ERROR: &str = include_str!("../schemas/quadsim/TrackingError.json");
+    pub const CYCLE: &str = include_str!("../schemas/quadsim/Cycle.json");
+    pub const GAP: &str = include_str!("../schemas/quadsim/Gap.json");
+    pub const HEALTH: &str = include_str!("../schemas/quadsim/Health.json");
+    pub const SCENE: &str = include_str!("../schemas/quadsim/Scene.json");
+    pub const RUN: &str = include_str!("../schemas/quadsim/RunInfo.json");
+    pub const FRAME_TRANSFORM: &str = include_str!("../schemas/foxglove/FrameTransform.json");
+    pub const SCENE_UPDATE: &str = include_str!("../schemas/foxglove/SceneUpdate.json");
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -1517,3 +1517,8 @@ mod tests {
         assert_eq!(c.check(6), None, "a repeat is not a gap");
     }
 }
+
+/// The tests count their allocations (the fleet encoder allocates nothing once warm).
+#[cfg(test)]
+#[global_allocator]
+static ALLOC: runtime::alloc::CountingAlloc = runtime::alloc::CountingAlloc;

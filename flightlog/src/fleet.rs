@@ -17,7 +17,7 @@
 //! measured one is written even when zero. A command's `applied` is `optional bool` the same
 //! way: absent when the recorder did not learn the outcome.
 //!
-//! Field names and units are those of the JSON schemas in `recorder-proc/schemas/quadsim/`.
+//! Field names and units are those of the JSON schemas in `flightlog/schemas/quadsim/`.
 
 use prost_types::field_descriptor_proto::{Label, Type};
 use prost_types::{

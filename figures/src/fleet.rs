@@ -1,4 +1,4 @@
-//! Figures of a fleet's flight log (a log made with [`crate::flightlog::FlightLog::new_fleet`]).
+//! Figures of a fleet's flight log (a log made with [`flightlog::FlightLog::new_fleet`]).
 //!
 //! [`render_fleet`] writes, into one folder:
 //!
@@ -29,14 +29,14 @@
 //! The figures share the look of [`crate::figures`]: the embedded font, the tab10 colours,
 //! measured quantities solid and references dashed.
 
-use crate::figures::{
-    self, captioned, chart_builder, draw_lines, extents, panel_with_strip, styled_mesh, text_style,
+use crate::{
+    captioned, chart_builder, draw_lines, extents, panel_with_strip, styled_mesh, text_style,
     usable, Area, BoxError, Bucket, Extent, FigureError, Pen, Swatch, Tree, AXIS_DESC_PX, BLUE,
     GREEN, GREY, ORANGE, PURPLE, RED, REFERENCE, TICKS, TICK_PX, TREE_FILL,
 };
-use crate::flightlog::fleet::{field, names, wire_type};
-use crate::flightlog::read::FleetRead;
-use crate::flightlog::{segments, topics, LogError};
+use flightlog::fleet::{field, names, wire_type};
+use flightlog::read::FleetRead;
+use flightlog::{segments, topics, LogError};
 use mcap::records::{op, Record};
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use plotters::prelude::*;
@@ -90,7 +90,7 @@ const VEHICLE_COLOURS: [RGBColor; 10] = [
 ];
 
 /// Pixel size of both figures.
-pub const SIZE: (u32, u32) = figures::SIZE;
+pub const SIZE: (u32, u32) = crate::SIZE;
 
 // ---------------------------------------------------------------------------------------------
 // What is kept of the log.
@@ -986,9 +986,9 @@ pub fn render_fleet(
         source,
     })?;
     let fig5 = out_dir.join(FLEET_FIG5_PATH_XY);
-    figures::write_png(&fig5, SIZE, |root| fleet_fig5(root, data, title))?;
+    crate::write_png(&fig5, SIZE, |root| fleet_fig5(root, data, title))?;
     let errors = out_dir.join(FLEET_ERRORS);
-    figures::write_png(&errors, SIZE, |root| fleet_errors(root, data, title))?;
+    crate::write_png(&errors, SIZE, |root| fleet_errors(root, data, title))?;
     let csv = out_dir.join(FLEET_ERRORS_CSV);
     std::fs::write(&csv, data.errors_csv()).map_err(|source| FigureError::Write {
         path: csv.clone(),
@@ -1020,7 +1020,7 @@ fn fleet_fig5(root: &Area, data: &FleetFigures, title: &str) -> Result<(), BoxEr
     };
     let area = captioned(
         root,
-        &figures::caption(
+        &crate::caption(
             &format!("Fig. 5, fleet: flown paths in the x-y plane ({which})"),
             title,
         ),
@@ -1053,7 +1053,7 @@ fn fleet_fig5(root: &Area, data: &FleetFigures, title: &str) -> Result<(), BoxEr
     ];
     let area = panel_with_strip(&area, "", &entries)?;
 
-    let trees = figures::footprints(&data.trees);
+    let trees = crate::footprints(&data.trees);
     let references: Vec<&DrawnVehicle> = data
         .drawn
         .iter()
@@ -1065,7 +1065,7 @@ fn fleet_fig5(root: &Area, data: &FleetFigures, title: &str) -> Result<(), BoxEr
             .map(|d| &d.path)
             .chain(references.iter().map(|d| &d.reference)),
     );
-    let mut chart = figures::xy_map(&area, x, y, &trees)?;
+    let mut chart = crate::xy_map(&area, x, y, &trees)?;
     for (k, d) in data.drawn.iter().enumerate() {
         draw_lines(&mut chart, std::slice::from_ref(&d.path), pen(k))?;
     }
@@ -1116,7 +1116,7 @@ fn fleet_errors(root: &Area, data: &FleetFigures, title: &str) -> Result<(), Box
     let missing = data.errors.len() - ranked.len();
     let area = captioned(
         root,
-        &figures::caption(
+        &crate::caption(
             &format!(
                 "Fleet: position error |p \u{2212} p_ref| per vehicle over t \u{2265} {ERRORS_FROM_S} s, best to worst"
             ),
@@ -1238,8 +1238,8 @@ fn fleet_errors(root: &Area, data: &FleetFigures, title: &str) -> Result<(), Box
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::flightlog::fleet::{encode_fleet_command, encode_fleet_state};
-    use crate::flightlog::FlightLog;
+    use flightlog::fleet::{encode_fleet_command, encode_fleet_state};
+    use flightlog::FlightLog;
     use shared_types::{ActuatorCommand, Header, VehicleState};
 
     const N: u32 = 5;

@@ -2,12 +2,28 @@
 
 use super::{topics, LogError};
 use mcap::read::Options;
-use plant::trajectory::Row;
 use serde_json::Value;
+use shared_types::trajectory::Row;
 use std::collections::BTreeMap;
 use std::path::Path;
 
-pub use crate::figures::Tree;
+/// A tree's footprint: an axis-aligned rectangle in the x-y plane.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tree {
+    /// Centre (x, y), m.
+    pub centre: [f64; 2],
+    /// Size (along x, along y), m.
+    pub size: [f64; 2],
+}
+
+impl From<&planner::Tree> for Tree {
+    fn from(t: &planner::Tree) -> Self {
+        Self {
+            centre: t.centre,
+            size: t.size,
+        }
+    }
+}
 
 /// A gap recorded in `/quadsim/gap`.
 #[derive(Debug, Clone, PartialEq)]

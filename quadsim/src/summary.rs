@@ -1,6 +1,6 @@
 //! The run summary: the processes' reports of a run merged into `summary.json`, what the logs
 //! lost (CSV rows, MCAP messages per topic), and the one-screen text. Works from the reports
-//! that exist: a process that wrote none is named with how it ended. `quadsim-summary` is its
+//! that exist: a process that wrote none is named with how it ended. `quadsim summary` is its
 //! command line.
 
 use serde_json::{json, Value};
@@ -391,7 +391,7 @@ pub fn summarize(
             let _ = writeln!(
         out,
 
-                "  LOG LOSS: the recorder wrote no report ({}): flight.mcap is unfinished and its loss uncounted (quadsim-log check reads what it holds)",
+                "  LOG LOSS: the recorder wrote no report ({}): flight.mcap is unfinished and its loss uncounted (quadsim log check reads what it holds)",
                 ended.get("recorder").map_or("ended unknown", String::as_str)
             );
         }

@@ -1,4 +1,4 @@
-//! Replay of a flight log through the controller (`quadsim-replay`): the recorded states and
+//! Replay of a flight log through the controller (`quadsim replay`): the recorded states and
 //! references are fed, tick by tick, to a controller built from the recorded scenario (or
 //! another one), and every command is compared with the recorded one bit for bit.
 //!
@@ -16,10 +16,10 @@
 //! This module reads and compares; the controller is behind [`Controller`]: the library in
 //! process ([`InProcess`]) or the real `controller-proc` over iceoryx2 (the binary's).
 
-use crate::figures::{self, Pen, Series, BLUE, ORANGE, RED};
-use crate::flightlog::{segments, topics, LogError};
 use controller::node::{ControllerNode, Taken};
 use controller::Backstepping;
+use figures::{self, Pen, Series, BLUE, ORANGE, RED};
+use flightlog::{segments, topics, LogError};
 use mcap::read::Options;
 use serde_json::Value;
 use shared_types::config::Scenario;
@@ -80,7 +80,7 @@ pub struct Recorded {
     pub scenario: Scenario,
     /// The contract version of the run (health flags are compared from version 4 on).
     pub contract_version: u64,
-    /// "recorded" (the recorder process) or "in-process" (`quadsim-sim`).
+    /// "recorded" (the recorder process) or "in-process" (`quadsim sim`).
     pub mode: String,
     pub states: BTreeMap<u64, VehicleState>,
     pub references: BTreeMap<u64, ReferenceSample>,
@@ -102,7 +102,7 @@ impl Recorded {
     pub fn compared(&self) -> Compared {
         Compared {
             health: self.has_health(),
-            // The recorder logs the command from the wire; an in-process log (`quadsim-sim`)
+            // The recorder logs the command from the wire; an in-process log (`quadsim sim`)
             // ORs the plant's own rotor-limit flag into each command.
             saturation: if self.mode == "in-process" {
                 !saturation::ROTOR_LIMIT
@@ -286,7 +286,7 @@ pub fn read(path: &Path) -> Result<Recorded, ReplayError> {
     }
     if fleet {
         return Err(content(
-            "is a fleet log: quadsim-replay replays one-vehicle logs only".into(),
+            "is a fleet log: quadsim replay replays one-vehicle logs only".into(),
         ));
     }
     if run.is_null() {
@@ -447,7 +447,7 @@ impl InProcess {
     pub fn new(scenario: &Scenario) -> Result<Self, ReplayError> {
         if scenario.fleet.vehicles != 1 {
             return Err(ReplayError::Transport(format!(
-                "the scenario flies {} vehicles: quadsim-replay replays one",
+                "the scenario flies {} vehicles: quadsim replay replays one",
                 scenario.fleet.vehicles
             )));
         }
