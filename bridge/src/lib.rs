@@ -1,12 +1,24 @@
-//! quadsim-bridge, the pure parts: which services a host exports or imports, the frame a
-//! sample travels in over Zenoh, the hello both bridges exchange (the contract check), the
-//! link's fault injection and the per-service link accounting. No IPC, no clock: every time is
-//! an argument.
+//! quadsim-bridge, the library of the `quadsim-bridge` binary.
+//!
+//! The pure parts, here and in [`frame`] and [`qos`]: which services a host exports or
+//! imports, the frame a sample travels in over Zenoh, the Zenoh QoS of each service, the hello
+//! both bridges exchange (the contract check), the link's fault injection and the per-service
+//! link accounting. No IPC, no clock: every time is an argument.
+//!
+//! The forwarding engine, in [`link`]: the service threads between iceoryx2 and Zenoh, the
+//! hello handshake, the liveness mirror and the end of the run.
 //!
 //! A run spread over two hosts has one bridge per host. Each bridge knows which processes run
 //! on its host (`--here`); a service whose publisher is here and one of whose subscribers is
 //! not is exported (iceoryx2 -> Zenoh), one whose publisher is not here and one of whose
 //! subscribers is, imported (Zenoh -> iceoryx2, with the service's wake-up event).
+
+pub mod frame;
+pub mod link;
+pub mod qos;
+
+pub use frame::{decode, encode, Frame, FrameError, FRAME_HEADER, FRAME_MAGIC};
+pub use link::{Link, LinkError, LinkSettings};
 
 use serde::{Deserialize, Serialize};
 use shared_types::wire::Described;
@@ -259,6 +271,24 @@ pub fn role_list(roles: &[Role]) -> String {
         .join(",")
 }
 
+/// Node names of `roles`, separated by ", " (the bridge's messages).
+pub fn role_names(roles: &[Role]) -> String {
+    roles
+        .iter()
+        .map(|r| r.node_name())
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// The services of a comma-separated `list` given to `--option` (e.g. `--loss-on state,command`).
+pub fn parse_services(option: &'static str, list: &str) -> Result<Vec<Service>, BridgeError> {
+    list.split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .map(|s| Service::parse(option, s))
+        .collect()
+}
+
 /// What this host's bridge does with `service`, the processes of this host being `here` and
 /// those of the other host `there` (a process on neither, e.g. a run without recorder, is
 /// nobody's to forward to).
@@ -276,90 +306,57 @@ pub fn direction(service: Service, here: &[Role], there: &[Role]) -> Direction {
     }
 }
 
-/// The side of a bridge (the name of its hello): the plant's host, or the other one.
-pub fn side(here: &[Role]) -> &'static str {
-    if here.contains(&Role::Plant) {
-        "plant-host"
-    } else {
-        "remote-host"
+/// The side of a bridge (the name of its hello, of its report and in its messages): the
+/// plant's host, or the other one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Side {
+    PlantHost,
+    RemoteHost,
+}
+
+impl Side {
+    /// The side of the host of the processes `here`.
+    pub fn of(here: &[Role]) -> Side {
+        if here.contains(&Role::Plant) {
+            Side::PlantHost
+        } else {
+            Side::RemoteHost
+        }
+    }
+
+    /// The side of the peer bridge.
+    pub fn peer(self) -> Side {
+        match self {
+            Side::PlantHost => Side::RemoteHost,
+            Side::RemoteHost => Side::PlantHost,
+        }
+    }
+
+    /// Its name, as serialized.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Side::PlantHost => "plant-host",
+            Side::RemoteHost => "remote-host",
+        }
     }
 }
 
-/// Bytes of the [`Frame`] header in front of a sample's entries.
-pub const FRAME_HEADER: usize = 24;
-/// First four bytes of every frame ("QSB2": quadsim bridge, frame layout 2: a frame of a
-/// service that [packs](Service::packs) carries several one-entry samples).
-pub const FRAME_MAGIC: u32 = u32::from_le_bytes(*b"QSB2");
-
-/// One sample over Zenoh: a 24-byte header (magic, entries, the exporter's sequence number of
-/// the service, when the exporter sent it on CLOCK_MONOTONIC) and the entries as the
-/// contract's fixed-layout bytes, unchanged.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Frame<'a> {
-    pub seq: u64,
-    pub sent_ns: u64,
-    pub entries: u32,
-    pub payload: &'a [u8],
+impl std::fmt::Display for Side {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
 }
 
-/// Why a frame was refused.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
-pub enum FrameError {
-    #[error("a frame of {0} bytes is shorter than its header")]
-    Short(usize),
-    #[error("a frame does not start with the bridge's magic (another program on the key?)")]
-    Magic,
-    #[error("a frame of {entries} entries of {entry} bytes has {bytes} bytes of entries")]
-    Length {
-        entries: u32,
-        entry: usize,
-        bytes: usize,
-    },
-    #[error("a frame of {entries} entries, at most {max} for this fleet")]
-    Entries { entries: u32, max: usize },
+impl PartialEq<&str> for Side {
+    fn eq(&self, other: &&str) -> bool {
+        self.as_str() == *other
+    }
 }
 
-/// Writes the frame header of a sample into `out` (cleared), then its entries' bytes.
-pub fn encode(out: &mut Vec<u8>, seq: u64, sent_ns: u64, entries: u32, payload: &[u8]) {
-    out.clear();
-    out.extend_from_slice(&FRAME_MAGIC.to_le_bytes());
-    out.extend_from_slice(&entries.to_le_bytes());
-    out.extend_from_slice(&seq.to_le_bytes());
-    out.extend_from_slice(&sent_ns.to_le_bytes());
-    out.extend_from_slice(payload);
-}
-
-/// Reads a frame of entries of `entry` bytes, at most `max_entries` of them.
-pub fn decode(bytes: &[u8], entry: usize, max_entries: usize) -> Result<Frame<'_>, FrameError> {
-    if bytes.len() < FRAME_HEADER {
-        return Err(FrameError::Short(bytes.len()));
-    }
-    let word = |at: usize| u64::from_le_bytes(bytes[at..at + 8].try_into().unwrap_or([0; 8]));
-    let magic = u32::from_le_bytes(bytes[0..4].try_into().unwrap_or([0; 4]));
-    if magic != FRAME_MAGIC {
-        return Err(FrameError::Magic);
-    }
-    let entries = u32::from_le_bytes(bytes[4..8].try_into().unwrap_or([0; 4]));
-    let payload = &bytes[FRAME_HEADER..];
-    if entries as usize > max_entries || entries == 0 {
-        return Err(FrameError::Entries {
-            entries,
-            max: max_entries,
-        });
-    }
-    if payload.len() != entries as usize * entry {
-        return Err(FrameError::Length {
-            entries,
-            entry,
-            bytes: payload.len(),
-        });
-    }
-    Ok(Frame {
-        seq: word(8),
-        sent_ns: word(16),
-        entries,
-        payload,
-    })
+/// The side of the host of the processes `here` ([`Side::of`]).
+pub fn side(here: &[Role]) -> Side {
+    Side::of(here)
 }
 
 /// What a bridge tells its peer before anything is forwarded.
@@ -742,27 +739,6 @@ mod tests {
         let e = Service::parse("loss-on", "states").unwrap_err();
         assert!(e.to_string().contains("\"states\""), "{e}");
         assert!(e.to_string().contains("state, command"), "{e}");
-    }
-
-    #[test]
-    fn frames_round_trip_and_bad_frames_are_refused() {
-        let payload = vec![7u8; 3 * 16];
-        let mut buf = Vec::new();
-        encode(&mut buf, 41, 123_456, 3, &payload);
-        let f = decode(&buf, 16, 4).unwrap();
-        assert_eq!((f.seq, f.sent_ns, f.entries), (41, 123_456, 3));
-        assert_eq!(f.payload, &payload[..]);
-        assert_eq!(
-            decode(&buf, 16, 2),
-            Err(FrameError::Entries { entries: 3, max: 2 })
-        );
-        assert!(matches!(
-            decode(&buf, 15, 4),
-            Err(FrameError::Length { .. })
-        ));
-        assert_eq!(decode(&buf[..10], 16, 4), Err(FrameError::Short(10)));
-        buf[0] ^= 1;
-        assert_eq!(decode(&buf, 16, 4), Err(FrameError::Magic));
     }
 
     #[test]

@@ -29,6 +29,7 @@ use std::path::Path;
 
 pub mod fleet;
 pub mod read;
+pub mod trajectory;
 
 /// Errors of the flight log.
 #[derive(Debug, thiserror::Error)]

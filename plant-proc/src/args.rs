@@ -37,10 +37,13 @@ pub struct Cli {
     /// Busy-poll for the command this many microseconds before blocking (0: event wake-ups).
     #[arg(long, value_name = "US", default_value_t = 0)]
     pub poll_us: u64,
-    /// Write no trajectory.csv (the metrics and the outcome table are still made): for large
-    /// fleets, whose every row of every tick is more than a CSV writer keeps up with.
+    /// Write no trajectory file (the metrics and the outcome table are still made).
     #[arg(long)]
     pub no_trajectory: bool,
+    /// The trajectory file's format: csv (trajectory.csv, the default for one vehicle) or
+    /// parquet (trajectory.parquet, the default for a fleet).
+    #[arg(long, value_name = "FORMAT", value_parser = shared_types::trajectory::TrajectoryFormat::parse)]
+    pub trajectory_format: Option<shared_types::trajectory::TrajectoryFormat>,
     /// Lockstep only: seconds without a command before the controller is declared gone.
     #[arg(long, value_name = "SECONDS", default_value_t = 5.0)]
     pub command_timeout: f64,

@@ -5,22 +5,23 @@
 //! (absolute deadlines on CLOCK_MONOTONIC), in lockstep awaited instead. Then the report.
 
 mod args;
-mod csv_writer;
 mod report;
 mod run_loop;
+mod trajectory_writer;
 
 use anyhow::{bail, Context, Result};
 use args::Cli;
 use clap::Parser;
-use csv_writer::{CsvWriter, Live};
 use plant::node::PlantNode;
 use runtime::alloc::CountingAlloc;
 use runtime::ipc::{self, Sender};
 use runtime::liveness::Watchdog;
 use runtime::{process, realtime};
+use shared_types::trajectory::TrajectoryFormat;
 use shared_types::{services, ActuatorCommand, CycleReport, VehicleState};
 use std::sync::Arc;
 use std::time::Duration;
+use trajectory_writer::{Live, TrajectoryWriter};
 
 #[global_allocator]
 static ALLOC: CountingAlloc = CountingAlloc;
@@ -102,17 +103,27 @@ fn run() -> Result<()> {
         .context("expanding the fleet for the metrics")?;
     // Each vehicle's metrics (its clearance of the trees) are the node's, every tick.
     let mut node = node.with_trees(&trees.geometry().trees);
-    let csv = cli.common.out.join("trajectory.csv");
+    let format = cli
+        .trajectory_format
+        .unwrap_or_else(|| TrajectoryFormat::default_for(vehicles));
+    let path = cli.common.out.join(format.file_name());
+    let sink = match cli.no_trajectory {
+        true => None,
+        false => Some(
+            flightlog::trajectory::create(format, &path, vehicles)
+                .with_context(|| format!("cannot create {}", path.display()))?,
+        ),
+    };
     let status_line = cli.status_line();
-    let mut csv_writer = CsvWriter::start(
-        (!cli.no_trajectory).then_some(csv.as_path()),
-        csv_writer::ring_capacity(vehicles as usize),
+    let mut trajectory_writer = TrajectoryWriter::start(
+        sink,
+        trajectory_writer::ring_capacity(vehicles as usize),
         node.ticks(),
         vehicles as usize,
         live.clone(),
         status_line,
     )
-    .with_context(|| format!("cannot create {}", csv.display()))?;
+    .context("starting the trajectory thread")?;
     let warnings = process::go_live("plant-proc", &cli.common)?;
     // Every 20 ms in real time (a dead controller's misses are then told apart within 20
     // cycles); in lockstep the loop waits for each command with its own timeout and the
@@ -129,17 +140,19 @@ fn run() -> Result<()> {
     let run = run_loop::run(
         &mut node,
         &mut ports,
-        &mut csv_writer,
+        &mut trajectory_writer,
         &live,
         &watchdog,
         &options,
     );
     watchdog.stop();
-    let csv_rows = report::CsvRows {
-        dropped: csv_writer.dropped(),
-        waits: csv_writer.waits(),
+    let csv_rows = report::TrajectoryRows {
+        dropped: trajectory_writer.dropped(),
+        waits: trajectory_writer.waits(),
     };
-    let written = csv_writer.finish().context("writing trajectory.csv")?;
+    let written = trajectory_writer
+        .finish()
+        .with_context(|| format!("writing {}", path.display()))?;
     let metrics = node.metrics();
     let fleet = plant::outcomes::fleet_report(
         &node,
@@ -154,7 +167,7 @@ fn run() -> Result<()> {
         node: &node,
         run: &run,
         rows: written.rows,
-        trajectory: !cli.no_trajectory,
+        trajectory: (!cli.no_trajectory).then_some(format),
         csv: csv_rows,
         metrics: metrics[0],
         fleet,

@@ -6,9 +6,10 @@ use plant::node::{LatePolicy, PlantNode};
 use runtime::alloc::live_heap_bytes;
 use runtime::realtime::{self, MemoryLock};
 use serde_json::json;
+use shared_types::trajectory::TrajectoryFormat;
 
 /// What the CSV writer thread counted.
-pub struct CsvRows {
+pub struct TrajectoryRows {
     pub dropped: u64,
     pub waits: u64,
 }
@@ -18,9 +19,9 @@ pub struct Inputs<'a> {
     pub node: &'a PlantNode,
     pub run: &'a Run,
     pub rows: u64,
-    pub csv: CsvRows,
-    /// trajectory.csv was written.
-    pub trajectory: bool,
+    pub csv: TrajectoryRows,
+    /// The trajectory file's format (None: no trajectory was written).
+    pub trajectory: Option<TrajectoryFormat>,
     /// Vehicle 0's metrics.
     pub metrics: Metrics,
     /// The fleet's part of the report (None for one vehicle).
@@ -60,7 +61,8 @@ pub fn fields(i: &Inputs<'_>) -> serde_json::Value {
         "ticks_planned": node.ticks(),
         "ticks": k,
         "rows_written": i.rows,
-        "trajectory": i.trajectory,
+        "trajectory": i.trajectory.is_some(),
+        "trajectory_file": i.trajectory.map(TrajectoryFormat::file_name),
         "records_dropped": i.csv.dropped,
         "csv_writer_waits": i.csv.waits,
         "fault_dropped_states": node.fault_dropped_states(),

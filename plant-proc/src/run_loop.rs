@@ -2,7 +2,7 @@
 //! a tick is the node's; here is only when (absolute deadlines, waiting on the command event,
 //! lockstep's wait for every command) and through which ports.
 
-use crate::csv_writer::{CsvWriter, Live, TimedOut};
+use crate::trajectory_writer::{Live, TimedOut, TrajectoryWriter};
 use plant::node::PlantNode;
 use plant::PlantError;
 use runtime::clock::{monotonic_ns, sleep_until};
@@ -46,7 +46,7 @@ pub enum LoopError {
     #[error("the controller stopped answering: no command for state {tick} within {} s", .timeout.as_secs_f64())]
     ControllerSilent { tick: u64, timeout: Duration },
     #[error("tick {tick}: {source} ({} s)", ipc::LOSSLESS_TIMEOUT.as_secs())]
-    CsvWriter { tick: u64, source: TimedOut },
+    TrajectoryWriter { tick: u64, source: TimedOut },
     #[error("tick {tick}: {what}: {source}")]
     Delivery {
         tick: u64,
@@ -90,7 +90,7 @@ pub struct Run {
 pub fn run(
     node: &mut PlantNode,
     ports: &mut Ports<'_>,
-    csv: &mut CsvWriter,
+    csv: &mut TrajectoryWriter,
     live: &Live,
     watchdog: &Watchdog,
     options: &Options,
@@ -136,7 +136,7 @@ pub fn run(
             // Lockstep has no deadline: the loop waits for the CSV writer, so no row is lost.
             let wait = options.lockstep.then_some(ipc::LOSSLESS_TIMEOUT);
             csv.push_tick(node.rows(), round_trip_ns, wait)
-                .map_err(|source| LoopError::CsvWriter { tick: k, source })?;
+                .map_err(|source| LoopError::TrajectoryWriter { tick: k, source })?;
             let counts = node.counts();
             live.host_stalls
                 .store(counts.not_our_code(), Ordering::Relaxed);

@@ -17,9 +17,10 @@ struct Cli {
 enum Command {
     /// Run a scenario through its processes (what ./launch.sh runs): start them in order,
     /// supervise and restart them, write the summary and the figures.
-    Run(launch::options::RunArgs),
+    Run(Box<launch::options::RunArgs>),
     /// Run a scenario in one process (plant, controller and planner in one thread, no IPC,
-    /// deterministic): trajectory.csv, flight.mcap and summary.json.
+    /// deterministic): trajectory.csv (a fleet's: trajectory.parquet), flight.mcap and
+    /// summary.json.
     Sim(cmd::sim::Cli),
     /// Read a run's flight log (flight.mcap): figures, CSV export, a completeness check.
     Log(cmd::log::Cli),
@@ -34,7 +35,7 @@ enum Command {
 
 fn main() -> std::process::ExitCode {
     let code = match Cli::parse().command {
-        Command::Run(a) => launch::main(a),
+        Command::Run(a) => launch::main(*a),
         Command::Sim(a) => cmd::sim::main(a),
         Command::Log(a) => cmd::log::main(a),
         Command::Replay(a) => cmd::replay::main(a),

@@ -4,6 +4,7 @@
 //! command line.
 
 use serde_json::{json, Value};
+use shared_types::trajectory::TrajectoryFormat;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -74,6 +75,45 @@ pub fn repair_csv(path: &Path) -> Result<Option<(u64, bool)>, SummaryError> {
     Ok(Some((lines.saturating_sub(1), torn)))
 }
 
+/// What the run's trajectory file holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TrajectoryFile {
+    /// `trajectory.csv` or `trajectory.parquet`.
+    pub name: &'static str,
+    /// Complete rows in the file.
+    pub rows: u64,
+    /// A torn last CSV row was cut off.
+    pub torn: bool,
+    /// Rows the plant wrote that the file does not hold (a Parquet file without footer: all).
+    pub missing: u64,
+}
+
+/// Checks the trajectory file in `dir` against the rows the plant's report says it wrote
+/// (`trajectory.csv` is repaired, [`repair_csv`]). None: the run has no trajectory file.
+pub fn check_trajectory(dir: &Path, plant: &Value) -> Result<Option<TrajectoryFile>, SummaryError> {
+    let written = plant["rows_written"].as_u64();
+    if let Some((rows, torn)) = repair_csv(&dir.join(TrajectoryFormat::Csv.file_name()))? {
+        return Ok(Some(TrajectoryFile {
+            name: TrajectoryFormat::Csv.file_name(),
+            rows,
+            torn,
+            missing: 0,
+        }));
+    }
+    let parquet = dir.join(TrajectoryFormat::Parquet.file_name());
+    if !parquet.exists() {
+        return Ok(None);
+    }
+    // A file without its footer (a killed plant) is unreadable: every row is lost.
+    let rows = flightlog::trajectory::count_rows(&parquet).unwrap_or(0);
+    Ok(Some(TrajectoryFile {
+        name: TrajectoryFormat::Parquet.file_name(),
+        rows,
+        torn: false,
+        missing: written.map_or(0, |w| w.saturating_sub(rows)),
+    }))
+}
+
 fn us(v: &Value) -> String {
     v.as_f64()
         .map_or_else(|| "-".to_string(), |x| format!("{x:.1}"))
@@ -107,17 +147,18 @@ pub struct LogLoss {
 
 /// What the logs lost. CSV: rows the plant dropped (real time, a full ring), and a torn last
 /// row. MCAP: samples missing per topic (gaps in the sequence numbers), less the states the
-/// plant did not publish on purpose (fault injection). `csv`: from [`repair_csv`];
-/// `flight_log_exists`: the run has a `flight.mcap`.
+/// plant did not publish on purpose (fault injection). `trajectory`: from
+/// [`check_trajectory`]; `flight_log_exists`: the run has a `flight.mcap`.
 pub fn log_loss(
     r: &Reports,
-    csv: Option<(u64, bool)>,
+    trajectory: Option<TrajectoryFile>,
     flight_log_exists: bool,
     allowed: bool,
 ) -> LogLoss {
     let (plant, recorder) = (&r.plant, &r.recorder);
     let csv_dropped = plant["records_dropped"].as_u64().unwrap_or(0);
-    let torn = u64::from(csv.is_some_and(|c| c.1));
+    let torn = u64::from(trajectory.is_some_and(|c| c.torn));
+    let file_missing = trajectory.map_or(0, |c| c.missing);
     let m = &recorder["messages"];
     let get = |k: &str| m[k].as_u64().unwrap_or(0);
     let fault_states = plant["fault_dropped_states"].as_u64().unwrap_or(0);
@@ -133,12 +174,14 @@ pub fn log_loss(
         .as_object()
         .map_or(0, |o| o.values().filter_map(Value::as_u64).sum());
     let recorder_silent = recorder.is_null() && flight_log_exists;
-    let total = csv_dropped + torn + mcap_total + u64::from(recorder_silent);
+    let total = csv_dropped + torn + file_missing + mcap_total + u64::from(recorder_silent);
     let json = json!({
         "total": total,
+        "trajectory_file": trajectory.map(|c| c.name),
         "csv_rows_dropped": csv_dropped,
         "csv_torn_rows_removed": torn,
-        "csv_rows": csv.map(|c| c.0),
+        "csv_rows": trajectory.map(|c| c.rows),
+        "trajectory_rows_missing": file_missing,
         "mcap_missing": mcap_loss,
         "mcap_gaps": m["gaps"],
         "mcap_uncounted": recorder_silent,
@@ -147,7 +190,7 @@ pub fn log_loss(
     LogLoss {
         json,
         total,
-        csv_dropped,
+        csv_dropped: csv_dropped + file_missing,
         torn,
         mcap: mcap_loss,
         recorder_silent,
@@ -215,10 +258,11 @@ pub fn summarize(
         planner: planner.clone(),
         recorder: recorder.clone(),
     };
-    let csv = repair_csv(&dir.join("trajectory.csv"))?;
+    let trajectory = check_trajectory(dir, &plant)?;
+    let trajectory_name = trajectory.map_or("trajectory.csv", |t| t.name);
     let loss = log_loss(
         &reports,
-        csv,
+        trajectory,
         dir.join("flight.mcap").exists(),
         allow_log_loss,
     );
@@ -364,9 +408,9 @@ pub fn summarize(
             out,
             "  logs: complete ({} and flight.mcap lost nothing)",
             if plant["trajectory"] == false {
-                "the plant's metrics (no trajectory.csv)"
+                "the plant's metrics (no trajectory file)"
             } else {
-                "trajectory.csv"
+                trajectory_name
             }
         );
     } else {
@@ -375,9 +419,9 @@ pub fn summarize(
 
             "  LOG LOSS: {} {} rows dropped{}; flight.mcap missing states {}, commands {}, references {}, cycle reports {}{}",
             if plant["trajectory"] == false {
-                "the plant's metrics (no trajectory.csv)"
+                "the plant's metrics (no trajectory file)"
             } else {
-                "trajectory.csv"
+                trajectory_name
             },
             csv_dropped,
             if torn > 0 { ", 1 torn row removed" } else { "" },
@@ -478,11 +522,7 @@ pub fn summarize(
     let _ = writeln!(
         out,
         "  files: {}*.hgrm, summary.json in {}",
-        if dir.join("trajectory.csv").exists() {
-            "trajectory.csv, "
-        } else {
-            ""
-        },
+        trajectory.map_or(String::new(), |t| format!("{}, ", t.name)),
         dir.display()
     );
     Ok(Summary {
@@ -500,6 +540,44 @@ pub fn summarize(
 mod tests {
     use super::*;
 
+    fn csv(rows: u64, torn: bool) -> TrajectoryFile {
+        TrajectoryFile {
+            name: "trajectory.csv",
+            rows,
+            torn,
+            missing: 0,
+        }
+    }
+
+    #[test]
+    fn a_parquet_file_without_its_footer_loses_every_row_the_plant_wrote() {
+        let dir = std::env::temp_dir().join(format!("qs-summary-pq-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("trajectory.parquet");
+        let plant = json!({"rows_written": 3, "records_dropped": 0});
+        let mut file = flightlog::trajectory::ParquetTrajectory::create(&path).unwrap();
+        for v in 0..3 {
+            file.push(v, &shared_types::trajectory::Row::default())
+                .unwrap();
+        }
+        file.finish().unwrap();
+        let whole = check_trajectory(&dir, &plant).unwrap().unwrap();
+        assert_eq!((whole.rows, whole.missing), (3, 0));
+        // Cut off the footer, as a killed plant leaves it.
+        let len = std::fs::metadata(&path).unwrap().len();
+        std::fs::OpenOptions::new()
+            .write(true)
+            .open(&path)
+            .unwrap()
+            .set_len(len - 8)
+            .unwrap();
+        let cut = check_trajectory(&dir, &plant).unwrap().unwrap();
+        assert_eq!((cut.rows, cut.missing), (0, 3));
+        let l = log_loss(&reports(plant, Value::Null), Some(cut), false, false);
+        assert_eq!(l.total, 3);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
     fn reports(plant: Value, recorder: Value) -> Reports {
         Reports {
             plant,
@@ -514,7 +592,7 @@ mod tests {
             json!({"records_dropped": 0}),
             json!({"messages": {"missing_states": 0, "gaps": 0}, "unlogged_commands": 0}),
         );
-        let l = log_loss(&r, Some((40_000, false)), true, false);
+        let l = log_loss(&r, Some(csv(40_000, false)), true, false);
         assert_eq!(l.total, 0);
         assert_eq!(l.json["csv_rows"], 40_000);
     }
@@ -525,7 +603,7 @@ mod tests {
             json!({"records_dropped": 2, "fault_dropped_states": 5}),
             json!({"messages": {"missing_states": 5, "missing_commands": 1}, "unlogged_commands": 3}),
         );
-        let l = log_loss(&r, Some((10, true)), true, false);
+        let l = log_loss(&r, Some(csv(10, true)), true, false);
         assert_eq!(l.mcap["states"], 0);
         // The larger of the two views of the commands' loss.
         assert_eq!(l.mcap["commands"], 3);
@@ -535,11 +613,11 @@ mod tests {
     #[test]
     fn a_recorder_without_a_report_is_an_uncounted_loss() {
         let r = reports(json!({"records_dropped": 0}), Value::Null);
-        let l = log_loss(&r, Some((10, false)), true, false);
+        let l = log_loss(&r, Some(csv(10, false)), true, false);
         assert!(l.recorder_silent);
         assert_eq!(l.total, 1);
         // No flight log at all (--no-record): nothing to count.
-        assert_eq!(log_loss(&r, Some((10, false)), false, false).total, 0);
+        assert_eq!(log_loss(&r, Some(csv(10, false)), false, false).total, 0);
     }
 
     #[test]

@@ -71,3 +71,90 @@ impl Row {
         w.write_all(b"\n")
     }
 }
+
+/// Where a run's rows go, one call per vehicle and tick: `trajectory.csv` ([`CsvTrajectory`])
+/// or a fleet's `trajectory.parquet` (the `flightlog` crate's).
+pub trait TrajectorySink {
+    /// Vehicle `vehicle`'s row of a tick (a fleet's rows of a tick come in vehicle order).
+    fn row(&mut self, vehicle: u32, row: &Row) -> io::Result<()>;
+    /// Writes what is buffered (and a file's footer).
+    fn finish(&mut self) -> io::Result<()>;
+}
+
+/// `trajectory.csv`: the header, then a row per line (with its vehicle first in a fleet's).
+pub struct CsvTrajectory<W: Write> {
+    out: W,
+    fleet: bool,
+    /// One row's text: handed to `out` in one piece, so that a write(2) ends on a row.
+    line: Vec<u8>,
+}
+
+impl<W: Write> CsvTrajectory<W> {
+    /// Writes the header of a run of `vehicles` vehicles.
+    pub fn new(mut out: W, vehicles: u32) -> io::Result<Self> {
+        writeln!(out, "{}", csv_header(vehicles))?;
+        Ok(Self {
+            out,
+            fleet: vehicles > 1,
+            line: Vec::with_capacity(512),
+        })
+    }
+}
+
+impl<W: Write> TrajectorySink for CsvTrajectory<W> {
+    fn row(&mut self, vehicle: u32, row: &Row) -> io::Result<()> {
+        self.line.clear();
+        row.write_csv_row(self.fleet.then_some(vehicle), &mut self.line)?;
+        self.out.write_all(&self.line)
+    }
+
+    fn finish(&mut self) -> io::Result<()> {
+        self.out.flush()
+    }
+}
+
+/// The format of a run's trajectory file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TrajectoryFormat {
+    /// `trajectory.csv`: text, the default for one vehicle.
+    Csv,
+    /// `trajectory.parquet`: columnar, the default for a fleet (a 1000-vehicle fleet's CSV is
+    /// gigabytes of text, and formatting it sets the pace of a lockstep run).
+    Parquet,
+}
+
+impl TrajectoryFormat {
+    /// The default for a run of `vehicles` vehicles.
+    pub fn default_for(vehicles: u32) -> Self {
+        if vehicles > 1 {
+            TrajectoryFormat::Parquet
+        } else {
+            TrajectoryFormat::Csv
+        }
+    }
+
+    /// The file's name in the run's folder.
+    pub fn file_name(self) -> &'static str {
+        match self {
+            TrajectoryFormat::Csv => "trajectory.csv",
+            TrajectoryFormat::Parquet => "trajectory.parquet",
+        }
+    }
+
+    /// Its name on the command line: `csv` or `parquet`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            TrajectoryFormat::Csv => "csv",
+            TrajectoryFormat::Parquet => "parquet",
+        }
+    }
+
+    /// Parses `csv` or `parquet`.
+    pub fn parse(s: &str) -> Result<Self, String> {
+        match s {
+            "csv" => Ok(TrajectoryFormat::Csv),
+            "parquet" => Ok(TrajectoryFormat::Parquet),
+            _ => Err(format!("'{s}' is not a trajectory format (csv or parquet)")),
+        }
+    }
+}

@@ -24,7 +24,7 @@ use plant::{Plant, PlantError};
 use runtime::crew::Crew;
 use runtime::inbox::Refusal;
 use shared_types::config::{FaultsConfig, Scenario};
-use shared_types::trajectory::Row;
+use shared_types::trajectory::{CsvTrajectory, Row, TrajectorySink};
 use shared_types::{
     ActuatorCommand, CycleReport, ReferenceSample, VehicleState, CONTRACT_VERSION, NO_DURATION,
     OUTCOME_ON_TIME,
@@ -311,7 +311,10 @@ pub fn run_to_csv<W: std::io::Write>(
     scenario: &Scenario,
     out: &mut W,
 ) -> Result<Metrics, SimError> {
-    let flown = run_recorded::<W, std::io::Cursor<Vec<u8>>>(scenario, out, None)?;
+    let vehicles = scenario.fleet.vehicles;
+    let mut csv = CsvTrajectory::new(out, vehicles)?;
+    let flown = run_recorded::<std::io::Cursor<Vec<u8>>>(scenario, &mut csv, None)?;
+    csv.finish()?;
     Ok(flown.metrics[0])
 }
 
@@ -321,18 +324,15 @@ pub struct Flown {
     pub sim: ClosedLoop,
 }
 
-/// Runs `scenario` in process, writing `trajectory.csv` rows to `csv` (a fleet's rows with
-/// their vehicle first) and, when given, every sample to the flight log (the same kind of MCAP
+/// Runs `scenario` in process, writing every vehicle's row of every tick to `trajectory` (a
+/// fleet's in vehicle order) and, when given, every sample to the flight log (the same kind of MCAP
 /// file the recorder process writes).
-pub fn run_recorded<W: std::io::Write, L: std::io::Write + std::io::Seek>(
+pub fn run_recorded<L: std::io::Write + std::io::Seek>(
     scenario: &Scenario,
-    csv: &mut W,
+    trajectory: &mut dyn TrajectorySink,
     mut log: Option<&mut FlightLog<L>>,
 ) -> Result<Flown, SimError> {
     let mut sim = ClosedLoop::new(scenario)?;
-    let vehicles = sim.vehicles();
-    let fleet = vehicles > 1;
-    writeln!(csv, "{}", shared_types::trajectory::csv_header(vehicles))?;
     if let Some(log) = log.as_deref_mut() {
         log.write_scene(sim.planner(), scenario.run.duration)?;
     }
@@ -342,7 +342,7 @@ pub fn run_recorded<W: std::io::Write, L: std::io::Write + std::io::Seek>(
             return;
         }
         for (i, row) in sim.rows().iter().enumerate() {
-            if let Err(e) = row.write_csv_row(fleet.then_some(i as u32), csv) {
+            if let Err(e) = trajectory.row(i as u32, row) {
                 failure = Some(e.into());
                 return;
             }

@@ -226,9 +226,9 @@ fn a_fleet_of_eight_in_lockstep_through_the_bridge_equals_the_in_process_fleet()
         .output()
         .expect("quadsim sim runs");
     assert!(s.status.success(), "{}", describe(&s));
-    let multi = std::fs::read(out.join("trajectory.csv")).unwrap();
+    let multi = std::fs::read(out.join("trajectory.parquet")).unwrap();
     assert!(
-        multi == std::fs::read(sim.join("trajectory.csv")).unwrap(),
+        multi == std::fs::read(sim.join("trajectory.parquet")).unwrap(),
         "the lockstep fleet through the bridge differs from the in-process one"
     );
     let a = report(&out, "bridge-plant-host");

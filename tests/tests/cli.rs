@@ -129,7 +129,7 @@ fn quadsim_run_flies_a_lockstep_run_like_launch_sh() {
         "{summary}"
     );
     let rows = csv_rows(&out.join("trajectory.csv"));
-    assert_eq!(rows.len(), 2001);
+    assert_eq!(rows.len(), 2000);
 }
 
 #[test]

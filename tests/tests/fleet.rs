@@ -16,17 +16,19 @@ fn in_process(out: &Path, args: &[&str]) {
     assert!(s.status.success(), "{}", describe(&s));
 }
 
-/// A fleet's trajectory.csv as text rows per vehicle (the vehicle column first).
-fn rows_by_vehicle(path: &Path) -> BTreeMap<u32, Vec<String>> {
-    let text = std::fs::read_to_string(path).unwrap();
-    let mut lines = text.lines();
-    assert!(lines.next().unwrap().starts_with("vehicle,t,"));
-    let mut by: BTreeMap<u32, Vec<String>> = BTreeMap::new();
-    for l in lines {
-        let (v, rest) = l.split_once(',').unwrap();
-        by.entry(v.parse().unwrap())
-            .or_default()
-            .push(rest.to_string());
+/// A fleet's trajectory.parquet as rows per vehicle, each row's numbers as their bits (a NaN
+/// equals itself).
+fn rows_by_vehicle(path: &Path) -> BTreeMap<u32, Vec<Vec<u64>>> {
+    let mut by: BTreeMap<u32, Vec<Vec<u64>>> = BTreeMap::new();
+    for (v, r) in flightlog::trajectory::read(path).unwrap() {
+        let bits = std::iter::once(r.t)
+            .chain(r.position)
+            .chain(r.euler)
+            .chain(r.reference)
+            .chain(r.u)
+            .map(f64::to_bits)
+            .collect();
+        by.entry(v).or_default().push(bits);
     }
     by
 }
@@ -53,12 +55,40 @@ fn sixteen_vehicles_in_lockstep_on_two_threads_each_equal_the_in_process_fleet()
     assert!(o.status.success(), "{}", describe(&o));
     let sim = out.join("sim");
     in_process(&sim, &["--vehicles", "16", "--duration", "10"]);
-    let multi = std::fs::read(out.join("trajectory.csv")).unwrap();
+    // A fleet's trajectory is a Parquet file, the same bytes from both runs.
+    let multi = std::fs::read(out.join("trajectory.parquet")).unwrap();
     assert!(
-        multi == std::fs::read(sim.join("trajectory.csv")).unwrap(),
+        multi == std::fs::read(sim.join("trajectory.parquet")).unwrap(),
         "the lockstep fleet differs from the in-process one"
     );
-    assert_eq!(rows_by_vehicle(&out.join("trajectory.csv")).len(), 16);
+    assert!(!out.join("trajectory.csv").exists());
+    let by = rows_by_vehicle(&out.join("trajectory.parquet"));
+    assert_eq!(by.len(), 16);
+    assert!(by.values().all(|rows| rows.len() == 10_000));
+    // pyarrow reads it back as the same numbers as quadsim sim's trajectory.csv of the run.
+    let text = out.join("sim-csv");
+    in_process(
+        &text,
+        &[
+            "--vehicles",
+            "16",
+            "--duration",
+            "10",
+            "--trajectory-format",
+            "csv",
+        ],
+    );
+    let o = std::process::Command::new("python3")
+        .arg(root().join("tests/compare_parquet_trajectory.py"))
+        .arg(out.join("trajectory.parquet"))
+        .arg(text.join("trajectory.csv"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", describe(&o));
+    assert_eq!(
+        String::from_utf8_lossy(&o.stdout).trim(),
+        "equal: 160000 rows, 16 columns"
+    );
     let plant = report(&out, "plant");
     assert_eq!(num(&plant, "/ticks"), 10_000);
     assert_eq!(num(&plant, "/vehicles"), 16);
@@ -119,8 +149,8 @@ fn nan_commands_for_one_vehicle_put_only_it_into_its_failsafe() {
     // The other 15 fly exactly the fleet without the fault; vehicle 5 does not.
     let sim = out.join("sim");
     in_process(&sim, &["--vehicles", "16", "--duration", "6"]);
-    let faulty = rows_by_vehicle(&out.join("trajectory.csv"));
-    let clean = rows_by_vehicle(&sim.join("trajectory.csv"));
+    let faulty = rows_by_vehicle(&out.join("trajectory.parquet"));
+    let clean = rows_by_vehicle(&sim.join("trajectory.parquet"));
     for v in 0..16 {
         if v == 5 {
             assert_ne!(faulty[&v], clean[&v], "vehicle 5 flew its failsafe");

@@ -156,7 +156,7 @@ pub fn plot(mcap: &std::path::Path, out: &std::path::Path) -> Result<()> {
     if let Some(fleet) = read_fleet(mcap).with_context(|| format!("reading {}", mcap.display()))? {
         return plot_fleet(mcap, out, &fleet);
     }
-    let flight = read(&mcap)?;
+    let flight = read(mcap)?;
     if flight.rows.is_empty() {
         bail!("{} holds no complete cycle to plot", mcap.display());
     }
@@ -176,7 +176,7 @@ pub fn plot(mcap: &std::path::Path, out: &std::path::Path) -> Result<()> {
         latencies: &latencies,
         title: &title,
     };
-    let files = render_all(&out, &data)?;
+    let files = render_all(out, &data)?;
     for f in files {
         println!("{}", f.display());
     }

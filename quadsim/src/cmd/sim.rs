@@ -3,13 +3,14 @@
 use anyhow::{Context, Result};
 use flightlog::FlightLog;
 use shared_types::config::Scenario;
+use shared_types::trajectory::TrajectoryFormat;
 use sim::run_recorded;
 use std::fs;
-use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 
 /// Runs a scenario in process (plant, controller and planner in one thread) and writes
-/// trajectory.csv and summary.json into the output folder.
+/// trajectory.csv (a fleet: trajectory.parquet), flight.mcap and summary.json into the output
+/// folder.
 #[derive(clap::Args, Debug)]
 pub struct Cli {
     /// Scenario file (TOML); the paper's scenario when omitted.
@@ -24,6 +25,10 @@ pub struct Cli {
     /// Overrides fleet.vehicles: the number of vehicles N.
     #[arg(long, value_name = "N")]
     vehicles: Option<u32>,
+    /// The trajectory file's format: csv (trajectory.csv, the default for one vehicle) or
+    /// parquet (trajectory.parquet, the default for a fleet).
+    #[arg(long, value_name = "FORMAT", value_parser = TrajectoryFormat::parse)]
+    trajectory_format: Option<TrajectoryFormat>,
 }
 
 /// `quadsim sim`: exit status 0, or 1 with the error printed.
@@ -43,10 +48,13 @@ fn run(cli: Cli) -> Result<()> {
     }
     fs::create_dir_all(&cli.out)
         .with_context(|| format!("cannot create output folder {}", cli.out.display()))?;
-    let csv_path = cli.out.join("trajectory.csv");
-    let file = fs::File::create(&csv_path)
-        .with_context(|| format!("cannot create {}", csv_path.display()))?;
-    let mut out = BufWriter::new(file);
+    let vehicles = scenario.fleet.vehicles;
+    let format = cli
+        .trajectory_format
+        .unwrap_or_else(|| TrajectoryFormat::default_for(vehicles));
+    let path = cli.out.join(format.file_name());
+    let mut out = flightlog::trajectory::create(format, &path, vehicles)
+        .with_context(|| format!("cannot create {}", path.display()))?;
     let mcap_path = cli.out.join("flight.mcap");
     let run_info = serde_json::json!({
         "mode": "in-process",
@@ -57,14 +65,13 @@ fn run(cli: Cli) -> Result<()> {
         "segment_seconds": 0,
         "fleet_log_every": 1,
     });
-    let vehicles = scenario.fleet.vehicles;
     let mut log = if vehicles > 1 {
         FlightLog::create_fleet(&mcap_path, &run_info, vehicles)?
     } else {
         FlightLog::create(&mcap_path, &run_info)?
     };
     let started = std::time::Instant::now();
-    let flown = run_recorded(&scenario, &mut out, Some(&mut log))?;
+    let flown = run_recorded(&scenario, out.as_mut(), Some(&mut log))?;
     let metrics = flown.metrics[0];
     let specs = scenario.vehicle_specs()?;
     let fleet = plant::outcomes::fleet_report(
@@ -77,8 +84,8 @@ fn run(cli: Cli) -> Result<()> {
     )
     .context("writing outcomes.csv")?;
     let vehicle_steps = metrics.rows * u64::from(flown.sim.vehicles());
-    out.flush()
-        .with_context(|| format!("cannot write {}", csv_path.display()))?;
+    out.finish()
+        .with_context(|| format!("cannot write {}", path.display()))?;
     log.finish()
         .with_context(|| format!("cannot finish {}", mcap_path.display()))?;
     let elapsed = started.elapsed().as_secs_f64();
@@ -101,7 +108,7 @@ fn run(cli: Cli) -> Result<()> {
     print!("{}", plant::metrics::report(&metrics));
     println!(
         "wrote {}, {} and {}",
-        csv_path.display(),
+        path.display(),
         mcap_path.display(),
         summary_path.display()
     );

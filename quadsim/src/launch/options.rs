@@ -125,14 +125,18 @@ pub struct RunArgs {
     /// every sample).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
     pub live_every: Option<u64>,
-    /// No trajectory.csv (metrics and outcomes.csv are still made): the default for a
-    /// real-time fleet of more than 100 vehicles, whose every row of every tick a CSV writer
-    /// does not keep up with.
+    /// No trajectory file (metrics and outcomes.csv are still made): the default for a
+    /// real-time fleet of more than 100 vehicles, whose every row of every tick the disk
+    /// writer does not keep up with.
     #[arg(long, overrides_with = "trajectory")]
     pub no_trajectory: bool,
-    /// trajectory.csv even then.
+    /// The trajectory file even then.
     #[arg(long)]
     pub trajectory: bool,
+    /// The trajectory file's format: csv (trajectory.csv, the default for one vehicle) or
+    /// parquet (trajectory.parquet, columnar, the default for a fleet).
+    #[arg(long, value_name = "FORMAT", value_parser = shared_types::trajectory::TrajectoryFormat::parse)]
+    pub trajectory_format: Option<shared_types::trajectory::TrajectoryFormat>,
     /// A fleet's states, commands and cycle reports go into flight.mcap every K ticks
     /// (default: every tick in lockstep and up to 100 vehicles; in real time one tick in
     /// ceil(N / 100)); the others are counted as decimated.

@@ -234,7 +234,7 @@ pub fn plan(
     } else if a.trajectory {
         true
     } else if !lockstep && vehicles > TRAJECTORY_UP_TO_VEHICLES {
-        notes.push(format!("no trajectory.csv for a real-time fleet of more than {TRAJECTORY_UP_TO_VEHICLES} vehicles (a row per vehicle and tick is more than the disk writer keeps up with; the metrics and outcomes.csv see every tick); --trajectory writes it anyway"));
+        notes.push(format!("no trajectory file for a real-time fleet of more than {TRAJECTORY_UP_TO_VEHICLES} vehicles (a row per vehicle and tick is more than the disk writer keeps up with; the metrics and outcomes.csv see every tick); --trajectory writes it anyway"));
         false
     } else {
         true
@@ -559,6 +559,8 @@ pub fn plan(
     .concat();
     if !trajectory {
         plant_args.push("--no-trajectory".into());
+    } else if let Some(format) = a.trajectory_format {
+        plant_args.extend(["--trajectory-format".into(), format.as_str().into()]);
     }
     // The plant's stderr goes to its log and to this terminal: tell it whether a person
     // is watching.

@@ -1,18 +1,17 @@
-//! The plant's recorder thread: fed by the 1 kHz loop through a lock-free single-producer ring
-//! (no allocation, no lock, no I/O on the loop), it writes `trajectory.csv` and, on a terminal,
+//! The plant's trajectory thread: fed by the 1 kHz loop through a lock-free single-producer ring
+//! (no allocation, no lock, no I/O on the loop), it writes the run's trajectory (a
+//! [`TrajectorySink`]: `trajectory.csv`, or a fleet's `trajectory.parquet`) and, on a terminal,
 //! a live status line. In real time a full ring drops records and counts them (nothing is lost
-//! silently); in lockstep the loop waits for room instead ([`CsvWriter::push_tick`]).
+//! silently); in lockstep the loop waits for room instead ([`TrajectoryWriter::push_tick`]).
 //!
-//! Rows reach the file whole: each row is formatted apart and handed to the buffered writer in
-//! one piece, so every write(2) of the file ends on a row boundary and a killed plant leaves a
-//! file of complete rows (but for a kill inside a write(2) itself, which the launch script's
-//! summary repairs and reports).
+//! CSV rows reach the file whole ([`shared_types::trajectory::CsvTrajectory`] hands each row to the buffered writer in
+//! one piece), so a killed plant leaves a file of complete rows (but for a kill inside a
+//! write(2) itself, which the run's summary repairs and reports); a killed plant's Parquet file
+//! has no footer, and the summary reports its rows as lost.
 
 use runtime::histogram::Latency;
-use shared_types::trajectory::{csv_header, Row};
-use std::fs::File;
-use std::io::{BufWriter, IsTerminal, Write};
-use std::path::Path;
+use shared_types::trajectory::{Row, TrajectorySink};
+use std::io::{IsTerminal, Write};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
@@ -40,7 +39,7 @@ pub struct Live {
     pub link_misses: AtomicU64,
 }
 
-/// [`CsvWriter::push_tick`] wakes the writer thread once per this many records, or per
+/// [`TrajectoryWriter::push_tick`] wakes the writer thread once per this many records, or per
 /// quarter of the ring when that is more (a fleet's ticks: one wake-up per tick would cost the
 /// loop a futex wake per tick).
 pub const WAKE_EVERY: u64 = 1024;
@@ -54,18 +53,20 @@ pub fn ring_capacity(vehicles: usize) -> usize {
 }
 
 /// Largest ring, in records (about 36 MB; 262 ms of a 1000-vehicle fleet's rows, whose
-/// trajectory.csv is off by default in real time).
+/// trajectory is off by default in real time).
 pub const MAX_RING: usize = 1 << 18;
 
 /// The CSV writer took no record within the timeout.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
-#[error("the trajectory.csv writer thread took no row for the whole timeout (is the disk full or stuck?)")]
+#[error(
+    "the trajectory writer thread took no row for the whole timeout (is the disk full or stuck?)"
+)]
 pub struct TimedOut;
 
 /// Handle of the recorder thread.
-pub struct CsvWriter {
-    /// trajectory.csv is written (every row goes to the thread; else vehicle 0's alone).
-    csv: bool,
+pub struct TrajectoryWriter {
+    /// A trajectory is written (every row goes to the thread; else vehicle 0's alone).
+    all_rows: bool,
     producer: rtrb::Producer<CycleRecord>,
     dropped: u64,
     pushed: u64,
@@ -82,12 +83,12 @@ pub struct Written {
     pub rows: u64,
 }
 
-impl CsvWriter {
+impl TrajectoryWriter {
     /// Starts the thread; `capacity` records of buffer ([`ring_capacity`]; the thread drains
-    /// it every 20 ms) for a fleet of `vehicles`. Without `csv`,
-    /// only vehicle 0's record of each tick comes, for the status line.
+    /// it every 20 ms) for a fleet of `vehicles`. Without a `sink`, only vehicle 0's record of
+    /// each tick comes, for the status line.
     pub fn start(
-        csv: Option<&Path>,
+        sink: Option<Box<dyn TrajectorySink + Send>>,
         capacity: usize,
         total_ticks: u64,
         vehicles: usize,
@@ -99,21 +100,14 @@ impl CsvWriter {
         // on the loop (under mlockall(MCL_ONFAULT) an allocation is resident only once written).
         while producer.push(CycleRecord::default()).is_ok() {}
         while consumer.pop().is_ok() {}
-        let csv_on = csv.is_some();
-        let file = csv.map(File::create).transpose()?;
+        let all_rows = sink.is_some();
         let stop = Arc::new(AtomicBool::new(false));
         let stop_thread = stop.clone();
         let thread = std::thread::Builder::new()
-            .name("recorder".into())
+            .name("trajectory".into())
             .stack_size(runtime::realtime::AUX_THREAD_STACK)
             .spawn(move || {
-            // 20 ms of rows between drains is about 6 KB.
-            let mut out = file.map(|f| BufWriter::with_capacity(64 * 1024, f));
-            let mut line: Vec<u8> = Vec::with_capacity(512);
-            if let Some(out) = out.as_mut() {
-                writeln!(out, "{}", csv_header(vehicles as u32))?;
-            }
-            let fleet = vehicles > 1;
+            let mut out = sink;
             let per_tick = if out.is_some() { vehicles.max(1) } else { 1 } as u64;
             let tty = status_line.unwrap_or_else(|| std::io::stderr().is_terminal());
             let mut rtt = Latency::new("status_round_trip");
@@ -124,11 +118,7 @@ impl CsvWriter {
                 let done = stop_thread.load(Ordering::Acquire);
                 while let Ok(rec) = consumer.pop() {
                     if let Some(out) = out.as_mut() {
-                        line.clear();
-                        rec.row
-                            .write_csv_row(fleet.then_some(rec.vehicle), &mut line)?;
-                        // One piece: the buffer is flushed before a row that does not fit in it.
-                        out.write_all(&line)?;
+                        out.row(rec.vehicle, &rec.row)?;
                         written += 1;
                     }
                     if rec.round_trip_ns > 0 {
@@ -163,12 +153,12 @@ impl CsvWriter {
                 eprintln!();
             }
             if let Some(out) = out.as_mut() {
-                out.flush()?;
+                out.finish()?;
             }
             Ok(Written { rows: written })
         })?;
         Ok(Self {
-            csv: csv_on,
+            all_rows,
             producer,
             dropped: 0,
             pushed: 0,
@@ -182,14 +172,14 @@ impl CsvWriter {
 
     /// Hands over the rows of one tick, vehicle i's row at `rows[i]` (vehicle 0's record
     /// carries the round trip), in chunks of the ring. `wait` (lockstep): waits for room as
-    /// [`CsvWriter::push_tick`]; without, what does not fit is dropped and counted.
+    /// [`TrajectoryWriter::push_tick`]; without, what does not fit is dropped and counted.
     pub fn push_tick(
         &mut self,
         rows: &[Row],
         round_trip_ns: u64,
         wait: Option<Duration>,
     ) -> Result<(), TimedOut> {
-        let rows = if self.csv {
+        let rows = if self.all_rows {
             rows
         } else {
             &rows[..rows.len().min(1)]
@@ -237,7 +227,7 @@ impl CsvWriter {
         }
     }
 
-    /// How many times [`CsvWriter::push_tick`] found the ring full and waited.
+    /// How many times [`TrajectoryWriter::push_tick`] found the ring full and waited.
     pub fn waits(&self) -> u64 {
         self.waits
     }
@@ -252,8 +242,8 @@ impl CsvWriter {
         self.stop.store(true, Ordering::Release);
         match self.thread.take().map(|t| t.join()) {
             Some(Ok(r)) => r,
-            Some(Err(_)) => Err(std::io::Error::other("the recorder thread panicked")),
-            None => Err(std::io::Error::other("the recorder thread is gone")),
+            Some(Err(_)) => Err(std::io::Error::other("the trajectory thread panicked")),
+            None => Err(std::io::Error::other("the trajectory thread is gone")),
         }
     }
 }
