@@ -5,22 +5,33 @@
 set -euo pipefail
 root=$(cd "$(dirname "$0")" && pwd)
 cd "$root"
+quadsim="${CARGO_TARGET_DIR:-$root/target}/release/quadsim"
 build=1
 args=()
-bins=(--bin quadsim --bin plant-proc --bin controller-proc --bin planner-proc --bin quadsim-recorder)
 for a in "$@"; do
   case "$a" in
     --no-build) build=0 ;;
-    # The bridge (Zenoh) is built only for a run across hosts.
-    --remote | --remote-controller | --remote-host) bins+=(--bin quadsim-bridge) args+=("$a") ;;
     *) args+=("$a") ;;
   esac
 done
-if [ "$build" = 1 ]; then
-  echo "launch.sh: building (cargo build --release --locked ${bins[*]}) ..." >&2
-  if ! cargo build --release --locked "${bins[@]}"; then
+cargo_build() {
+  echo "launch.sh: building (cargo build --release --locked $*) ..." >&2
+  if ! cargo build --release --locked "$@"; then
     echo "launch.sh: the build failed" >&2
     exit 1
   fi
+}
+if [ "$build" = 1 ]; then
+  # The front command first; it names the processes this run needs (the options and the
+  # scenario's [launch] table decide: the bridge, i.e. Zenoh, only for a run across hosts).
+  cargo_build --bin quadsim
+  bins=()
+  if needs=$("$quadsim" run --list-binaries "${args[@]}" 2>/dev/null); then
+    while read -r word name; do
+      [ "$word" = needs ] && bins+=(--bin "$name")
+    done <<<"$needs"
+  fi
+  # Bad options: quadsim run below names them.
+  [ "${#bins[@]}" -gt 0 ] && cargo_build "${bins[@]}"
 fi
-exec "${CARGO_TARGET_DIR:-$root/target}/release/quadsim" run "${args[@]}"
+exec "$quadsim" run "${args[@]}"

@@ -286,12 +286,13 @@ fn launch_prints_the_other_host_s_commands_and_flies_once_they_run() {
         printed[1].contains("planner-proc") && printed[2].contains("controller-proc"),
         "{seen}"
     );
+    // Each printed line is pasted into a shell on the other host, as a person would.
     let mut others: Vec<std::process::Child> = printed
         .iter()
         .map(|c| {
             Command::new("ip")
-                .args(["netns", "exec", &hosts.b])
-                .args(c.split_whitespace())
+                .args(["netns", "exec", &hosts.b, "sh", "-c"])
+                .arg(format!("exec {c}"))
                 .current_dir(root())
                 .stderr(std::process::Stdio::null())
                 .spawn()

@@ -502,7 +502,7 @@ fn bad_live_options_are_refused_naming_the_value_and_what_is_valid() {
     let help = launch_unlocked(&["--help"]);
     let text = String::from_utf8_lossy(&help.stdout);
     assert!(
-        text.contains("--live [ADDR]") && text.contains("--live-every N"),
+        text.contains("--live [<ADDR>]") && text.contains("--live-every <N>"),
         "{text}"
     );
     // The recorder refuses a bad address itself, naming it.

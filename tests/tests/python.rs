@@ -444,7 +444,7 @@ fn a_python_controller_that_dies_mid_run_hands_the_vehicle_to_the_failsafe_and_a
 #[test]
 fn bad_controller_commands_and_options_are_refused_naming_them() {
     let o = launch(&["--help"]);
-    assert!(String::from_utf8_lossy(&o.stdout).contains("--controller CMD"));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("--controller <CMD>"));
     let o = launch(&["--controller", "no-such-controller --x"]);
     assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
     assert!(

@@ -131,11 +131,11 @@ fn soak(name: &str, stress: bool) {
             "{who}: live heap {start} -> {end} bytes after the warm-up"
         );
     }
-    // The recorder's heap is as flat: the live bytes at each roll-over (each segment as long,
-    // its index freed when it is finished), the last within 64 KiB of the second. They vary
-    // by +-20 KB with how the drain batches the messages into chunks under load (a 3 min run
-    // under stress-ng on this machine kind, 2026-12-16: 2.69-2.73 MB, not rising); a leak of 1
-    // byte a tick would add 90 KB between the two.
+    // The recorder's heap at each roll-over (each segment as long, its index freed when it is
+    // finished). The exact leak test is flightlog's tests/segment_heap.rs (equal segments,
+    // counted to the byte); here the chunk in progress at a roll-over varies with how the drain
+    // batches messages under load (2.64-2.75 MB in one CI run, 2026-12-23), so the bound
+    // catches a gross leak only: 256 KiB over four roll-overs is about 2 bytes a tick kept.
     let rolls: Vec<i64> = rec
         .pointer("/heap/live_at_rolls_bytes")
         .and_then(|v| v.as_array())
@@ -150,7 +150,7 @@ fn soak(name: &str, stress: bool) {
         "{segments} segments: {rolls:?}"
     );
     assert!(
-        rolls[rolls.len() - 1] - rolls[1] <= 64 * 1024,
+        rolls[rolls.len() - 1] - rolls[1] <= 256 * 1024,
         "recorder: live heap at the roll-overs {rolls:?} bytes"
     );
     eprintln!("quadsim-recorder: live heap at the roll-overs {rolls:?} bytes");

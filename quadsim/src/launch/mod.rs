@@ -69,7 +69,7 @@ fn summarize(out: &Path, ended: &std::collections::BTreeMap<String, String>, a: 
 }
 
 /// `quadsim run`: the exit status (see [`RunArgs`]).
-pub fn main(a: RunArgs) -> i32 {
+pub fn main(mut a: RunArgs) -> i32 {
     let bad = |e: &dyn std::fmt::Display| {
         say(&format!("error: {e} (try --help)"));
         RunStatus::BadOption.code()
@@ -81,6 +81,7 @@ pub fn main(a: RunArgs) -> i32 {
     if let Some(n) = a.vehicles {
         scenario.fleet.vehicles = n;
     }
+    a.launch = scenario.launch.clone();
     let bin_dir = match std::env::current_exe() {
         Ok(p) => p.parent().map(Path::to_path_buf).unwrap_or_default(),
         Err(e) => {
@@ -111,6 +112,14 @@ pub fn main(a: RunArgs) -> i32 {
         Ok(p) => p,
         Err(e) => return bad(&e),
     };
+    if a.list_binaries {
+        for b in &p.binaries {
+            if let Some(name) = b.file_name() {
+                println!("needs {}", name.to_string_lossy());
+            }
+        }
+        return RunStatus::Completed.code();
+    }
     for b in &p.binaries {
         if !b.is_file() {
             say(&format!(
@@ -164,9 +173,10 @@ pub fn main(a: RunArgs) -> i32 {
         _ => {}
     }
     for (role, n) in &outcome.restarted {
-        let label = match (role, &a.controller) {
-            (Role::Controller, Some(cmd)) => format!("controller ({cmd})"),
-            (r, _) => format!("{r}-proc"),
+        let label = match (role, &a.controller, &a.launch.controller.command) {
+            (Role::Controller, Some(cmd), _) => format!("controller ({cmd})"),
+            (Role::Controller, None, Some(words)) => format!("controller ({})", words.join(" ")),
+            (r, _, _) => format!("{r}-proc"),
         };
         println!(
             "  {label} was restarted {n} time(s) in flight (logs: {}/{role}.*.log)",

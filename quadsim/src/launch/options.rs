@@ -86,7 +86,7 @@ pub struct RunArgs {
     /// recorder (e.g. planner,recorder); with --remote-host. The plant stays here: it owns
     /// the clock.
     #[arg(long, value_name = "LIST", value_parser = remote_list, requires = "remote_host")]
-    pub remote: Option<Vec<RemoteRole>>,
+    pub remote: Option<RemoteList>,
     /// How to reach the other host for --remote: as for --remote-controller (a command
     /// prefix, or print).
     #[arg(long, value_name = "HOSTCMD", requires = "remote")]
@@ -119,11 +119,11 @@ pub struct RunArgs {
     /// (docs/LIVE.md). Same topics and schemas as flight.mcap; the per-tick topics are
     /// decimated for the view (see --live-every), the file keeps every message.
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765",
-          conflicts_with = "no_record")]
+          value_parser = address)]
     pub live: Option<SocketAddr>,
     /// The live view sends the per-tick topics every N ticks (default 10, i.e. 100 Hz; 1:
     /// every sample).
-    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    #[arg(long, value_name = "N", value_parser = ticks)]
     pub live_every: Option<u64>,
     /// No trajectory file (metrics and outcomes.csv are still made): the default for a
     /// real-time fleet of more than 100 vehicles, whose every row of every tick the disk
@@ -147,10 +147,11 @@ pub struct RunArgs {
     /// more, between them 60000/N; 0: one file).
     #[arg(long, value_name = "SECONDS", value_parser = seconds)]
     pub log_segment: Option<String>,
-    /// Restart a controller or planner that dies, up to N times each (the plant's failsafe
-    /// flies the vehicle meanwhile); a dead plant ends the run.
-    #[arg(long, value_name = "N", default_value_t = 3)]
-    pub restarts: u32,
+    /// Restart a controller or planner that dies, up to N times each (default 3, or the
+    /// scenario's launch.<process>.restarts; the plant's failsafe flies the vehicle meanwhile);
+    /// a dead plant ends the run.
+    #[arg(long, value_name = "N")]
+    pub restarts: Option<u32>,
     /// Seconds a process may take to be ready before the run is given up (a restart's too).
     #[arg(long, value_name = "SECONDS", value_parser = seconds, default_value = "120")]
     pub ready_timeout: String,
@@ -158,6 +159,13 @@ pub struct RunArgs {
     /// counted and shown).
     #[arg(long)]
     pub allow_log_loss: bool,
+    /// Print the binaries the run needs ("needs NAME" lines) and exit: launch.sh builds them.
+    #[arg(long, hide = true)]
+    pub list_binaries: bool,
+    /// The scenario's `[launch]` table (not an option: `quadsim run` reads it from --config);
+    /// every option above that names the same setting overrides it.
+    #[arg(skip)]
+    pub launch: shared_types::config::LaunchConfig,
 }
 
 /// How --rt locks memory.
@@ -206,7 +214,25 @@ fn existing_file(s: &str) -> Result<PathBuf, String> {
     }
 }
 
-fn remote_list(s: &str) -> Result<Vec<RemoteRole>, String> {
+/// The processes of `--remote`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RemoteList(pub Vec<RemoteRole>);
+
+/// An IP:PORT address.
+fn address(s: &str) -> Result<SocketAddr, String> {
+    s.parse()
+        .map_err(|_| format!("'{s}' is not an address IP:PORT (e.g. 127.0.0.1:8765)"))
+}
+
+/// A whole number of ticks >= 1.
+fn ticks(s: &str) -> Result<u64, String> {
+    match s.parse::<u64>() {
+        Ok(n) if n >= 1 => Ok(n),
+        _ => Err(format!("'{s}' is not a whole number of ticks >= 1")),
+    }
+}
+
+fn remote_list(s: &str) -> Result<RemoteList, String> {
     let mut roles = Vec::new();
     for r in s.split(',') {
         roles.push(match r {
@@ -225,7 +251,7 @@ fn remote_list(s: &str) -> Result<Vec<RemoteRole>, String> {
             }
         });
     }
-    Ok(roles)
+    Ok(RemoteList(roles))
 }
 
 #[cfg(test)]
@@ -255,7 +281,13 @@ mod tests {
         assert!(e.contains("'nowhere'"), "{e}");
         let e = parse(&["--threads", "3"]).unwrap_err();
         assert!(e.contains("'3'"), "{e}");
-        assert!(parse(&["--live", "--no-record"]).is_err());
+        // --live with --no-record parses, and the plan refuses it (plan.rs).
+        assert!(parse(&["--live", "--no-record"]).is_ok());
+        let a = parse(&["--remote", "planner,recorder", "--remote-host", "print"]).unwrap();
+        assert_eq!(
+            a.remote,
+            Some(RemoteList(vec![RemoteRole::Planner, RemoteRole::Recorder]))
+        );
         assert!(
             parse(&["--remote", "planner"]).is_err(),
             "needs --remote-host"

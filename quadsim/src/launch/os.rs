@@ -169,7 +169,12 @@ impl Host for OsHost {
     }
 
     fn say(&mut self, line: &str) {
-        eprintln!("{}: {line}", self.name);
+        // An indented line is a command to copy onto the other host: as it is.
+        if line.starts_with("  ") {
+            eprintln!("{line}");
+        } else {
+            eprintln!("{}: {line}", self.name);
+        }
     }
 
     fn log_tail(&mut self, spec: &ProcessSpec) {

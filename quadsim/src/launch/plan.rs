@@ -5,6 +5,7 @@
 use super::options::{RemoteRole, RunArgs};
 use super::spec::{ProcessSpec, Role, Stderr};
 use super::supervise::Step;
+use shared_types::config::{Host, ProcessLaunch};
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -35,6 +36,8 @@ pub mod defaults {
     pub const BRIDGE_LISTEN: &str = "tcp/0.0.0.0:7447";
     /// How long `--remote-host print` waits for the other host's processes.
     pub const PRINT_WAIT_S: u64 = 3600;
+    /// Restarts of a controller or planner that dies.
+    pub const RESTARTS: u32 = 3;
 }
 
 /// A bad combination of options (exit status 2).
@@ -42,8 +45,12 @@ pub mod defaults {
 pub enum PlanError {
     #[error("--controller '{0}' is not a command line (e.g. \"python3 python/examples/se3_controller.py\")")]
     EmptyCommand(String),
-    #[error("--controller '{cmd}': '{word}' is not a command on PATH nor an executable file")]
-    NoSuchController { cmd: String, word: String },
+    #[error("{option} '{cmd}': '{word}' is not a command on PATH nor an executable file")]
+    NoSuchController {
+        option: &'static str,
+        cmd: String,
+        word: String,
+    },
     #[error("{option} '{cmd}': '{word}' is not a command (e.g. \"ip netns exec B\", or print)")]
     NoSuchHostCommand {
         option: &'static str,
@@ -54,6 +61,8 @@ pub enum PlanError {
     Quotes(String),
     #[error("--remote names the recorder and --no-record turns it off: drop one")]
     RemoteRecorderOff,
+    #[error("--live needs the flight recorder, which --no-record turns off: drop one")]
+    LiveNeedsRecorder,
     #[error(
         "--remote-prefix, --bridge-* and --remote-bridge-arg need --remote-controller or --remote"
     )]
@@ -85,6 +94,24 @@ pub struct Plan {
 
 fn os(v: &[String]) -> Vec<OsString> {
     v.iter().map(OsString::from).collect()
+}
+
+/// `words` as a shell would read them back (a word of only plain characters, commas
+/// included, as it is).
+fn shown(words: &[String]) -> String {
+    let plain = |w: &str| {
+        !w.is_empty()
+            && w.chars()
+                .all(|c| c.is_ascii_alphanumeric() || "_@%+=:,./-".contains(c))
+    };
+    words
+        .iter()
+        .map(|w| match plain(w) {
+            true => w.clone(),
+            false => shlex::try_quote(w).map_or_else(|_| w.clone(), |q| q.into_owned()),
+        })
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 fn split_words(option: &str, s: &str) -> Result<Vec<String>, PlanError> {
@@ -121,15 +148,35 @@ pub fn plan(
     let bin = |name: &str| m.bin_dir.join(name).into_os_string();
     let mut notes = Vec::new();
 
-    // The other host: which processes run there, and how it is reached.
+    let table = &a.launch;
+    // The other host: which processes run there, and how it is reached (the options, else
+    // the scenario's [launch] table).
+    let from_table = || {
+        let roles: Vec<RemoteRole> = [
+            (RemoteRole::Controller, &table.controller),
+            (RemoteRole::Planner, &table.planner),
+            (RemoteRole::Recorder, &table.recorder),
+        ]
+        .into_iter()
+        .filter(|(_, p)| p.host == Host::Remote)
+        .map(|(r, _)| r)
+        .collect();
+        match (roles.is_empty(), &table.remote_host) {
+            (false, Some(h)) => (roles, Some(h.clone())),
+            _ => (vec![], None),
+        }
+    };
     let (remote_roles, remote_host) = match (&a.remote_controller, &a.remote, &a.remote_host) {
         (Some(h), _, _) => (vec![RemoteRole::Controller], Some(h.clone())),
-        (None, Some(r), Some(h)) => (r.clone(), Some(h.clone())),
-        _ => (vec![], None),
+        (None, Some(r), Some(h)) => (r.0.clone(), Some(h.clone())),
+        _ => from_table(),
     };
     let is_remote = |r: RemoteRole| remote_roles.contains(&r);
     if is_remote(RemoteRole::Recorder) && a.no_record {
         return Err(PlanError::RemoteRecorderOff);
+    }
+    if a.live.is_some() && a.no_record {
+        return Err(PlanError::LiveNeedsRecorder);
     }
     if remote_host.is_none()
         && (a.remote_prefix.is_some()
@@ -146,8 +193,10 @@ pub fn plan(
         Some(h) if !print => {
             let option = if a.remote_controller.is_some() {
                 "--remote-controller"
-            } else {
+            } else if a.remote_host.is_some() {
                 "--remote-host"
+            } else {
+                "launch.remote_host"
             };
             let words = split_words(option, h)?;
             if words.first().is_none_or(|w| !is_command(w)) {
@@ -161,43 +210,62 @@ pub fn plan(
         }
         _ => vec![],
     };
-    let controller_words = match &a.controller {
-        Some(cmd) => {
+    // The controller's command: the option (split as a shell splits it), else the table's.
+    let controller_command = match (&a.controller, &table.controller.command) {
+        (Some(cmd), _) => {
             let words = split_words("--controller", cmd)?;
-            let Some(first) = words.first() else {
+            if words.is_empty() {
                 return Err(PlanError::EmptyCommand(cmd.clone()));
-            };
-            if !is_command(first) {
-                return Err(PlanError::NoSuchController {
-                    cmd: cmd.clone(),
-                    word: first.clone(),
-                });
             }
-            words
+            Some(("--controller", words))
         }
+        (None, Some(words)) => Some(("launch.controller.command", words.clone())),
+        (None, None) => None,
+    };
+    if let Some((option, words)) = &controller_command {
+        if !is_command(&words[0]) {
+            return Err(PlanError::NoSuchController {
+                option,
+                cmd: shown(words),
+                word: words[0].clone(),
+            });
+        }
+    }
+    let controller_label = match &controller_command {
+        Some((_, words)) => format!("controller ({})", shown(words)),
+        None => "controller-proc".to_string(),
+    };
+    let controller_words = match &controller_command {
+        Some((_, words)) => words.clone(),
         None => vec![m.bin_dir.join("controller-proc").display().to_string()],
     };
+    let restarts = |cli: Option<u32>, p: &ProcessLaunch| cli.or(p.restarts).unwrap_or(RESTARTS);
+    let controller_restarts = restarts(a.restarts, &table.controller);
+    let planner_restarts = restarts(a.restarts, &table.planner);
 
     // Placement. Real time: plant and controller share CPU 1 (waking a process on the other
     // vCPU costs more than the loop), FIFO, event wake-ups. Lockstep: a CPU each and busy
     // polling, SCHED_OTHER (a FIFO spinner is throttled by the kernel).
+    let plant_core = a.plant_core.or(table.plant.core);
+    let controller_core = a.controller_core.or(table.controller.core);
+    let planner_core = a.planner_core.or(table.planner.core);
     let (plant_core, controller_core, planner_core) = if two {
-        let plant = a.plant_core.unwrap_or(1);
-        let controller = a
-            .controller_core
-            .unwrap_or(if lockstep { 0 } else { plant });
+        let plant = plant_core.unwrap_or(1);
+        let controller = controller_core.unwrap_or(if lockstep { 0 } else { plant });
         (
             Some(plant),
             Some(controller),
-            Some(a.planner_core.unwrap_or(0)),
+            Some(planner_core.unwrap_or(0)),
         )
     } else {
-        (a.plant_core, a.controller_core, a.planner_core)
+        (plant_core, controller_core, planner_core)
     };
+    let recorder_core = table.recorder.core.or(planner_core);
     for (option, cpu) in [
         ("--plant-core", plant_core),
         ("--controller-core", controller_core),
         ("--planner-core", planner_core),
+        ("launch.recorder.core", recorder_core),
         ("--bridge-core", a.bridge_core),
     ] {
         if let Some(cpu) = cpu.filter(|&c| c >= m.cpus) {
@@ -279,11 +347,20 @@ pub fn plan(
     }
     let mlock = a.mlock.as_arg().to_string();
     let fifo = |p: u8| vec!["--fifo".to_string(), p.to_string()];
+    let priority = |p: &ProcessLaunch, default: u8| p.priority.unwrap_or(default);
     let (plant_rt, controller_rt, recorder_rt) = if rt {
         (
-            [fifo(PLANT_FIFO), vec!["--mlock".into(), mlock.clone()]].concat(),
-            [fifo(CONTROLLER_FIFO), vec!["--mlock".into(), mlock]].concat(),
-            fifo(RECORDER_FIFO),
+            [
+                fifo(priority(&table.plant, PLANT_FIFO)),
+                vec!["--mlock".into(), mlock.clone()],
+            ]
+            .concat(),
+            [
+                fifo(priority(&table.controller, CONTROLLER_FIFO)),
+                vec!["--mlock".into(), mlock],
+            ]
+            .concat(),
+            fifo(priority(&table.recorder, RECORDER_FIFO)),
         )
     } else {
         (vec![], vec![], vec![])
@@ -301,8 +378,11 @@ pub fn plan(
     if let Some(n) = a.live_every {
         recorder_args.extend(["--live-every".into(), n.to_string()]);
     }
-    recorder_args.extend(core(planner_core));
-    let planner_args = core(planner_core);
+    recorder_args.extend(core(recorder_core));
+    let mut planner_args = core(planner_core);
+    if let Some(p) = table.planner.priority.filter(|_| rt) {
+        planner_args.extend(fifo(p));
+    }
     let controller_args = [
         controller_rt,
         vec!["--poll-us".into(), poll_us.to_string()],
@@ -327,10 +407,6 @@ pub fn plan(
     let there_prefix = |argv: Vec<OsString>| [os(&host_prefix), argv].concat();
     let planner_bin = m.bin_dir.join("planner-proc").display().to_string();
     let recorder_bin = m.bin_dir.join("quadsim-recorder").display().to_string();
-    let controller_label = match &a.controller {
-        Some(cmd) => format!("controller ({cmd})"),
-        None => "controller-proc".to_string(),
-    };
     let mut steps = Vec::new();
 
     // The processes here start first: the planner refuses a prefix already in use.
@@ -345,7 +421,7 @@ pub fn plan(
             Role::Planner,
             "planner-proc".into(),
             os(&[argv.clone(), vec!["--exclusive".into()]].concat()),
-            a.restarts,
+            planner_restarts,
         );
         s.restart_argv = Some(os(&argv));
         steps.extend(Step::start(s, ready));
@@ -451,9 +527,6 @@ pub fn plan(
             0,
         )));
         if print {
-            let shown = |w: &[String]| {
-                shlex::try_join(w.iter().map(String::as_str)).unwrap_or_else(|_| w.join(" "))
-            };
             steps.push(Step::Say(
                 "run these on the other host (in this order, from a checkout of the same commit):"
                     .into(),
@@ -518,7 +591,7 @@ pub fn plan(
                         Role::Planner,
                         "planner-proc".into(),
                         there_prefix(os(&argv)),
-                        a.restarts,
+                        planner_restarts,
                     ),
                     ready,
                 ));
@@ -537,7 +610,7 @@ pub fn plan(
                     Role::Controller,
                     controller_label.clone(),
                     there_prefix(os(&controller_argv_there)),
-                    a.restarts,
+                    controller_restarts,
                 );
                 steps.extend(Step::start(s, ready));
             }
@@ -546,7 +619,12 @@ pub fn plan(
     if !is_remote(RemoteRole::Controller) {
         let argv = [controller_words, common.clone(), controller_args].concat();
         steps.extend(Step::start(
-            spec(Role::Controller, controller_label, os(&argv), a.restarts),
+            spec(
+                Role::Controller,
+                controller_label,
+                os(&argv),
+                controller_restarts,
+            ),
             ready,
         ));
     }
@@ -587,7 +665,7 @@ pub fn plan(
         .iter()
         .map(|b| m.bin_dir.join(b))
         .collect();
-    if a.controller.is_none() {
+    if controller_command.is_none() {
         binaries.push(m.bin_dir.join("controller-proc"));
     }
     if record {
@@ -800,5 +878,117 @@ mod tests {
         )
         .unwrap_err();
         assert_eq!(e, PlanError::BridgeOptionsAlone);
+    }
+
+    fn with_table(cli: &[&str], toml: &str) -> RunArgs {
+        let mut a = args(cli);
+        a.launch = shared_types::config::Scenario::from_toml_str(toml, Path::new("s.toml"))
+            .unwrap()
+            .launch;
+        a
+    }
+
+    #[test]
+    fn the_launch_table_sets_command_cpus_priorities_and_restarts_and_options_override_it() {
+        let table = "[launch.controller]\ncommand = [\"/opt/my dir/ctl\", \"--gain\", \"2\"]\ncore = 0\npriority = 70\nrestarts = 1\n[launch.plant]\ncore = 0\npriority = 75\n[launch.planner]\nrestarts = 0\n[launch.recorder]\ncore = 1\npriority = 5\n";
+        let p = plan(
+            &with_table(&[], table),
+            &machine(2),
+            1,
+            Path::new("o"),
+            |_| true,
+        )
+        .unwrap();
+        let s = specs(&p);
+        assert_eq!((s[0].role, s[0].restarts), (Role::Planner, 0));
+        assert!(argv(s[1]).ends_with("--fifo 5 --core 1"), "{}", argv(s[1]));
+        let c = s[2];
+        assert_eq!(c.argv[0], OsString::from("/opt/my dir/ctl"));
+        assert_eq!(c.label, "controller ('/opt/my dir/ctl' --gain 2)");
+        assert_eq!(c.restarts, 1);
+        assert!(
+            argv(c).contains("--fifo 70 --mlock on-fault --poll-us 0 --core 0"),
+            "{}",
+            argv(c)
+        );
+        assert!(!p.binaries.iter().any(|b| b.ends_with("controller-proc")));
+        assert!(argv(s[3]).contains("--fifo 75 ") && argv(s[3]).ends_with("--core 0"));
+        // The options win over the table.
+        let a = with_table(
+            &[
+                "--controller",
+                "other",
+                "--plant-core",
+                "1",
+                "--restarts",
+                "5",
+            ],
+            table,
+        );
+        let p = plan(&a, &machine(2), 1, Path::new("o"), |_| true).unwrap();
+        let s = specs(&p);
+        assert_eq!((s[0].restarts, s[2].restarts), (5, 5));
+        assert_eq!(s[2].argv[0], OsString::from("other"));
+        assert!(argv(s[3]).ends_with("--core 1"));
+        // A command that does not run is named with the key it came from.
+        let e = plan(
+            &with_table(&[], table),
+            &machine(2),
+            1,
+            Path::new("o"),
+            |_| false,
+        )
+        .unwrap_err();
+        assert!(
+            e.to_string().starts_with("launch.controller.command"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn processes_on_the_other_host_can_come_from_the_table() {
+        let table =
+            "[launch]\nremote_host = \"ip netns exec B\"\n[launch.planner]\nhost = \"remote\"\n";
+        let p = plan(
+            &with_table(&[], table),
+            &machine(2),
+            1,
+            Path::new("o"),
+            |_| true,
+        )
+        .unwrap();
+        let s = specs(&p);
+        let roles: Vec<_> = s.iter().map(|s| s.role).collect();
+        assert_eq!(
+            roles,
+            [
+                Role::Recorder,
+                Role::Bridge,
+                Role::RemoteBridge,
+                Role::Planner,
+                Role::Controller,
+                Role::Plant
+            ]
+        );
+        assert!(argv(s[3]).starts_with("ip netns exec B /b/planner-proc"));
+        // --remote-controller replaces the table's topology.
+        let a = with_table(&["--remote-controller", "ip netns exec C"], table);
+        let p = plan(&a, &machine(2), 1, Path::new("o"), |_| true).unwrap();
+        let s = specs(&p);
+        assert_eq!(s[0].role, Role::Planner);
+        assert!(argv(s[4]).starts_with("ip netns exec C /b/controller-proc"));
+    }
+
+    #[test]
+    fn live_without_the_recorder_is_refused() {
+        let e = plan(
+            &args(&["--live", "--no-record"]),
+            &machine(2),
+            1,
+            Path::new("o"),
+            |_| true,
+        )
+        .unwrap_err();
+        assert_eq!(e, PlanError::LiveNeedsRecorder);
     }
 }

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 pub const MAX_VEHICLES: u32 = 4096;
 
 /// Sections whose values the vehicles share (a sweep may not set them), and the message saying so.
-const SHARED_SECTIONS: [&str; 4] = ["fleet", "run", "planner", "faults"];
+const SHARED_SECTIONS: [&str; 5] = ["fleet", "run", "planner", "faults", "launch"];
 /// Keys outside those sections that are still shared: the tick is the fleet's one clock.
 const SHARED_KEYS: [&str; 1] = ["plant.dt"];
 const SHARED_MESSAGE: &str = "the vehicles of a fleet share one clock and one reference; \
@@ -311,6 +311,7 @@ impl Scenario {
             run: self.run.clone(),
             faults: super::FaultsConfig::default(),
             fleet: FleetConfig::default(),
+            launch: super::LaunchConfig::default(),
             base_dir: self.base_dir.clone(),
         }
     }

@@ -6,6 +6,7 @@
 mod controller;
 mod faults;
 mod fleet;
+mod launch;
 mod planner;
 mod plant;
 mod run;
@@ -15,6 +16,7 @@ mod vehicle;
 pub use controller::*;
 pub use faults::{ChannelFaults, FaultsConfig};
 pub use fleet::*;
+pub use launch::{Host, LaunchConfig, ProcessLaunch};
 pub use planner::{FrequencyMode, PlannerConfig, PsiMode, StartMode, TakeoffConfig};
 pub use plant::*;
 pub use run::RunConfig;
@@ -49,6 +51,8 @@ pub struct Scenario {
     pub run: RunConfig,
     pub faults: FaultsConfig,
     pub fleet: FleetConfig,
+    /// How `quadsim run` starts the processes (the launcher's; the processes ignore it).
+    pub launch: LaunchConfig,
     /// Directory of the scenario file; relative paths inside it (the scene) resolve against it.
     #[serde(skip)]
     pub base_dir: Option<PathBuf>,
@@ -99,6 +103,7 @@ impl Scenario {
         self.run.validate()?;
         self.faults.validate()?;
         self.fleet.validate()?;
+        self.launch.validate()?;
         self.validate_fleet_expansion()?;
         for (name, channel) in [
             ("state", &self.faults.state),
