@@ -395,7 +395,7 @@ fn bench_config<P: Ping, Q: Pong>(
     group.finish();
     let Some(link) = link else { return };
     let (hist, bench_wait_ns, peer_wait_ns) = link.finish();
-    let summary = hist.summary();
+    let summary = serde_json::to_value(hist.summary()).unwrap_or_default();
     let per_trip = |ns: u64| ns as f64 / 1e3 / hist.count().max(1) as f64;
     eprintln!(
         "{label}: hdr (us) p50 {:.2}  p90 {:.2}  p99 {:.2}  p99.9 {:.2}  max {:.1}  count {}",

@@ -36,10 +36,10 @@ fn is_loop(service: Service) -> bool {
 }
 
 /// The report's `zenoh.priority`: every service's [`priority`] by its Zenoh name.
-pub fn priorities() -> serde_json::Map<String, serde_json::Value> {
+pub fn priorities() -> std::collections::BTreeMap<String, String> {
     Service::ALL
         .into_iter()
-        .map(|s| (s.key().to_string(), format!("{:?}", priority(s)).into()))
+        .map(|s| (s.key().to_string(), format!("{:?}", priority(s))))
         .collect()
 }
 
@@ -138,7 +138,7 @@ mod tests {
     #[test]
     fn the_report_states_the_policy_the_exporters_apply() {
         assert_eq!(
-            serde_json::Value::Object(priorities()),
+            serde_json::to_value(priorities()).unwrap(),
             serde_json::json!({
                 "state": "RealTime", "command": "RealTime", "reference": "InteractiveHigh",
                 "request": "InteractiveHigh", "cycle": "DataHigh",

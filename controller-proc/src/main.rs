@@ -6,15 +6,15 @@
 
 mod report;
 mod run_loop;
+mod wire;
 
 use anyhow::{bail, Context, Result};
 use clap::Parser;
 use runtime::alloc::CountingAlloc;
 use runtime::cli::CommonArgs;
-use runtime::ipc::{self, Sender};
+use runtime::ipc;
 use runtime::liveness::Watchdog;
 use runtime::process;
-use shared_types::{services, ActuatorCommand, ReferenceRequest, ReferenceSample, VehicleState};
 use std::time::Duration;
 
 #[global_allocator]
@@ -49,71 +49,18 @@ fn run() -> Result<()> {
     let scenario = cli.common.scenario()?;
     let mut node = controller::fleet_from_scenario(&scenario).context("building the controller")?;
     let vehicles = node.vehicles();
-    let buffers = ipc::Buffers::for_fleet(vehicles);
     let lead = scenario.planner.lead_ticks as usize;
 
     let cfg = ipc::config(&cli.common.prefix, cli.common.delivery())?;
     let ipc_node = ipc::node(&cfg, "controller")?;
-    let mut ports = run_loop::Ports {
-        states: ipc::subscriber::<VehicleState, _>(
-            &ipc_node,
-            services::STATE,
-            buffers.state,
-            buffers.state,
-            vehicles,
-        )?,
-        state_event: ipc::listener(&ipc_node, services::STATE_EVENT)?,
-        commands: Sender::<ActuatorCommand>::new(
-            &ipc_node,
-            services::COMMAND,
-            buffers.command,
-            vehicles,
-            vehicles as usize,
-            Some(services::COMMAND_EVENT),
-        )?,
-        references: ipc::subscriber::<ReferenceSample, _>(
-            &ipc_node,
-            services::REFERENCE,
-            buffers.reference,
-            (2 * lead + 64).min(buffers.reference),
-            vehicles,
-        )?,
-        reference_event: ipc::listener(&ipc_node, services::REFERENCE_EVENT)?,
-        requests: Sender::<ReferenceRequest>::new(
-            &ipc_node,
-            services::REFERENCE_REQUEST,
-            buffers.request,
-            vehicles,
-            1,
-            Some(services::REFERENCE_REQUEST_EVENT),
-        )?,
-        version: cli.common.version(),
-        vehicles,
-        crew: cli
-            .common
-            .crew("controller-helper")
-            .context("starting the controller's helper thread")?,
-    };
-
-    // Start-up: the planner must be there and fill the first window.
-    let timeout = Duration::from_secs_f64(cli.startup_timeout);
-    if !ipc::wait_until(timeout, || Ok(ports.requests.peers()?.0 > 0))? {
-        bail!(
-            "no planner after {} s: start planner-proc with --prefix {} first (or use ./launch.sh)",
-            cli.startup_timeout,
-            cli.common.prefix
-        );
-    }
-    let first = node.first_request();
-    ports.request(first, 0)?;
-    if !ports.wait_for_references(&mut node, |n| n.has_references(), timeout)? {
-        if ipc::termination_requested() {
-            return Ok(());
-        }
-        bail!(
-            "the planner did not publish the first reference within {} s",
-            cli.startup_timeout
-        );
+    let mut ports = wire::open(&ipc_node, &cli.common, vehicles, lead)?;
+    if !wire::start_up(
+        &mut ports,
+        &mut node,
+        cli.startup_timeout,
+        &cli.common.prefix,
+    )? {
+        return Ok(());
     }
     process::go_live("controller-proc", &cli.common)?;
     let watch = run_loop::Watch {
@@ -143,7 +90,7 @@ fn run() -> Result<()> {
         let _ = ports.end_of_run();
     }
     let outcome = report::outcome(&run);
-    let fields = report::fields(&node, &run, cli.common.mlock, ports.crew.threads())?;
+    let fields = report::fields(&node, &run, cli.common.mlock, ports.crew.threads());
     process::write_report(
         &cli.common.out,
         "controller",

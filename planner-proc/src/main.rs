@@ -9,11 +9,13 @@ use planner::node::{Next, PlannerNode};
 use runtime::alloc::CountingAlloc;
 use runtime::cli::CommonArgs;
 use runtime::clock::monotonic_ns;
-use runtime::ipc::{self, Sender, Wake};
+use runtime::ipc::{self, Wake};
 use runtime::liveness::Watchdog;
 use runtime::process;
-use shared_types::{services, ReferenceRequest, ReferenceSample};
 use std::time::Duration;
+
+mod report;
+mod wire;
 
 #[global_allocator]
 static ALLOC: CountingAlloc = CountingAlloc;
@@ -46,40 +48,14 @@ fn run() -> Result<()> {
     let mut node = PlannerNode::new(&scenario).context("planning the reference")?;
     let cfg = ipc::config(&cli.common.prefix, cli.common.delivery())?;
     if cli.exclusive {
-        let (alive, cleaned) = ipc::live_nodes(&cfg)?;
-        if cleaned > 0 {
-            eprintln!(
-                "planner-proc: cleaned up {cleaned} dead node(s) of an earlier run under prefix {}",
-                cli.common.prefix
-            );
-        }
-        if !alive.is_empty() {
-            bail!(
-                "prefix {} is in use by running processes ({}); stop that run or choose another --prefix",
-                cli.common.prefix,
-                alive.join(", ")
-            );
-        }
+        wire::refuse_prefix_in_use(&cfg, &cli.common.prefix)?;
     }
     let ipc_node = ipc::node(&cfg, "planner")?;
-    let vehicles = scenario.fleet.vehicles;
-    let buffers = ipc::Buffers::for_fleet(vehicles);
-    let mut references = Sender::<ReferenceSample>::new(
-        &ipc_node,
-        services::REFERENCE,
-        buffers.reference,
-        vehicles,
-        1,
-        Some(services::REFERENCE_EVENT),
-    )?;
-    let requests = ipc::subscriber::<ReferenceRequest, _>(
-        &ipc_node,
-        services::REFERENCE_REQUEST,
-        buffers.request,
-        buffers.request,
-        vehicles,
-    )?;
-    let request_event = ipc::listener(&ipc_node, services::REFERENCE_REQUEST_EVENT)?;
+    let wire::Ports {
+        mut references,
+        requests,
+        request_event,
+    } = wire::open(&ipc_node, scenario.fleet.vehicles)?;
     let fd = ipc::listener_fd(&request_event);
     let c = node.planner().clearance();
     eprintln!(
@@ -139,14 +115,7 @@ fn run() -> Result<()> {
             bail!("no request from the controller for {} s; is controller-proc running with --prefix {}?", cli.idle_timeout, cli.common.prefix);
         }
     };
-    let fields = serde_json::json!({
-        "outcome": outcome,
-        "published": node.published(),
-        "next_tick": node.next_tick(),
-        "requests": node.requests(),
-        "f_ref": node.planner().slalom().frequency(),
-        "min_clearance_m": min_clearance,
-    });
+    let fields = report::fields(&node, outcome, min_clearance);
     process::write_report(&cli.common.out, "planner", fields, &[])?;
     eprintln!(
         "planner-proc: {outcome}: published {} samples for {} requests",

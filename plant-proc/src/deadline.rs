@@ -83,6 +83,24 @@ pub struct Counts {
     pub rejected_commands: u64,
 }
 
+impl From<Counts> for shared_types::report::plant::Deadlines {
+    fn from(c: Counts) -> Self {
+        Self {
+            deadlines: c.deadlines,
+            on_time: c.on_time,
+            host_stalls: c.host_stalls,
+            controller_late_wakes: c.controller_late_wakes,
+            controller_descheduled: c.controller_descheduled,
+            loop_misses: c.loop_misses,
+            unanswered: c.unanswered,
+            controller_absent: c.controller_absent,
+            link_misses: c.link_misses,
+            late_commands: c.late_commands,
+            rejected_commands: c.rejected_commands,
+        }
+    }
+}
+
 impl Counts {
     pub fn misses(&self) -> u64 {
         self.host_stalls

@@ -8,17 +8,17 @@ mod args;
 mod report;
 mod run_loop;
 mod trajectory_writer;
+mod wire;
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use args::Cli;
 use clap::Parser;
 use plant::node::PlantNode;
 use runtime::alloc::CountingAlloc;
-use runtime::ipc::{self, Sender};
+use runtime::ipc;
 use runtime::liveness::Watchdog;
 use runtime::{process, realtime};
 use shared_types::trajectory::TrajectoryFormat;
-use shared_types::{services, ActuatorCommand, CycleReport, VehicleState};
 use std::sync::Arc;
 use std::time::Duration;
 use trajectory_writer::{Live, TrajectoryWriter};
@@ -37,62 +37,14 @@ fn run() -> Result<()> {
     let settings = cli.settings();
     let node = PlantNode::new(&scenario, settings).context("building the plant")?;
     let vehicles = node.vehicles();
-    let buffers = ipc::Buffers::for_fleet(vehicles);
     std::fs::create_dir_all(&cli.common.out)
         .with_context(|| format!("cannot create output folder {}", cli.common.out.display()))?;
 
     let cfg = ipc::config(&cli.common.prefix, cli.common.delivery())?;
     let ipc_node = ipc::node(&cfg, "plant")?;
-    let mut ports = run_loop::Ports {
-        states: Sender::<VehicleState>::new(
-            &ipc_node,
-            services::STATE,
-            buffers.state,
-            vehicles,
-            vehicles as usize,
-            Some(services::STATE_EVENT),
-        )?,
-        cycles: Sender::<CycleReport>::new(
-            &ipc_node,
-            services::CYCLE,
-            buffers.cycle,
-            vehicles,
-            vehicles as usize,
-            None,
-        )?,
-        commands: ipc::subscriber::<ActuatorCommand, _>(
-            &ipc_node,
-            services::COMMAND,
-            buffers.command,
-            64.min(buffers.command),
-            vehicles,
-        )?,
-        command_event: ipc::listener(&ipc_node, services::COMMAND_EVENT)?,
-        crew: cli
-            .common
-            .crew("plant-helper")
-            .context("starting the plant's helper thread")?,
-    };
-    let timeout = Duration::from_secs_f64(cli.startup_timeout);
-    let controller_up = ipc::wait_until(timeout, || {
-        let (subs, _) = ports.states.peers()?;
-        let (_, pubs) = ipc::peers::<ActuatorCommand, _>(
-            &ipc_node,
-            services::COMMAND,
-            buffers.command,
-            vehicles,
-        )?;
-        Ok(subs > 0 && pubs > 0)
-    })?;
-    if !controller_up {
-        if ipc::termination_requested() {
-            return Ok(());
-        }
-        bail!(
-            "no controller after {} s: start controller-proc with --prefix {} first (or use ./launch.sh)",
-            cli.startup_timeout,
-            cli.common.prefix
-        );
+    let mut ports = wire::open(&ipc_node, &cli, vehicles)?;
+    if !wire::wait_for_controller(&ipc_node, &ports, &cli, vehicles)? {
+        return Ok(());
     }
 
     let live = Arc::new(Live::default());

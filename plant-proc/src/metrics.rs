@@ -6,6 +6,7 @@
 use crate::dynamics::inputs_to_forces;
 use serde::Serialize;
 use shared_types::config::Scenario;
+use shared_types::report::plant as report;
 use shared_types::trajectory::Row;
 
 /// Settle band of the paper's comparison, m (and rad for psi).
@@ -37,6 +38,18 @@ pub struct Channel {
     sum_sq: f64,
     #[serde(skip)]
     sum_sq_steady: f64,
+}
+
+impl Channel {
+    /// Its entry in the report.
+    pub fn report(&self) -> report::Axis {
+        report::Axis {
+            settle_time: self.settle_time,
+            rms: self.rms,
+            rms_steady: self.rms_steady,
+            max_steady: self.max_steady,
+        }
+    }
 }
 
 /// Settle times (band), RMS errors, peaks of the command.
@@ -99,6 +112,35 @@ pub struct Metrics {
 }
 
 impl Metrics {
+    /// Its entry in the report (`plant.json`'s `metrics`).
+    pub fn report(&self) -> report::Tracking {
+        report::Tracking {
+            band: self.band,
+            steady_from: self.steady_from,
+            rows: self.rows,
+            x: self.x.report(),
+            y: self.y.report(),
+            z: self.z.report(),
+            psi: self.psi.report(),
+            peak_u1: self.peak_u1,
+            peak_u1_time: self.peak_u1_time,
+            peak_tilt: self.peak_tilt,
+            weight: self.weight,
+            min_rotor_force: self.min_rotor_force,
+            max_rotor_force: self.max_rotor_force,
+            negative_rotor_time: self.negative_rotor_time,
+            rotor_force_limits: self.rotor_force_limits,
+            rotor_saturation_time: self.rotor_saturation_time,
+            track_from: self.track_from,
+            position_rms_tracking: self.position_rms_tracking,
+            position_max_tracking: self.position_max_tracking,
+            position_max: self.position_max,
+            min_tree_distance: self.min_tree_distance,
+            closest_tree: self.closest_tree.map(|(i, t)| (i as u64, t)),
+            trees_ignored: self.trees_ignored as u64,
+        }
+    }
+
     /// Metrics of a run of `scenario` ([`SETTLE_BAND`], [`STEADY_FROM`]).
     pub fn new(scenario: &Scenario) -> Self {
         let v = &scenario.vehicle;

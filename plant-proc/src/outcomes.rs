@@ -6,8 +6,8 @@
 use crate::metrics::Metrics;
 use crate::node::PlantNode;
 use crate::separation::Separation;
-use serde_json::json;
 use shared_types::config::{Scenario, VehicleSpec};
+use shared_types::report::plant::{Fleet, FleetVehicle};
 use std::io::{self, Write};
 use std::path::Path;
 
@@ -118,7 +118,7 @@ pub fn fleet_report(
     metrics: &[Metrics],
     separation: &Separation,
     out: &Path,
-) -> io::Result<Option<serde_json::Value>> {
+) -> io::Result<Option<Fleet>> {
     if node.vehicles() <= 1 {
         return Ok(None);
     }
@@ -155,22 +155,20 @@ pub fn fleet_report(
             separation.ticks_below()
         );
     }
-    let summary = |o: &Outcome| {
-        json!({
-            "vehicle": o.vehicle,
-            "variant": o.variant,
-            "position_rms_m": o.metrics.position_rms_tracking,
-            "failsafe_trips": o.failsafe_trips,
-        })
+    let summary = |o: &Outcome| FleetVehicle {
+        vehicle: o.vehicle,
+        variant: o.variant.clone(),
+        position_rms_m: o.metrics.position_rms_tracking,
+        failsafe_trips: o.failsafe_trips,
     };
-    Ok(Some(json!({
-        "vehicles": node.vehicles(),
-        "min_separation_m": separation.threshold(),
-        "closest_approach": separation.closest(),
-        "ticks_below_min_separation": separation.ticks_below(),
-        "separation_ticks_checked": separation.ticks(),
-        "best": table.first().map(summary),
-        "worst": table.last().map(summary),
-        "outcomes": "outcomes.csv",
-    })))
+    Ok(Some(Fleet {
+        vehicles: node.vehicles(),
+        min_separation_m: separation.threshold(),
+        closest_approach: separation.closest().map(|c| c.report()),
+        ticks_below_min_separation: separation.ticks_below(),
+        separation_ticks_checked: separation.ticks(),
+        best: table.first().map(summary),
+        worst: table.last().map(summary),
+        outcomes: "outcomes.csv".to_string(),
+    }))
 }

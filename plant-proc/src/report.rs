@@ -5,8 +5,12 @@ use plant::metrics::Metrics;
 use plant::node::{LatePolicy, PlantNode};
 use runtime::alloc::live_heap_bytes;
 use runtime::realtime::{self, MemoryLock};
-use serde_json::json;
+use shared_types::report::plant::{
+    Failsafe, FailsafePolicy, Fleet, Heap, Histograms, Plant, Transition,
+};
+use shared_types::report::PageFaults;
 use shared_types::trajectory::TrajectoryFormat;
+use std::collections::BTreeMap;
 
 /// What the CSV writer thread counted.
 pub struct TrajectoryRows {
@@ -25,7 +29,7 @@ pub struct Inputs<'a> {
     /// Vehicle 0's metrics.
     pub metrics: Metrics,
     /// The fleet's part of the report (None for one vehicle).
-    pub fleet: Option<serde_json::Value>,
+    pub fleet: Option<Fleet>,
     pub steal_start: Option<Vec<(String, u64)>>,
     pub warnings: Vec<String>,
     pub cli_late_policy: LatePolicy,
@@ -44,8 +48,8 @@ pub fn outcome(run: &Run) -> &'static str {
     }
 }
 
-/// The fields of `plant.json` (the memory fields are added by `process::write_report`).
-pub fn fields(i: &Inputs<'_>) -> serde_json::Value {
+/// The fields of `plant.json` (the common fields are added by `process::write_report`).
+pub fn fields(i: &Inputs<'_>) -> Plant {
     let node = i.node;
     let run = i.run;
     let counts = *node.counts();
@@ -54,78 +58,95 @@ pub fn fields(i: &Inputs<'_>) -> serde_json::Value {
     let supervisor = node.supervisor(0);
     let failsafe = node.failsafe_counts();
     let steady = run.steady;
-    json!({
-        "outcome": outcome(run),
-        "failure": run.failure.as_ref().map(|f| f.to_string()),
-        "mode": if node.settings().lockstep { "lockstep" } else { "real-time" },
-        "ticks_planned": node.ticks(),
-        "ticks": k,
-        "rows_written": i.rows,
-        "trajectory": i.trajectory.is_some(),
-        "trajectory_file": i.trajectory.map(TrajectoryFormat::file_name),
-        "records_dropped": i.csv.dropped,
-        "csv_writer_waits": i.csv.waits,
-        "fault_dropped_states": node.fault_dropped_states(),
-        "wall_time_s": run.wall_s,
-        "steps_per_second": k as f64 / run.wall_s,
-        "stall_threshold_us": i.stall_threshold_us,
-        "late_policy": i.cli_late_policy,
-        "slips": slips,
-        "slipped_ms": slipped_ns as f64 * 1e-6,
-        "deadlines": counts,
-        // Time the hypervisor ran something else on our vCPUs during the run (/proc/stat, in
-        // USER_HZ ticks: 10 ms resolution), per CPU: the host's share of the misses.
-        "steal_ms": steal_since(i.steal_start.as_deref()),
-        "misses": counts.misses(),
-        "steady_allocations": steady.map(|s| s.allocations),
-        // One zero-copy loan per published sample (iceoryx2 0.10 allocates one small object per loan).
-        "steady_loans": steady.map(|s| s.loans),
-        "steady_cycles": steady.map(|s| s.cycles),
-        "steady_page_faults": steady.map(|s| json!({ "minor": s.minor_faults, "major": s.major_faults })),
-        "memory_lock": format!("{:?}", i.mlock),
-        "heap": {
-            "live_steady_start_bytes": steady.map(|s| s.heap_live_start),
-            "live_bytes": live_heap_bytes(),
+    let h = &run.histograms;
+    Plant {
+        outcome: outcome(run).to_string(),
+        failure: run.failure.as_ref().map(|f| f.to_string()),
+        mode: if node.settings().lockstep {
+            "lockstep"
+        } else {
+            "real-time"
+        }
+        .to_string(),
+        ticks_planned: node.ticks(),
+        ticks: k,
+        rows_written: i.rows,
+        trajectory: i.trajectory.is_some(),
+        trajectory_file: i.trajectory.map(|t| t.file_name().to_string()),
+        records_dropped: i.csv.dropped,
+        csv_writer_waits: i.csv.waits,
+        fault_dropped_states: node.fault_dropped_states(),
+        wall_time_s: run.wall_s,
+        steps_per_second: k as f64 / run.wall_s,
+        stall_threshold_us: i.stall_threshold_us,
+        late_policy: match i.cli_late_policy {
+            LatePolicy::Slip => "slip",
+            LatePolicy::CatchUp => "catch-up",
+        }
+        .to_string(),
+        slips,
+        slipped_ms: slipped_ns as f64 * 1e-6,
+        deadlines: counts.into(),
+        steal_ms: steal_since(i.steal_start.as_deref()),
+        misses: counts.misses(),
+        steady_allocations: steady.map(|s| s.allocations),
+        steady_loans: steady.map(|s| s.loans),
+        steady_cycles: steady.map(|s| s.cycles),
+        steady_page_faults: steady.map(|s| PageFaults {
+            minor: s.minor_faults,
+            major: s.major_faults,
+        }),
+        memory_lock: format!("{:?}", i.mlock),
+        heap: Heap {
+            live_steady_start_bytes: steady.map(|s| s.heap_live_start),
+            live_bytes: live_heap_bytes(),
         },
-        "vehicles": node.vehicles(),
-        "threads": i.threads,
-        "max_touchdown_speed": node.max_touchdown_speed(),
-        "failsafe": {
-            "trips": failsafe.trips,
-            "hand_backs": failsafe.hand_backs,
-            "cycles": failsafe.cycles,
-            "in_failsafe_at_end": supervisor.in_failsafe(),
-            "vehicles_tripped": failsafe.vehicles_tripped,
-            "vehicles_in_failsafe_at_end": failsafe.in_failsafe_at_end,
-            "transitions": node.transitions(),
-            "policy": {
-                "trip_after": node.settings().failsafe.trip_after,
-                "hand_back_after": node.settings().failsafe.hand_back_after,
+        vehicles: node.vehicles(),
+        threads: i.threads,
+        max_touchdown_speed: node.max_touchdown_speed(),
+        failsafe: Failsafe {
+            trips: failsafe.trips,
+            hand_backs: failsafe.hand_backs,
+            cycles: failsafe.cycles,
+            in_failsafe_at_end: supervisor.in_failsafe(),
+            vehicles_tripped: failsafe.vehicles_tripped,
+            vehicles_in_failsafe_at_end: failsafe.in_failsafe_at_end,
+            transitions: node
+                .transitions()
+                .iter()
+                .map(|t| Transition {
+                    vehicle: t.vehicle,
+                    tick: t.tick,
+                    last_timely_tick: t.last_timely_tick,
+                    entered: t.entered,
+                })
+                .collect(),
+            policy: FailsafePolicy {
+                trip_after: node.settings().failsafe.trip_after,
+                hand_back_after: node.settings().failsafe.hand_back_after,
             },
         },
-        "rt_warnings": i.warnings,
-        "metrics": i.metrics,
-        "fleet": i.fleet,
-        "histograms": {
-            "plant_wake_jitter": run.histograms.wake.summary(),
-            "round_trip": run.histograms.round_trip.summary(),
-            "deadline_slack": run.histograms.slack.summary(),
-            "plant_compute": run.histograms.compute.summary(),
+        rt_warnings: i.warnings.clone(),
+        metrics: i.metrics.report(),
+        fleet: i.fleet.clone(),
+        histograms: Histograms {
+            plant_wake_jitter: h.wake.summary(),
+            round_trip: h.round_trip.summary(),
+            deadline_slack: h.slack.summary(),
+            plant_compute: h.compute.summary(),
         },
-    })
+    }
 }
 
 /// Steal time per CPU since `start`, ms.
-fn steal_since(
-    start: Option<&[(String, u64)]>,
-) -> Option<serde_json::Map<String, serde_json::Value>> {
+fn steal_since(start: Option<&[(String, u64)]>) -> Option<BTreeMap<String, u64>> {
     realtime::steal_ms().map(|end| {
         end.iter()
             .map(|(cpu, ms)| {
                 let before = start
                     .and_then(|s| s.iter().find(|(c, _)| c == cpu).map(|(_, m)| *m))
                     .unwrap_or(0);
-                (cpu.clone(), json!(ms.saturating_sub(before)))
+                (cpu.clone(), ms.saturating_sub(before))
             })
             .collect()
     })

@@ -16,6 +16,17 @@ pub struct Closest {
     pub t: f64,
 }
 
+impl Closest {
+    /// Its entry in the report.
+    pub fn report(&self) -> shared_types::report::plant::Approach {
+        shared_types::report::plant::Approach {
+            distance: self.distance,
+            vehicles: self.vehicles,
+            t: self.t,
+        }
+    }
+}
+
 /// Tracks the minimum distance between any two vehicles, and the time spent below a threshold.
 #[derive(Debug, Clone)]
 pub struct Separation {

@@ -25,7 +25,6 @@
 use flightlog::{topics, ChannelInfo, Tap};
 use foxglove::websocket::{Capability, ChannelView, Client, ServerListener};
 use foxglove::{ChannelId, Context, PartialMetadata, RawChannel, Schema, WebSocketServer};
-use serde::Serialize;
 use std::collections::{BTreeMap, HashMap};
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
@@ -58,17 +57,8 @@ pub fn parse_address(addr: &str) -> Result<SocketAddr, LiveError> {
         })
 }
 
-/// How a topic reaches the live view.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Rate {
-    /// Every `every`-th sample, by sequence number.
-    Decimated,
-    /// Every message.
-    Every,
-    /// Every message, and again to each client that subscribes later.
-    Latched,
-}
+/// How a topic reaches the live view (the report's type).
+pub use shared_types::report::recorder::LiveRate as Rate;
 
 /// How `topic` reaches the live view.
 pub fn rate(topic: &str) -> Rate {
@@ -131,26 +121,8 @@ pub struct LiveCounts {
     topics: Mutex<BTreeMap<u16, &'static str>>,
 }
 
-/// One topic's counts, for the report.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-pub struct TopicCounts {
-    pub queued: u64,
-    pub dropped: u64,
-    pub rate: Rate,
-}
-
-/// The live view's part of the recorder's report.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
-pub struct LiveReport {
-    pub address: String,
-    /// Every how many ticks the decimated topics are sent.
-    pub every: u64,
-    /// Clients that connected over the run.
-    pub connections: u64,
-    /// Messages dropped for the live view over all topics (never for the file).
-    pub dropped: u64,
-    pub topics: BTreeMap<&'static str, TopicCounts>,
-}
+/// One topic's counts, and the live view's part of the recorder's report (the report's types).
+pub use shared_types::report::recorder::{Live as LiveReport, LiveTopic as TopicCounts};
 
 impl LiveCounts {
     fn report(&self, address: String, every: u64) -> LiveReport {
@@ -165,7 +137,7 @@ impl LiveCounts {
                 rate: rate(topic),
             };
             dropped += c.dropped;
-            topics.insert(topic, c);
+            topics.insert(topic.to_string(), c);
         }
         dropped += self.unknown.load(Ordering::Relaxed);
         LiveReport {

@@ -8,6 +8,7 @@ use planner::Planner;
 use recorder::pairing::Pairing;
 use runtime::clock::{monotonic_ns, sleep_until};
 use runtime::ipc::{self, Svc};
+use shared_types::report::recorder::RunInfo;
 use shared_types::{ActuatorCommand, CycleReport, ReferenceSample, VehicleState, FLAG_END_OF_RUN};
 use std::fs::File;
 use std::io::BufWriter;
@@ -51,7 +52,7 @@ impl Options {
 pub struct Segments<'a> {
     pub planner: &'a Planner,
     pub path: PathBuf,
-    pub run_info: serde_json::Value,
+    pub run_info: RunInfo,
     pub duration: f64,
     pub seconds: f64,
     segment: u64,
@@ -72,7 +73,7 @@ impl<'a> Segments<'a> {
     pub fn new(
         planner: &'a Planner,
         path: PathBuf,
-        run_info: serde_json::Value,
+        run_info: RunInfo,
         duration: f64,
         seconds: f64,
     ) -> Self {
@@ -106,10 +107,11 @@ impl<'a> Segments<'a> {
     /// The first segment's file, with its scene window; `tap` (the live view) sees every
     /// message of every segment. The next segment's file is created ahead, in the background.
     pub fn create(&mut self, vehicles: u32, tap: Option<Box<dyn Tap>>) -> Result<Log> {
+        let info = serde_json::to_value(&self.run_info)?;
         let mut log = match tap {
-            Some(tap) => FlightLog::create_tapped(&self.path, &self.run_info, vehicles, tap)?,
-            None if vehicles > 1 => FlightLog::create_fleet(&self.path, &self.run_info, vehicles)?,
-            None => FlightLog::create(&self.path, &self.run_info)?,
+            Some(tap) => FlightLog::create_tapped(&self.path, &info, vehicles, tap)?,
+            None if vehicles > 1 => FlightLog::create_fleet(&self.path, &info, vehicles)?,
+            None => FlightLog::create(&self.path, &info)?,
         };
         log.write_scene_window(self.planner, self.duration, self.window(0))?;
         log.flush()?;
@@ -140,8 +142,11 @@ impl<'a> Segments<'a> {
         };
         self.live_heap_at_rolls
             .push(runtime::alloc::live_heap_bytes());
-        let mut info = self.run_info.clone();
-        info["segment"] = serde_json::json!(self.segment);
+        let info = RunInfo {
+            segment: self.segment,
+            ..self.run_info.clone()
+        };
+        let info = serde_json::to_value(&info)?;
         let (mut log, previous) =
             log.split_segment(BufWriter::with_capacity(1 << 16, file), &info)?;
         self.prepare(Some(previous))?;

@@ -123,19 +123,19 @@ impl Latency {
         s
     }
 
-    /// p50, p90, p99, p99.9, p99.99 and max in us, with the count.
-    pub fn summary(&self) -> serde_json::Value {
-        serde_json::json!({
-            "count": self.count(),
-            "p50_us": self.quantile_us(0.5),
-            "p90_us": self.quantile_us(0.9),
-            "p99_us": self.quantile_us(0.99),
-            "p99_9_us": self.quantile_us(0.999),
-            "p99_99_us": self.quantile_us(0.9999),
-            "max_us": self.hist.max() as f64 / 1000.0,
-            "mean_us": self.hist.mean() / 1000.0,
-            "clamped": self.clamped,
-        })
+    /// p50, p90, p99, p99.9, p99.99 and max in us, with the count (the reports' histograms).
+    pub fn summary(&self) -> shared_types::report::Latency {
+        shared_types::report::Latency {
+            count: self.count(),
+            p50_us: self.quantile_us(0.5),
+            p90_us: self.quantile_us(0.9),
+            p99_us: self.quantile_us(0.99),
+            p99_9_us: self.quantile_us(0.999),
+            p99_99_us: self.quantile_us(0.9999),
+            max_us: self.hist.max() as f64 / 1000.0,
+            mean_us: self.hist.mean() / 1000.0,
+            clamped: self.clamped,
+        }
     }
 }
 
@@ -157,7 +157,7 @@ mod tests {
             "{text}"
         );
         let s = h.summary();
-        assert_eq!(s["count"], 1000);
-        assert!((s["p50_us"].as_f64().unwrap() - 500.0).abs() < 1.0);
+        assert_eq!(s.count, 1000);
+        assert!((s.p50_us - 500.0).abs() < 1.0);
     }
 }

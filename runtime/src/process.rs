@@ -6,6 +6,8 @@
 use crate::cli::{error_text, write_outputs, CommonArgs};
 use crate::histogram::Latency;
 use crate::{ipc, realtime};
+use serde::Serialize;
+use shared_types::report;
 use std::path::Path;
 
 /// Runs `run` as the process `name`: on an error prints `name: error: ...` (each cause once)
@@ -35,8 +37,6 @@ pub fn go_live(name: &str, common: &CommonArgs) -> anyhow::Result<Vec<String>> {
     Ok(warnings)
 }
 
-/// Writes the report `<role>.json` into `out`: `fields` (a JSON object) with `process`,
-/// `rss_bytes` and `peak_rss_bytes` added, and one `.hgrm` file per histogram.
 /// CPU time this process used so far, user and system, s (getrusage).
 pub fn cpu_seconds() -> (f64, f64) {
     // SAFETY: getrusage writes one rusage struct we own.
@@ -48,20 +48,34 @@ pub fn cpu_seconds() -> (f64, f64) {
     (s(u.ru_utime), s(u.ru_stime))
 }
 
-pub fn write_report(
+/// The fields every report carries, for the process `role`, now.
+pub fn process_fields(role: &str) -> report::Process {
+    let (user, system) = cpu_seconds();
+    report::Process {
+        process: role.to_string(),
+        rss_bytes: realtime::rss_bytes(),
+        peak_rss_bytes: realtime::peak_rss_bytes(),
+        cpu_user_s: Some(user),
+        cpu_system_s: Some(system),
+    }
+}
+
+/// Writes the report `<role>.json` into `out`: `fields` (one of the types of
+/// [`shared_types::report`]) with the [`report::Process`] fields beside them, and one `.hgrm`
+/// file per histogram.
+pub fn write_report<T: Serialize>(
     out: &Path,
     role: &str,
-    mut fields: serde_json::Value,
+    fields: T,
     hists: &[&Latency],
 ) -> anyhow::Result<()> {
-    if let Some(map) = fields.as_object_mut() {
-        map.insert("process".into(), role.into());
-        map.insert("rss_bytes".into(), realtime::rss_bytes().into());
-        map.insert("peak_rss_bytes".into(), realtime::peak_rss_bytes().into());
-        let (user, system) = cpu_seconds();
-        map.insert("cpu_user_s".into(), user.into());
-        map.insert("cpu_system_s".into(), system.into());
-    }
-    write_outputs(out, role, &fields, hists)
+    let report = report::Report {
+        process: process_fields(role),
+        fields,
+    };
+    // Through a JSON value: its keys are written in order, as every report's always were.
+    let value = serde_json::to_value(&report)
+        .map_err(|e| anyhow::anyhow!("{role}.json: cannot serialize the report: {e}"))?;
+    write_outputs(out, role, &value, hists)
         .map_err(|e| anyhow::anyhow!("writing {role}.json into {}: {e}", out.display()))
 }

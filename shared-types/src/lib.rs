@@ -4,12 +4,14 @@
 //! * [`services`]: service names, derived from a per-run prefix so that runs never collide.
 //! * [`mixer`]: eq. (3) and its inverse, the meaning of a command's u.
 //! * [`trajectory`]: a row of `trajectory.csv`, the run's plain-text file contract.
+//! * [`report`]: the processes' reports and the run's `summary.json`, one serde type each.
 //! * [`config`]: the scenario file schema shared by all three processes (TOML, unknown keys rejected).
 //!
 //! Nothing heavy lives here: no maths library, no transport logic.
 
 pub mod config;
 pub mod mixer;
+pub mod report;
 pub mod services;
 pub mod trajectory;
 pub mod wire;

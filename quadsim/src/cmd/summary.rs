@@ -40,7 +40,7 @@ fn run(cli: Cli) -> Result<i32> {
     let ended = cli.ended.iter().cloned().collect();
     let s = summarize(&cli.out, &ended, cli.allow_log_loss)?;
     let path = cli.out.join("summary.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&s.json)? + "\n")
+    std::fs::write(&path, s.json_text()?)
         .with_context(|| format!("cannot write {}", path.display()))?;
     print!("{}", s.text);
     Ok(s.exit_code)

@@ -48,7 +48,7 @@ fn summarize(out: &Path, ended: &std::collections::BTreeMap<String, String>, a: 
         }
     };
     let path = out.join("summary.json");
-    let text = serde_json::to_string_pretty(&s.json).unwrap_or_default() + "\n";
+    let text = s.json_text().unwrap_or_default();
     if let Err(e) = std::fs::write(&path, text) {
         say(&format!("cannot write {}: {e}", path.display()));
         return 1;
