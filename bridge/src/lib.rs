@@ -3,7 +3,8 @@
 //! The pure parts, here and in [`frame`] and [`qos`]: which services a host exports or
 //! imports, the frame a sample travels in over Zenoh, the Zenoh QoS of each service, the hello
 //! both bridges exchange (the contract check), the link's fault injection and the per-service
-//! link accounting. No IPC, no clock: every time is an argument.
+//! link accounting. No IPC, no clock: every time is an argument. [`report`] fills the
+//! bridge's report, `bridge-<side>.json`.
 //!
 //! The forwarding engine, in [`link`]: the service threads between iceoryx2 and Zenoh, the
 //! hello handshake, the liveness mirror and the end of the run.
@@ -16,6 +17,7 @@
 pub mod frame;
 pub mod link;
 pub mod qos;
+pub mod report;
 
 pub use frame::{decode, encode, Frame, FrameError, FRAME_HEADER, FRAME_MAGIC};
 pub use link::{Link, LinkError, LinkSettings};

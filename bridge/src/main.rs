@@ -8,10 +8,9 @@
 
 use anyhow::{bail, Context, Result};
 use bridge::link::{open_session, Link, LinkSettings};
-use bridge::{others, parse_here, parse_services, qos, role_names, Hello, LinkFaults, Service};
+use bridge::{others, parse_here, parse_services, role_names, Hello, LinkFaults, Service};
 use clap::Parser;
 use runtime::{cli::CommonArgs, ipc, process, realtime};
-use shared_types::report::bridge as report;
 
 /// The bridge of one host of a quadsim run spread over two hosts (controller, planner or
 /// recorder on another host than the plant), over Zenoh.
@@ -157,43 +156,21 @@ fn run() -> Result<()> {
     link.stop();
     let tally = services.join();
     let _ = mirror.join();
-    let names = |roles: &[bridge::Role]| roles.iter().map(|r| r.node_name().to_string()).collect();
-    let keys = |services: &[Service]| services.iter().map(|s| s.key().to_string()).collect();
-    let fields = report::Bridge {
-        side: side.as_str().to_string(),
-        here: names(&here),
-        peer_here: names(&peer.here),
-        there: names(&there),
-        run: run_name,
-        outcome: if tally.failures.is_empty() {
-            end.as_str()
-        } else {
-            "failed"
-        }
-        .to_string(),
-        failures: tally.failures.clone(),
-        lost_frames: tally.lost,
-        services: tally.services.clone().into_iter().collect(),
-        zenoh: report::Zenoh {
-            mode: "peer".to_string(),
-            listen: cli.listen.clone(),
-            connect: cli.connect.clone(),
-            multicast_scouting: false,
-            express: !cli.no_express,
-            low_latency: cli.low_latency,
-            priority: qos::priorities(),
-            congestion_control: qos::congestion_summary(lockstep),
-            reliability: "reliable (TCP link)".to_string(),
-        },
-        faults: report::Faults {
-            delay_us: faults.delay_us,
-            delay_from_s: faults.delay_from_s,
-            delay_until_s: faults.delay_until_s,
-            delay_on: keys(&faults.delay_services),
-            loss: faults.loss,
-            loss_on: keys(&faults.loss_services),
-        },
-    };
+    let fields = bridge::report::fields(&bridge::report::Inputs {
+        side,
+        here: &here,
+        peer_here: &peer.here,
+        there: &there,
+        run: &run_name,
+        end: end.as_str(),
+        tally: &tally,
+        listen: &cli.listen,
+        connect: &cli.connect,
+        express: !cli.no_express,
+        low_latency: cli.low_latency,
+        lockstep,
+        faults: &faults,
+    });
     process::write_report(&cli.common.out, &format!("bridge-{side}"), fields, &[])?;
     link.close();
     if let Some(f) = tally.failures.first() {

@@ -77,3 +77,25 @@ fn messages(c: flightlog::Counts) -> Messages {
         decimated: c.decimated,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The run info is key for key what the recorder logged before its type existed.
+    #[test]
+    fn the_run_info_is_what_the_recorder_logged_before() {
+        let scenario = shared_types::config::Scenario::default();
+        let typed = serde_json::to_value(run_info("qs-1", &scenario, 600.0, 3)).unwrap();
+        let before = serde_json::json!({
+            "mode": "recorded",
+            "prefix": "qs-1",
+            "scenario": serde_json::to_value(&scenario).unwrap(),
+            "contract_version": CONTRACT_VERSION,
+            "segment": 0,
+            "segment_seconds": 600.0,
+            "fleet_log_every": 3,
+        });
+        assert_eq!(typed, before);
+    }
+}
