@@ -57,9 +57,9 @@ pub struct Counts {
     /// Commands not sent, or poisoned, by fault injection.
     pub fault_dropped_commands: u64,
     pub fault_poisoned_commands: u64,
-    /// Ticks flown on a held reference (none here for the tick).
+    /// States answered on a held reference (none here for the state's own tick).
     pub held_references: u64,
-    /// Reference samples refused (not finite, wrong version).
+    /// Reference samples the controller's reference store refused.
     pub rejected_references: u64,
     /// Vehicle commands with a saturation flag.
     pub saturated_commands: u64,
