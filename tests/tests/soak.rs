@@ -1,7 +1,7 @@
 //! Soak: N minutes at 1 kHz through the launch script, once plainly and once under
 //! `stress-ng --cpu 2`: zero lost samples, zero process failures, the
-//! loop processes' RSS growth without shared memory <= 1 %, the recorder's heap flat across
-//! roll-overs and its RSS under a fixed bound.
+//! loop processes' anonymous RSS growth <= 1 % and file-backed RSS bounded, the recorder's heap flat
+//! across roll-overs (a gross leak; flightlog's segment_heap test is exact) and its RSS bounded.
 //!
 //! QUADSIM_SOAK_MINUTES sets N (default 3; 0 skips both); a 1 h soak is
 //! `QUADSIM_SOAK_MINUTES=60 cargo test --release -p tests --test soak -- --nocapture`.
@@ -18,6 +18,8 @@ static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 /// hold at any time of any run length (its heap is a few MB; the rest is code and the
 /// allocator's arenas).
 const RECORDER_PRIVATE_RSS_KIB: u64 = 32 * 1024;
+/// File-backed RSS of a loop process (its binary's and libraries' pages): about 6 MiB.
+const LOOP_FILE_RSS_KIB: u64 = 32 * 1024;
 
 fn minutes() -> f64 {
     std::env::var("QUADSIM_SOAK_MINUTES")
@@ -154,8 +156,8 @@ fn soak(name: &str, stress: bool) {
         "recorder: live heap at the roll-overs {rolls:?} bytes"
     );
     eprintln!("quadsim-recorder: live heap at the roll-overs {rolls:?} bytes");
-    // RSS growth <= 1 % from the end of the first third on, for the loop's processes (they
-    // allocate nothing in steady state); an absolute bound for the recorder. Shared memory is left out of the ratio: it is iceoryx2's
+    // Anonymous RSS growth <= 1 % from the end of the first third on, for the loop's processes
+    // (they allocate nothing in steady state); absolute bounds for the rest. Shared memory is left out of the ratio: it is iceoryx2's
     // fixed-size mapping, whose pages a process touches the first time the publisher hands it a
     // chunk it had not used before (under load more chunks are in flight, so the recorder's
     // shmem rose 240 -> 360 KiB in a 3 min run on CI); it cannot grow past the mapping, so it
@@ -184,11 +186,21 @@ fn soak(name: &str, stress: bool) {
                     names[i]
                 );
             } else {
+                // A loop process's leak would be anonymous memory (its counted heap is checked
+                // above): at most 1 % more. File-backed pages are the binary's and the
+                // libraries' code and data, paged in as late code paths first run (plant-proc
+                // +128 KiB of them in a CI run, 2026-12-23, anon flat): bounded, not ratioed.
+                let anon_growth = b_anon as f64 / a_anon.max(1) as f64 - 1.0;
                 assert!(
-                    growth <= 0.01,
-                    "{}: RSS without shmem {private_from} -> {private_to} KiB (+{:.2} %; {breakdown})",
+                    anon_growth <= 0.01,
+                    "{}: anonymous RSS {a_anon} -> {b_anon} KiB (+{:.2} %; {breakdown})",
                     names[i],
-                    growth * 100.0
+                    anon_growth * 100.0
+                );
+                assert!(
+                    b_file <= LOOP_FILE_RSS_KIB,
+                    "{}: file-backed RSS {b_file} KiB, over the bound {LOOP_FILE_RSS_KIB} KiB ({breakdown})",
+                    names[i]
                 );
             }
             // Every service's pool together is well under 4 MiB per process at N = 1.
