@@ -1424,7 +1424,7 @@ mod tests {
 
     /// Encode time and size of the fleet messages, and of the whole write into a log, for a
     /// fleet of 1000; the JSON messages of one vehicle for comparison. Prints its figures:
-    /// `cargo test --release -p recorder-proc --lib fleet_figures -- --ignored --nocapture`.
+    /// `cargo test --release -p flightlog --lib fleet_figures -- --ignored --nocapture`.
     #[test]
     #[ignore = "prints timings; run on a quiet machine"]
     fn fleet_figures() {

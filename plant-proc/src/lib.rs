@@ -1,8 +1,10 @@
-//! The quadrotor plant as a pure library (no IPC, no clock), and the in-process closed loop.
+//! The quadrotor plant as a pure library (no IPC, no clock); the in-process closed loop is the
+//! `sim` crate's.
 //!
 //! * [`dynamics`]: the Newton-Euler model of eqs. (1)-(6) and the RK4 integrator.
 //! * [`plant`]: actuators, zero-order hold, ground, non-finite detection.
-//! * [`scenario`]: the paper's scenario in one thread, the reference for multi-process runs.
+//! * [`node`]: the plant node of a run (every vehicle's tick, its deadlines, its reports), on
+//!   time given as an argument.
 
 pub mod deadline;
 pub mod dynamics;
