@@ -55,72 +55,8 @@ impl Evidence {
 /// A miss still waiting for the controller's answer is called a loop miss after this many ticks.
 pub const RESOLVE_TICKS: u64 = 50;
 
-/// Counters of the loop.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
-pub struct Counts {
-    /// Deadlines settled (one per tick after the first).
-    pub deadlines: u64,
-    /// Commands applied on time.
-    pub on_time: u64,
-    /// Misses attributed to host stalls of the plant (the clock owner woke late).
-    pub host_stalls: u64,
-    /// Misses where the controller took the on-time state late.
-    pub controller_late_wakes: u64,
-    /// Misses where the controller woke on time but was off the CPU during its compute.
-    pub controller_descheduled: u64,
-    /// Misses of our own loop: the controller woke on time, ran on the CPU, and was late.
-    pub loop_misses: u64,
-    /// Misses never answered within [`RESOLVE_TICKS`] (no evidence either way).
-    pub unanswered: u64,
-    /// Misses while the controller's node was dead or gone (a crash, not a lateness).
-    pub controller_absent: u64,
-    /// Misses whose command was published by the deadline and arrived after it (the link
-    /// between the hosts, quadsim-bridge, delivered it late).
-    pub link_misses: u64,
-    /// Commands that arrived after their deadline (already counted as misses).
-    pub late_commands: u64,
-    /// Commands refused (non-finite, wrong contract version, unknown state).
-    pub rejected_commands: u64,
-}
-
-impl From<Counts> for shared_types::report::plant::Deadlines {
-    fn from(c: Counts) -> Self {
-        Self {
-            deadlines: c.deadlines,
-            on_time: c.on_time,
-            host_stalls: c.host_stalls,
-            controller_late_wakes: c.controller_late_wakes,
-            controller_descheduled: c.controller_descheduled,
-            loop_misses: c.loop_misses,
-            unanswered: c.unanswered,
-            controller_absent: c.controller_absent,
-            link_misses: c.link_misses,
-            late_commands: c.late_commands,
-            rejected_commands: c.rejected_commands,
-        }
-    }
-}
-
-impl Counts {
-    pub fn misses(&self) -> u64 {
-        self.host_stalls
-            + self.controller_late_wakes
-            + self.controller_descheduled
-            + self.loop_misses
-            + self.unanswered
-            + self.controller_absent
-            + self.link_misses
-    }
-
-    /// Misses whose evidence points away from our code (host stall, late wake, descheduled,
-    /// the link between hosts).
-    pub fn not_our_code(&self) -> u64 {
-        self.host_stalls
-            + self.controller_late_wakes
-            + self.controller_descheduled
-            + self.link_misses
-    }
-}
+/// Counters of the loop: the type `plant.json` reports them in (its `deadlines`).
+pub use shared_types::report::plant::Deadlines as Counts;
 
 #[derive(Debug, Clone, Copy, Default)]
 struct Pending {

@@ -86,7 +86,7 @@ pub fn fields(i: &Inputs<'_>) -> Plant {
         .to_string(),
         slips,
         slipped_ms: slipped_ns as f64 * 1e-6,
-        deadlines: counts.into(),
+        deadlines: counts,
         steal_ms: steal_since(i.steal_start.as_deref()),
         misses: counts.misses(),
         steady_allocations: steady.map(|s| s.allocations),

@@ -128,6 +128,15 @@ impl Deadlines {
             + self.controller_absent
             + self.link_misses
     }
+
+    /// Misses whose evidence points away from our code (host stall, late wake, descheduled,
+    /// the link between hosts).
+    pub fn not_our_code(&self) -> u64 {
+        self.host_stalls
+            + self.controller_late_wakes
+            + self.controller_descheduled
+            + self.link_misses
+    }
 }
 
 /// The plant's heap, bytes (0s unless the binary counts its allocations).
