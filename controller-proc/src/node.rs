@@ -118,30 +118,17 @@ pub struct Answer {
     pub then_request: Option<Window>,
 }
 
-/// Counters of the controller's run. A state or command sample carries the whole fleet.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
-pub struct Counts {
-    pub states_received: u64,
-    pub state_gaps: u64,
-    pub states_skipped: u64,
-    /// State samples refused whole (not this fleet's layout).
-    pub states_rejected: u64,
-    /// Vehicle entries of answered samples that were not finite (answered with NaN).
-    pub vehicle_states_rejected: u64,
-    pub commands_computed: u64,
-    pub commands_sent: u64,
-    pub fault_dropped_commands: u64,
-    pub fault_poisoned_commands: u64,
-    pub held_references: u64,
-    pub rejected_references: u64,
-    /// Vehicle commands with a saturation flag.
-    pub saturated_commands: u64,
-    /// Vehicle commands with a Lyapunov health flag (`shared_types::health`).
-    pub health_flagged_commands: u64,
-    /// The same per subsystem (z, x, y, psi).
-    pub health_flags: [u64; 4],
-    /// Tick of the first health flag (any vehicle), if any.
-    pub first_health_flag_tick: Option<u64>,
+/// Counters of the controller's run: `controller.json`'s. A state or command sample carries
+/// the whole fleet. The health counters are `Some` from the start (this controller has the
+/// Lyapunov monitor).
+pub use shared_types::report::controller::Counts;
+
+fn counts_with_health() -> Counts {
+    Counts {
+        health_flagged_commands: Some(0),
+        health_flags: Some([0; 4]),
+        ..Counts::default()
+    }
 }
 
 /// One vehicle of the fleet: its law and its place in the layout.
@@ -335,7 +322,7 @@ impl<L: ControlLaw> ControllerNode<L> {
             references: Inbox::new("the planner", "controller", vehicles),
             pending: None,
             expected: None,
-            counts: Counts::default(),
+            counts: counts_with_health(),
             last_ref: ReferenceSample::default(),
             tracking: false,
             requested: 0,
@@ -529,8 +516,9 @@ impl<L: ControlLaw> ControllerNode<L> {
             };
         self.counts.saturated_commands += saturated;
         if flagged > 0 {
-            self.counts.health_flagged_commands += flagged;
-            for (a, b) in self.counts.health_flags.iter_mut().zip(flags) {
+            *self.counts.health_flagged_commands.get_or_insert(0) += flagged;
+            let by_subsystem = self.counts.health_flags.get_or_insert([0; 4]);
+            for (a, b) in by_subsystem.iter_mut().zip(flags) {
                 *a += b;
             }
             self.counts.first_health_flag_tick.get_or_insert(k);

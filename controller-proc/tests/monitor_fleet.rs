@@ -61,7 +61,7 @@ fn only_the_diverging_vehicle_of_a_fleet_is_flagged() {
     let window = (s.controller.monitor.window / s.plant.dt).round() as u64;
     assert_eq!(first_flag, Some(window));
     let counts = node.counts();
-    assert_eq!(counts.health_flagged_commands, 100 - window);
-    assert_eq!(counts.health_flags, [0, 100 - window, 0, 0]);
+    assert_eq!(counts.health_flagged_commands, Some(100 - window));
+    assert_eq!(counts.health_flags, Some([0, 100 - window, 0, 0]));
     assert_eq!(counts.first_health_flag_tick, Some(window));
 }

@@ -35,14 +35,13 @@ use crate::{
     GREEN, GREY, ORANGE, PURPLE, RED, REFERENCE, TICKS, TICK_PX, TREE_FILL,
 };
 use flightlog::fleet::{field, names, wire_type};
+use flightlog::messages::fold_messages;
 use flightlog::read::FleetRead;
-use flightlog::{segments, topics, LogError};
-use mcap::records::{op, Record};
-use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+use flightlog::{topics, LogError};
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use serde_json::Value;
-use std::collections::{HashMap, VecDeque};
+use std::collections::VecDeque;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -819,48 +818,20 @@ fn decode_command_inner(buf: &[u8], out: &mut Vec<(u32, u64, [f64; 3])>) -> Resu
 /// to its last complete chunk (`read.truncated` and `read.read_error` say so); a fleet message
 /// that does not decode is an error.
 pub fn read_fleet(path: &Path) -> Result<Option<FleetFigures>, LogError> {
-    let mut read = FleetRead::default();
-    let mut total: Option<Accumulator> = None;
-    for file in segments(path) {
-        let bytes = std::fs::read(&file).map_err(|source| LogError::Io {
-            path: file.display().to_string(),
-            source,
-        })?;
-        let finished = mcap::read::footer(&bytes).is_ok();
-        read.truncated |= !finished;
-        let summary = if finished {
-            mcap::Summary::read(&bytes).ok().flatten()
-        } else {
-            None
-        };
-        let part = match summary {
-            Some(s) if !s.chunk_indexes.is_empty() => {
-                if s.channels.values().any(|c| is_fleet_topic(&c.topic)) {
-                    read_indexed(&bytes, &s)?
-                } else {
-                    // A one-vehicle log: nothing to read here.
-                    Accumulator::default()
-                }
-            }
-            _ => {
-                let mut acc = Accumulator::default();
-                let options = LinearReaderOptions::default().with_skip_end_magic(true);
-                if let Some(e) = scan(&bytes, options, &mut Channels::new(), &mut acc)? {
-                    read.truncated = true;
-                    read.read_error = Some(e);
-                }
-                acc
-            }
-        };
-        total = Some(match total {
-            None => part,
-            Some(t) => t.merge(part),
-        });
-    }
-    let Some(total) = total.filter(|t| t.messages > 0) else {
+    let (total, end) = fold_messages(
+        path,
+        is_fleet_topic,
+        |acc: &mut Accumulator, m| acc.message(m.topic, m.encoding, m.data),
+        Accumulator::merge,
+    )?;
+    if total.messages == 0 {
         return Ok(None);
+    }
+    let read = FleetRead {
+        messages: total.messages,
+        truncated: end.truncated,
+        read_error: end.read_error,
     };
-    read.messages = total.messages;
     Ok(Some(total.finish(read)))
 }
 
@@ -869,105 +840,6 @@ fn is_fleet_topic(topic: &str) -> bool {
         topic,
         topics::FLEET_STATE | topics::FLEET_COMMAND | topics::FLEET_CYCLE
     )
-}
-
-/// Topic and message encoding by channel id.
-type Channels = HashMap<u16, (String, String)>;
-
-/// Hands every message of the MCAP records in `bytes` to `acc`, linking them to `channels` (which
-/// the channel records found add to). The records are decompressed into one reused buffer and
-/// read in place. Returns why the read stopped early, if it did.
-fn scan(
-    bytes: &[u8],
-    options: LinearReaderOptions,
-    channels: &mut Channels,
-    acc: &mut Accumulator,
-) -> Result<Option<String>, LogError> {
-    let mut reader = LinearReader::new_with_options(options);
-    let mut rest = bytes;
-    while let Some(event) = reader.next_event() {
-        match event {
-            Ok(LinearReadEvent::ReadRequest(n)) => {
-                let n = n.min(rest.len());
-                reader.insert(n).copy_from_slice(&rest[..n]);
-                reader.notify_read(n);
-                rest = &rest[n..];
-            }
-            Ok(LinearReadEvent::Record { opcode, data }) => match opcode {
-                op::MESSAGE => {
-                    let Record::Message { header, data } = mcap::parse_record(opcode, data)? else {
-                        continue;
-                    };
-                    if let Some((topic, encoding)) = channels.get(&header.channel_id) {
-                        acc.message(topic, encoding, &data)?;
-                    }
-                }
-                op::CHANNEL => {
-                    if let Record::Channel(c) = mcap::parse_record(opcode, data)? {
-                        channels.insert(c.id, (c.topic, c.message_encoding));
-                    }
-                }
-                op::DATA_END => break,
-                _ => {}
-            },
-            Err(e) => return Ok(Some(e.to_string())),
-        }
-    }
-    Ok(None)
-}
-
-/// A finished file read through its chunk index, one contiguous run of chunks per thread.
-fn read_indexed(bytes: &[u8], summary: &mcap::Summary) -> Result<Accumulator, LogError> {
-    let mut chunks: Vec<_> = summary.chunk_indexes.iter().collect();
-    chunks.sort_by_key(|c| c.chunk_start_offset);
-    let channels: Channels = summary
-        .channels
-        .iter()
-        .map(|(&id, c)| (id, (c.topic.clone(), c.message_encoding.clone())))
-        .collect();
-    let threads = std::thread::available_parallelism()
-        .map_or(1, usize::from)
-        .clamp(1, 8)
-        .min(chunks.len().max(1));
-    let per_thread = chunks.len().div_ceil(threads).max(1);
-    let parts: Vec<Result<Accumulator, LogError>> = std::thread::scope(|scope| {
-        let handles: Vec<_> = chunks
-            .chunks(per_thread)
-            .map(|run| {
-                let mut channels = channels.clone();
-                scope.spawn(move || {
-                    let mut acc = Accumulator::default();
-                    let (first, last) = (run[0], run[run.len() - 1]);
-                    let start = usize::try_from(first.chunk_start_offset).unwrap_or(usize::MAX);
-                    let end = usize::try_from(last.chunk_start_offset + last.chunk_length)
-                        .unwrap_or(usize::MAX);
-                    let Some(slice) = bytes.get(start..end) else {
-                        return Err(LogError::Mcap(mcap::McapError::BadIndex));
-                    };
-                    let options = LinearReaderOptions::default()
-                        .with_skip_start_magic(true)
-                        .with_skip_end_magic(true);
-                    // The slice ends after a chunk, not at the end of the data: the reader's
-                    // complaint about that end is no error.
-                    let _ = scan(slice, options, &mut channels, &mut acc)?;
-                    Ok(acc)
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| h.join().expect("a fleet log reader thread panicked"))
-            .collect()
-    });
-    let mut total: Option<Accumulator> = None;
-    for part in parts {
-        let part = part?;
-        total = Some(match total {
-            None => part,
-            Some(t) => t.merge(part),
-        });
-    }
-    Ok(total.unwrap_or_default())
 }
 
 // ---------------------------------------------------------------------------------------------

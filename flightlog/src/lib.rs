@@ -28,6 +28,7 @@ use std::io::{BufWriter, Seek, Write};
 use std::path::Path;
 
 pub mod fleet;
+pub mod messages;
 pub mod read;
 pub mod trajectory;
 
@@ -144,46 +145,12 @@ pub trait Tap: Send {
 /// Ring of recent states, to pair each command with its state for the tracking error.
 const STATE_RING: usize = 4096;
 
-/// Message counts per topic.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
-pub struct Counts {
-    pub states: u64,
-    pub references: u64,
-    pub commands: u64,
-    pub tracking_errors: u64,
-    pub cycles: u64,
-    pub gaps: u64,
-    /// Health messages: vehicle commands the Lyapunov monitor flagged.
-    pub health: u64,
-    /// Samples lost, summed over the gaps.
-    pub missing: u64,
-    /// [`Counts::missing`] by topic: states, commands, references, cycle reports.
-    pub missing_states: u64,
-    pub missing_commands: u64,
-    pub missing_references: u64,
-    pub missing_cycles: u64,
-    /// Samples not logged because they held a non-finite number (their receivers reject them too).
-    /// In a fleet log, one per vehicle entry left out of a fleet message.
-    pub rejected: u64,
-    /// Vehicle entries written in the fleet messages, by topic (`states`, `commands` and
-    /// `cycles` count the fleet messages themselves, one per tick). Not reported when zero, so
-    /// that a one-vehicle run's counts read as before.
-    #[serde(skip_serializing_if = "is_zero")]
-    pub state_entries: u64,
-    #[serde(skip_serializing_if = "is_zero")]
-    pub command_entries: u64,
-    #[serde(skip_serializing_if = "is_zero")]
-    pub cycle_entries: u64,
-    /// Fleet samples received but not written by design: a real-time fleet log keeps every
-    /// `fleet_log_every`-th tick (see the run info), so these are neither lost nor in the file.
-    /// Not reported when zero.
-    #[serde(skip_serializing_if = "is_zero")]
-    pub decimated: u64,
-}
-
-fn is_zero(n: &u64) -> bool {
-    *n == 0
-}
+/// Message counts per topic: the log's part of `recorder.json`. `states`, `commands` and
+/// `cycles` count a fleet's messages themselves (one per tick), `*_entries` their vehicle
+/// entries; `rejected` counts samples not logged because they held a non-finite number (in a
+/// fleet log, one per vehicle entry left out of a fleet message); `decimated`, fleet samples
+/// not written by design (a real-time fleet log keeps every `fleet_log_every`-th tick).
+pub use shared_types::report::recorder::Messages as Counts;
 
 /// The MCAP writer of a run.
 pub struct FlightLog<W: Write + Seek> {

@@ -1,7 +1,7 @@
 //! Reading a flight log back (any run's `flight.mcap`, finished or cut short by a kill).
 
+use super::messages::{for_each_message, Message};
 use super::{topics, LogError};
-use mcap::read::Options;
 use serde_json::Value;
 use shared_types::trajectory::Row;
 use std::collections::BTreeMap;
@@ -93,21 +93,18 @@ pub fn read_flight(path: &Path) -> Result<Flight, LogError> {
     let mut outcomes: BTreeMap<u64, bool> = BTreeMap::new();
     // Path messages by their index: every segment repeats the ones its window overlaps.
     let mut path_parts: BTreeMap<u64, Vec<[f64; 2]>> = BTreeMap::new();
-    for file in super::segments(path) {
-        let bytes = std::fs::read(&file).map_err(|source| LogError::Io {
-            path: file.display().to_string(),
-            source,
-        })?;
-        flight.truncated |= mcap::read::footer(&bytes).is_err();
-        read_file(
-            &bytes,
+    let end = for_each_message(path, |m| {
+        read_message(
+            m,
             &mut flight,
             &mut states,
             &mut commands,
             &mut outcomes,
             &mut path_parts,
-        )?;
-    }
+        )
+    })?;
+    flight.truncated = end.truncated;
+    flight.read_error = end.read_error;
     // Path parts in order; each repeats the previous one's last point.
     for points in path_parts.values() {
         let skip = usize::from(!flight.path.is_empty());
@@ -136,110 +133,99 @@ pub fn read_flight(path: &Path) -> Result<Flight, LogError> {
     Ok(flight)
 }
 
-fn read_file(
-    bytes: &[u8],
+fn read_message(
+    m: Message<'_>,
     flight: &mut Flight,
     states: &mut BTreeMap<u64, StateRec>,
     commands: &mut BTreeMap<u64, CommandRec>,
     outcomes: &mut BTreeMap<u64, bool>,
     path_parts: &mut BTreeMap<u64, Vec<[f64; 2]>>,
 ) -> Result<(), LogError> {
-    let stream = mcap::MessageStream::new_with_options(bytes, Options::IgnoreEndMagic.into())?;
-    for m in stream {
-        let m = match m {
-            Ok(m) => m,
-            Err(e) => {
-                flight.truncated = true;
-                flight.read_error = Some(e.to_string());
-                break;
-            }
-        };
-        let topic = m.channel.topic.clone();
-        *flight.counts.entry(topic.clone()).or_insert(0) += 1;
-        let seq = u64::from(m.sequence);
-        flight
-            .sequences
-            .entry(topic.clone())
-            .and_modify(|(lo, hi)| {
-                *lo = (*lo).min(seq);
-                *hi = (*hi).max(seq);
-            })
-            .or_insert((seq, seq));
-        // The fleet topics are protobuf (read by [`visit_fleet`]); the fleet's 3D view is large
-        // and holds nothing the flight needs.
-        if m.channel.message_encoding != "json" || topic == topics::SCENE_FLEET {
-            continue;
+    let topic = m.topic.to_string();
+    *flight.counts.entry(topic.clone()).or_insert(0) += 1;
+    let seq = u64::from(m.sequence);
+    flight
+        .sequences
+        .entry(topic.clone())
+        .and_modify(|(lo, hi)| {
+            *lo = (*lo).min(seq);
+            *hi = (*hi).max(seq);
+        })
+        .or_insert((seq, seq));
+    // The fleet topics are protobuf (read by [`visit_fleet`]); the fleet's 3D view is large
+    // and holds nothing the flight needs.
+    if m.encoding != "json" || topic == topics::SCENE_FLEET {
+        return Ok(());
+    }
+    let v: Value = serde_json::from_slice(m.data)?;
+    match topic.as_str() {
+        topics::STATE => {
+            let seq = v["seq"].as_u64().unwrap_or(0);
+            let e = &v["euler"];
+            states.insert(
+                seq,
+                StateRec {
+                    t: f(&v, "/t"),
+                    position: xyz(&v, "/position"),
+                    euler: [f(e, "/phi"), f(e, "/theta"), f(e, "/psi")],
+                },
+            );
         }
-        let v: Value = serde_json::from_slice(&m.data)?;
-        match topic.as_str() {
-            topics::STATE => {
-                let seq = v["seq"].as_u64().unwrap_or(0);
-                let e = &v["euler"];
-                states.insert(
-                    seq,
-                    StateRec {
-                        t: f(&v, "/t"),
-                        position: xyz(&v, "/position"),
-                        euler: [f(e, "/phi"), f(e, "/theta"), f(e, "/psi")],
-                    },
+        topics::COMMAND => {
+            let seq = v["seq"].as_u64().unwrap_or(0);
+            let r = &v["reference"];
+            commands.insert(
+                seq,
+                CommandRec {
+                    reference: [f(r, "/x"), f(r, "/y"), f(r, "/z"), f(r, "/psi")],
+                    u: [f(&v, "/u1"), f(&v, "/u2"), f(&v, "/u3"), f(&v, "/u4")],
+                },
+            );
+        }
+        topics::CYCLE => {
+            let seq = v["seq"].as_u64().unwrap_or(0);
+            outcomes.insert(seq, v["outcome"] == "on_time");
+            for (key, list) in [
+                ("round_trip_us", &mut flight.round_trip_us),
+                ("wake_jitter_us", &mut flight.wake_jitter_us),
+                ("deadline_slack_us", &mut flight.deadline_slack_us),
+            ] {
+                if let Some(x) = v[key].as_f64() {
+                    list.push(x);
+                }
+            }
+        }
+        topics::GAP => flight.gaps.push(Gap {
+            topic: v["topic"].as_str().unwrap_or("?").to_string(),
+            expected_seq: v["expected_seq"].as_u64().unwrap_or(0),
+            received_seq: v["received_seq"].as_u64().unwrap_or(0),
+            missing: v["missing"].as_u64().unwrap_or(0),
+        }),
+        topics::SCENE => {
+            if let Some(trees) = v["trees"].as_array() {
+                flight.trees = trees
+                    .iter()
+                    .map(|t| Tree {
+                        centre: [f(t, "/centre/x"), f(t, "/centre/y")],
+                        size: [f(t, "/size/x"), f(t, "/size/y")],
+                    })
+                    .collect();
+            }
+        }
+        topics::PATH => {
+            if let Some(points) = v
+                .pointer("/entities/0/lines/0/points")
+                .and_then(Value::as_array)
+            {
+                path_parts.insert(
+                    u64::from(m.sequence),
+                    points.iter().map(|p| [f(p, "/x"), f(p, "/y")]).collect(),
                 );
             }
-            topics::COMMAND => {
-                let seq = v["seq"].as_u64().unwrap_or(0);
-                let r = &v["reference"];
-                commands.insert(
-                    seq,
-                    CommandRec {
-                        reference: [f(r, "/x"), f(r, "/y"), f(r, "/z"), f(r, "/psi")],
-                        u: [f(&v, "/u1"), f(&v, "/u2"), f(&v, "/u3"), f(&v, "/u4")],
-                    },
-                );
-            }
-            topics::CYCLE => {
-                let seq = v["seq"].as_u64().unwrap_or(0);
-                outcomes.insert(seq, v["outcome"] == "on_time");
-                for (key, list) in [
-                    ("round_trip_us", &mut flight.round_trip_us),
-                    ("wake_jitter_us", &mut flight.wake_jitter_us),
-                    ("deadline_slack_us", &mut flight.deadline_slack_us),
-                ] {
-                    if let Some(x) = v[key].as_f64() {
-                        list.push(x);
-                    }
-                }
-            }
-            topics::GAP => flight.gaps.push(Gap {
-                topic: v["topic"].as_str().unwrap_or("?").to_string(),
-                expected_seq: v["expected_seq"].as_u64().unwrap_or(0),
-                received_seq: v["received_seq"].as_u64().unwrap_or(0),
-                missing: v["missing"].as_u64().unwrap_or(0),
-            }),
-            topics::SCENE => {
-                if let Some(trees) = v["trees"].as_array() {
-                    flight.trees = trees
-                        .iter()
-                        .map(|t| Tree {
-                            centre: [f(t, "/centre/x"), f(t, "/centre/y")],
-                            size: [f(t, "/size/x"), f(t, "/size/y")],
-                        })
-                        .collect();
-                }
-            }
-            topics::PATH => {
-                if let Some(points) = v
-                    .pointer("/entities/0/lines/0/points")
-                    .and_then(Value::as_array)
-                {
-                    path_parts.insert(
-                        u64::from(m.sequence),
-                        points.iter().map(|p| [f(p, "/x"), f(p, "/y")]).collect(),
-                    );
-                }
-            }
-            // The first segment's run description (later ones add their index).
-            topics::RUN if flight.run.is_null() => flight.run = v,
-            _ => {}
         }
+        // The first segment's run description (later ones add their index).
+        topics::RUN if flight.run.is_null() => flight.run = v,
+        _ => {}
     }
     Ok(())
 }
@@ -649,37 +635,26 @@ pub fn visit_fleet(
     path: &Path,
     mut visit: impl FnMut(FleetMessage),
 ) -> Result<FleetRead, LogError> {
-    let mut read = FleetRead::default();
-    for file in super::segments(path) {
-        let bytes = std::fs::read(&file).map_err(|source| LogError::Io {
-            path: file.display().to_string(),
-            source,
-        })?;
-        read.truncated |= mcap::read::footer(&bytes).is_err();
-        let stream = mcap::MessageStream::new_with_options(&bytes, Options::IgnoreEndMagic.into())?;
-        for m in stream {
-            let m = match m {
-                Ok(m) => m,
-                Err(e) => {
-                    read.truncated = true;
-                    read.read_error = Some(e.to_string());
-                    break;
-                }
-            };
-            if m.channel.message_encoding != "protobuf" {
-                continue;
-            }
-            let message = match m.channel.topic.as_str() {
-                topics::FLEET_STATE => FleetMessage::State(decode_fleet_state(&m.data)?),
-                topics::FLEET_COMMAND => FleetMessage::Command(decode_fleet_command(&m.data)?),
-                topics::FLEET_CYCLE => FleetMessage::Cycle(decode_fleet_cycle(&m.data)?),
-                _ => continue,
-            };
-            read.messages += 1;
-            visit(message);
+    let mut messages = 0;
+    let end = for_each_message(path, |m| {
+        if m.encoding != "protobuf" {
+            return Ok(());
         }
-    }
-    Ok(read)
+        let message = match m.topic {
+            topics::FLEET_STATE => FleetMessage::State(decode_fleet_state(m.data)?),
+            topics::FLEET_COMMAND => FleetMessage::Command(decode_fleet_command(m.data)?),
+            topics::FLEET_CYCLE => FleetMessage::Cycle(decode_fleet_cycle(m.data)?),
+            _ => return Ok(()),
+        };
+        messages += 1;
+        visit(message);
+        Ok::<(), LogError>(())
+    })?;
+    Ok(FleetRead {
+        messages,
+        truncated: end.truncated,
+        read_error: end.read_error,
+    })
 }
 
 /// One vehicle's state at one tick.

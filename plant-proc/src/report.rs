@@ -5,10 +5,10 @@ use plant::metrics::Metrics;
 use plant::node::{LatePolicy, PlantNode};
 use runtime::alloc::live_heap_bytes;
 use runtime::realtime::{self, MemoryLock};
+use runtime::steady::Steady;
 use shared_types::report::plant::{
     Failsafe, FailsafePolicy, Fleet, Heap, Histograms, Plant, Transition,
 };
-use shared_types::report::PageFaults;
 use shared_types::trajectory::TrajectoryFormat;
 use std::collections::BTreeMap;
 
@@ -89,13 +89,7 @@ pub fn fields(i: &Inputs<'_>) -> Plant {
         deadlines: counts,
         steal_ms: steal_since(i.steal_start.as_deref()),
         misses: counts.misses(),
-        steady_allocations: steady.map(|s| s.allocations),
-        steady_loans: steady.map(|s| s.loans),
-        steady_cycles: steady.map(|s| s.cycles),
-        steady_page_faults: steady.map(|s| PageFaults {
-            minor: s.minor_faults,
-            major: s.major_faults,
-        }),
+        steady: Steady::report(steady),
         memory_lock: format!("{:?}", i.mlock),
         heap: Heap {
             live_steady_start_bytes: steady.map(|s| s.heap_live_start),

@@ -19,8 +19,8 @@
 use controller::node::{ControllerNode, Taken};
 use controller::Backstepping;
 use figures::{self, Pen, Series, BLUE, ORANGE, RED};
-use flightlog::{segments, topics, LogError};
-use mcap::read::Options;
+use flightlog::messages::for_each_message;
+use flightlog::{topics, LogError};
 use serde_json::Value;
 use shared_types::config::Scenario;
 use shared_types::{
@@ -163,127 +163,115 @@ pub fn read(path: &Path) -> Result<Recorded, ReplayError> {
     let mut commands: BTreeMap<u64, RecordedCommand> = BTreeMap::new();
     let mut health_bits: BTreeMap<u64, u32> = BTreeMap::new();
     let mut held = BTreeSet::new();
-    let mut truncated = false;
     let mut fleet = false;
-    for file in segments(path) {
-        let bytes = std::fs::read(&file).map_err(|source| LogError::Io {
-            path: file.display().to_string(),
-            source,
-        })?;
-        truncated |= mcap::read::footer(&bytes).is_err();
-        let stream = mcap::MessageStream::new_with_options(&bytes, Options::IgnoreEndMagic.into())
-            .map_err(LogError::from)?;
-        for m in stream {
-            let Ok(m) = m else {
-                truncated = true;
-                break;
-            };
-            let topic = m.channel.topic.as_str();
-            if topic.starts_with("/quadsim/fleet/") {
-                fleet = true;
-                continue;
-            }
-            if m.channel.message_encoding != "json" {
-                continue;
-            }
-            let wanted = [
-                topics::RUN,
-                topics::STATE,
-                topics::REFERENCE,
-                topics::COMMAND,
-                topics::CYCLE,
-                topics::HEALTH,
-            ];
-            if !wanted.contains(&topic) {
-                continue;
-            }
-            let v: Value = serde_json::from_slice(&m.data).map_err(LogError::from)?;
-            let seq = v["seq"].as_u64();
-            let t_ns = m.log_time;
-            match topic {
-                topics::RUN if run.is_null() => run = v,
-                topics::STATE => {
-                    let Some(k) = seq else { continue };
-                    let e = &v["euler"];
-                    let b = &v["body_rates"];
-                    let rotors: Vec<f64> = v["rotor_speeds"]
-                        .as_array()
-                        .map(|a| a.iter().map(|x| x.as_f64().unwrap_or(f64::NAN)).collect())
-                        .unwrap_or_default();
-                    let mut rotor_speeds = [f64::NAN; 4];
-                    for (r, x) in rotor_speeds.iter_mut().zip(rotors) {
-                        *r = x;
-                    }
-                    states.insert(
-                        k,
-                        VehicleState {
-                            header: state_header(k, t_ns),
-                            position: xyz(&v, "/position"),
-                            velocity: xyz(&v, "/velocity"),
-                            euler: [number(e, "/phi"), number(e, "/theta"), number(e, "/psi")],
-                            body_rates: [number(b, "/p"), number(b, "/q"), number(b, "/r")],
-                            rotor_speeds,
-                        },
-                    );
-                }
-                topics::REFERENCE => {
-                    let Some(k) = seq else { continue };
-                    references.insert(
-                        k,
-                        ReferenceSample {
-                            header: reference_header(k, t_ns),
-                            position: xyz(&v, "/position"),
-                            velocity: xyz(&v, "/velocity"),
-                            acceleration: xyz(&v, "/acceleration"),
-                            jerk: xyz(&v, "/jerk"),
-                            snap: xyz(&v, "/snap"),
-                            psi: [
-                                number(&v, "/psi"),
-                                number(&v, "/psi_dot"),
-                                number(&v, "/psi_ddot"),
-                            ],
-                        },
-                    );
-                }
-                topics::COMMAND => {
-                    let Some(k) = seq else { continue };
-                    let n = u64::from(m.sequence);
-                    let r = &v["reference"];
-                    commands.insert(
-                        n,
-                        RecordedCommand {
-                            number: n,
-                            tick: k,
-                            sim_time_ns: t_ns,
-                            u: ["/u1", "/u2", "/u3", "/u4"].map(|key| number(&v, key)),
-                            saturation: v["saturation"].as_u64().unwrap_or(0) as u32,
-                            health: 0,
-                            lyapunov: four(&v, "/lyapunov"),
-                            reference: [
-                                number(r, "/x"),
-                                number(r, "/y"),
-                                number(r, "/z"),
-                                number(r, "/psi"),
-                            ],
-                        },
-                    );
-                }
-                topics::CYCLE => {
-                    if let Some(k) = seq {
-                        if v["outcome"] != "on_time" {
-                            held.insert(k);
-                        }
-                    }
-                }
-                topics::HEALTH => {
-                    if let Some(k) = seq {
-                        health_bits.insert(k, v["health"].as_u64().unwrap_or(0) as u32);
-                    }
-                }
-                _ => {}
-            }
+    let end = for_each_message(path, |m| {
+        let topic = m.topic;
+        if topic.starts_with("/quadsim/fleet/") {
+            fleet = true;
+            return Ok(());
         }
-    }
+        if m.encoding != "json" {
+            return Ok(());
+        }
+        let wanted = [
+            topics::RUN,
+            topics::STATE,
+            topics::REFERENCE,
+            topics::COMMAND,
+            topics::CYCLE,
+            topics::HEALTH,
+        ];
+        if !wanted.contains(&topic) {
+            return Ok(());
+        }
+        let v: Value = serde_json::from_slice(m.data).map_err(LogError::from)?;
+        let seq = v["seq"].as_u64();
+        let t_ns = m.log_time;
+        match topic {
+            topics::RUN if run.is_null() => run = v,
+            topics::STATE => {
+                let Some(k) = seq else { return Ok(()) };
+                let e = &v["euler"];
+                let b = &v["body_rates"];
+                let rotors: Vec<f64> = v["rotor_speeds"]
+                    .as_array()
+                    .map(|a| a.iter().map(|x| x.as_f64().unwrap_or(f64::NAN)).collect())
+                    .unwrap_or_default();
+                let mut rotor_speeds = [f64::NAN; 4];
+                for (r, x) in rotor_speeds.iter_mut().zip(rotors) {
+                    *r = x;
+                }
+                states.insert(
+                    k,
+                    VehicleState {
+                        header: state_header(k, t_ns),
+                        position: xyz(&v, "/position"),
+                        velocity: xyz(&v, "/velocity"),
+                        euler: [number(e, "/phi"), number(e, "/theta"), number(e, "/psi")],
+                        body_rates: [number(b, "/p"), number(b, "/q"), number(b, "/r")],
+                        rotor_speeds,
+                    },
+                );
+            }
+            topics::REFERENCE => {
+                let Some(k) = seq else { return Ok(()) };
+                references.insert(
+                    k,
+                    ReferenceSample {
+                        header: reference_header(k, t_ns),
+                        position: xyz(&v, "/position"),
+                        velocity: xyz(&v, "/velocity"),
+                        acceleration: xyz(&v, "/acceleration"),
+                        jerk: xyz(&v, "/jerk"),
+                        snap: xyz(&v, "/snap"),
+                        psi: [
+                            number(&v, "/psi"),
+                            number(&v, "/psi_dot"),
+                            number(&v, "/psi_ddot"),
+                        ],
+                    },
+                );
+            }
+            topics::COMMAND => {
+                let Some(k) = seq else { return Ok(()) };
+                let n = u64::from(m.sequence);
+                let r = &v["reference"];
+                commands.insert(
+                    n,
+                    RecordedCommand {
+                        number: n,
+                        tick: k,
+                        sim_time_ns: t_ns,
+                        u: ["/u1", "/u2", "/u3", "/u4"].map(|key| number(&v, key)),
+                        saturation: v["saturation"].as_u64().unwrap_or(0) as u32,
+                        health: 0,
+                        lyapunov: four(&v, "/lyapunov"),
+                        reference: [
+                            number(r, "/x"),
+                            number(r, "/y"),
+                            number(r, "/z"),
+                            number(r, "/psi"),
+                        ],
+                    },
+                );
+            }
+            topics::CYCLE => {
+                if let Some(k) = seq {
+                    if v["outcome"] != "on_time" {
+                        held.insert(k);
+                    }
+                }
+            }
+            topics::HEALTH => {
+                if let Some(k) = seq {
+                    health_bits.insert(k, v["health"].as_u64().unwrap_or(0) as u32);
+                }
+            }
+            _ => {}
+        }
+        Ok::<(), ReplayError>(())
+    })?;
+    let truncated = end.truncated;
     if fleet {
         return Err(content(
             "is a fleet log: quadsim replay replays one-vehicle logs only".into(),

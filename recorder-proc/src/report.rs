@@ -4,7 +4,7 @@
 use crate::run_loop::Segments;
 use recorder::live::LiveReport;
 use recorder::pairing::Pairing;
-use shared_types::report::recorder::{Heap, Messages, Recorder, RunInfo};
+use shared_types::report::recorder::{Heap, Recorder, RunInfo};
 use shared_types::CONTRACT_VERSION;
 
 /// The run info of the log's first file (the others differ by their `segment`).
@@ -43,7 +43,7 @@ pub fn fields(
         longest_segment_roll_ms: segments.longest_roll_ns as f64 * 1e-6,
         segment_seconds: segments.seconds,
         fleet_log_every: segments.run_info.fleet_log_every,
-        messages: messages(counts),
+        messages: counts,
         // On-time cycles whose applied command is not in the log (recorder::pairing).
         unlogged_commands: pairing.unlogged_commands(),
         last_sim_time_s: last_sim_time_ns as f64 * 1e-9,
@@ -52,29 +52,6 @@ pub fn fields(
             live_at_rolls_bytes: segments.live_heap_at_rolls.clone(),
             live_bytes: runtime::alloc::live_heap_bytes(),
         },
-    }
-}
-
-/// The log's message counts, for the report.
-fn messages(c: flightlog::Counts) -> Messages {
-    Messages {
-        states: c.states,
-        references: c.references,
-        commands: c.commands,
-        tracking_errors: c.tracking_errors,
-        cycles: c.cycles,
-        gaps: c.gaps,
-        health: c.health,
-        missing: c.missing,
-        missing_states: c.missing_states,
-        missing_commands: c.missing_commands,
-        missing_references: c.missing_references,
-        missing_cycles: c.missing_cycles,
-        rejected: c.rejected,
-        state_entries: c.state_entries,
-        command_entries: c.command_entries,
-        cycle_entries: c.cycle_entries,
-        decimated: c.decimated,
     }
 }
 

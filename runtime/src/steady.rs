@@ -6,6 +6,7 @@
 
 use crate::alloc::{live_heap_bytes, thread_allocations};
 use crate::realtime;
+use shared_types::report;
 
 /// What the loop thread did over the steady state.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
@@ -17,6 +18,22 @@ pub struct Steady {
     pub major_faults: u64,
     /// Live heap bytes (all threads) when the steady state began.
     pub heap_live_start: i64,
+}
+
+impl Steady {
+    /// The report's entry (`plant.json`'s and `controller.json`'s `steady_*` fields) of a
+    /// run's steady part (`None`: the run ended in its warm-up).
+    pub fn report(steady: Option<Self>) -> report::Steady {
+        report::Steady {
+            steady_allocations: steady.map(|s| s.allocations),
+            steady_loans: steady.map(|s| s.loans),
+            steady_cycles: steady.map(|s| s.cycles),
+            steady_page_faults: steady.map(|s| report::PageFaults {
+                minor: s.minor_faults,
+                major: s.major_faults,
+            }),
+        }
+    }
 }
 
 /// The marks of the calling thread at the start of the steady state.

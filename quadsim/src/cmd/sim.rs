@@ -3,6 +3,8 @@
 use anyhow::{Context, Result};
 use flightlog::FlightLog;
 use shared_types::config::Scenario;
+use shared_types::report::recorder::RunInfo;
+use shared_types::report::sim::Sim;
 use shared_types::trajectory::TrajectoryFormat;
 use sim::run_recorded;
 use std::fs;
@@ -56,15 +58,15 @@ fn run(cli: Cli) -> Result<()> {
     let mut out = flightlog::trajectory::create(format, &path, vehicles)
         .with_context(|| format!("cannot create {}", path.display()))?;
     let mcap_path = cli.out.join("flight.mcap");
-    let run_info = serde_json::json!({
-        "mode": "in-process",
-        "prefix": "",
-        "scenario": serde_json::to_value(&scenario)?,
-        "contract_version": shared_types::CONTRACT_VERSION,
-        "segment": 0,
-        "segment_seconds": 0,
-        "fleet_log_every": 1,
-    });
+    let run_info = serde_json::to_value(RunInfo {
+        mode: "in-process".to_string(),
+        prefix: String::new(),
+        scenario: scenario.clone(),
+        contract_version: shared_types::CONTRACT_VERSION,
+        segment: 0,
+        segment_seconds: 0.0,
+        fleet_log_every: 1,
+    })?;
     let mut log = if vehicles > 1 {
         FlightLog::create_fleet(&mcap_path, &run_info, vehicles)?
     } else {
@@ -89,16 +91,16 @@ fn run(cli: Cli) -> Result<()> {
     log.finish()
         .with_context(|| format!("cannot finish {}", mcap_path.display()))?;
     let elapsed = started.elapsed().as_secs_f64();
-    let summary = serde_json::json!({
-        "mode": "in-process",
-        "ticks": metrics.rows,
-        "wall_time_s": elapsed,
-        "steps_per_second": metrics.rows as f64 / elapsed,
-        "vehicles": flown.sim.vehicles(),
-        "vehicle_steps_per_second": vehicle_steps as f64 / elapsed,
-        "metrics": metrics,
-        "fleet": fleet,
-    });
+    let summary = Sim {
+        mode: "in-process".to_string(),
+        ticks: metrics.rows,
+        wall_time_s: elapsed,
+        steps_per_second: metrics.rows as f64 / elapsed,
+        vehicles: flown.sim.vehicles(),
+        vehicle_steps_per_second: vehicle_steps as f64 / elapsed,
+        metrics: metrics.report(),
+        fleet,
+    };
     let summary_path = cli.out.join("summary.json");
     fs::write(
         &summary_path,

@@ -2,7 +2,7 @@
 //! the Python controller runtime, python/quadsim/controller.py, writes the same file with a
 //! few fields less, marked below, and a few more of its own, which are not read).
 
-use super::{Latency, PageFaults};
+use super::{Latency, Steady};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
@@ -16,15 +16,9 @@ pub struct Controller {
     pub outcome: String,
     /// Why the run failed (null unless `outcome` is `failed`).
     pub failure: Option<String>,
-    /// Heap allocations over the steady part of the run (null: the run ended in its warm-up,
-    /// or the Python controller, which does not count them).
-    pub steady_allocations: Option<u64>,
-    /// Zero-copy loans over the steady part (one per published sample).
-    pub steady_loans: Option<u64>,
-    /// Commands computed over the steady part.
-    pub steady_cycles: Option<u64>,
-    /// Page faults over the steady part.
-    pub steady_page_faults: Option<PageFaults>,
+    /// What the loop thread did over the steady part of the run.
+    #[serde(flatten)]
+    pub steady: Steady,
     /// The memory lock in force: `Off`, `All` or `OnFault`.
     pub memory_lock: String,
     /// Threads that computed the fleet's commands.

@@ -1,7 +1,8 @@
 //! The reports of a run, one serde type per file: `plant.json` ([`plant::Plant`]),
 //! `controller.json` ([`controller::Controller`]), `planner.json` ([`planner::Planner`]),
-//! `recorder.json` ([`recorder::Recorder`]), `bridge-<side>.json` ([`bridge::Bridge`]) and the
-//! run's `summary.json` ([`summary::Summary`]), which `quadsim summary` builds from the others.
+//! `recorder.json` ([`recorder::Recorder`]), `bridge-<side>.json` ([`bridge::Bridge`]), the
+//! run's `summary.json` ([`summary::Summary`]), which `quadsim summary` builds from the others,
+//! and `quadsim sim`'s `summary.json` ([`sim::Sim`]).
 //!
 //! Every process report is its own fields with the [`Process`] fields beside them
 //! ([`Report`], as `runtime::process::write_report` writes it). The writers fill these types;
@@ -17,6 +18,7 @@ pub mod controller;
 pub mod planner;
 pub mod plant;
 pub mod recorder;
+pub mod sim;
 pub mod summary;
 
 use schemars::JsonSchema;
@@ -77,6 +79,21 @@ pub struct Latency {
     pub mean_us: f64,
     /// Values beyond the histogram's range, recorded at its top.
     pub clamped: u64,
+}
+
+/// What a loop thread did over the steady part of its run (after the warm-up): every field is
+/// null when the run ended in its warm-up (`runtime::steady::Steady::report` fills it).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+pub struct Steady {
+    /// Heap allocations (null also for the Python controller, which does not count them).
+    pub steady_allocations: Option<u64>,
+    /// Zero-copy loans: one per published sample (iceoryx2 0.10 allocates one small object
+    /// per loan).
+    pub steady_loans: Option<u64>,
+    /// Ticks (the plant) or commands computed (the controller).
+    pub steady_cycles: Option<u64>,
+    /// Page faults.
+    pub steady_page_faults: Option<PageFaults>,
 }
 
 /// Page faults over the steady part of a run (after the warm-up).

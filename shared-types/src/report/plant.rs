@@ -1,6 +1,6 @@
 //! `plant.json`: what the plant's run did (plant-proc's `report.rs` fills it).
 
-use super::{real, Latency, PageFaults};
+use super::{real, Latency, Steady};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -56,15 +56,9 @@ pub struct Plant {
     pub steal_ms: Option<BTreeMap<String, u64>>,
     /// Deadlines missed, every cause ([`Deadlines::misses`]).
     pub misses: u64,
-    /// Heap allocations over the steady part of the run (null: the run ended in its warm-up).
-    pub steady_allocations: Option<u64>,
-    /// Zero-copy loans over the steady part: one per published sample (iceoryx2 0.10
-    /// allocates one small object per loan).
-    pub steady_loans: Option<u64>,
-    /// Ticks of the steady part.
-    pub steady_cycles: Option<u64>,
-    /// Page faults over the steady part.
-    pub steady_page_faults: Option<PageFaults>,
+    /// What the loop thread did over the steady part of the run.
+    #[serde(flatten)]
+    pub steady: Steady,
     /// The memory lock in force: `Off`, `All` or `OnFault`.
     pub memory_lock: String,
     /// The plant's heap.
