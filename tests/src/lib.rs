@@ -168,6 +168,17 @@ pub fn describe(o: &Output) -> String {
     )
 }
 
+/// Asserts that the process `o` exited with `code` and that its stderr names `needle`.
+#[track_caller]
+pub fn assert_exit_naming(o: &Output, code: i32, needle: &str) {
+    assert_eq!(o.status.code(), Some(code), "{}", describe(o));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains(needle),
+        "stderr does not name {needle:?}: {}",
+        describe(o)
+    );
+}
+
 /// Pid of the running process whose command line matches `pattern` (pgrep -f), waiting up to 15 s.
 pub fn wait_pid(pattern: &str) -> u32 {
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(15);

@@ -44,44 +44,19 @@ fn both(args: &[&str]) -> [Output; 2] {
 #[test]
 fn the_front_door_refuses_bad_options_naming_them() {
     for o in both(&["--frobnicate"]) {
-        assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
-        assert!(
-            String::from_utf8_lossy(&o.stderr).contains("'--frobnicate'"),
-            "{}",
-            describe(&o)
-        );
+        assert_exit_naming(&o, 2, "'--frobnicate'");
     }
     for o in both(&["--duration", "ten"]) {
-        assert_eq!(o.status.code(), Some(2));
-        assert!(
-            String::from_utf8_lossy(&o.stderr).contains("'ten' is not a number"),
-            "{}",
-            describe(&o)
-        );
+        assert_exit_naming(&o, 2, "'ten' is not a number");
     }
     for o in both(&["--config", "/nonexistent.toml"]) {
-        assert_eq!(o.status.code(), Some(2));
-        assert!(
-            String::from_utf8_lossy(&o.stderr).contains("/nonexistent.toml"),
-            "{}",
-            describe(&o)
-        );
+        assert_exit_naming(&o, 2, "/nonexistent.toml");
     }
     for o in both(&["--remote", "plant", "--remote-host", "print"]) {
-        assert_eq!(o.status.code(), Some(2));
-        assert!(
-            String::from_utf8_lossy(&o.stderr).contains("valid: controller, planner, recorder"),
-            "{}",
-            describe(&o)
-        );
+        assert_exit_naming(&o, 2, "valid: controller, planner, recorder");
     }
     for o in both(&["--plant-core", "7"]) {
-        assert_eq!(o.status.code(), Some(2));
-        assert!(
-            String::from_utf8_lossy(&o.stderr).contains("CPU 7 of --plant-core"),
-            "{}",
-            describe(&o)
-        );
+        assert_exit_naming(&o, 2, "CPU 7 of --plant-core");
     }
     // A bad scenario is refused before any process starts, naming the key.
     let dir = fresh_dir("run-badcfg");
@@ -92,12 +67,7 @@ fn the_front_door_refuses_bad_options_naming_them() {
         "--out",
         dir.to_str().unwrap(),
     ]) {
-        assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
-        assert!(
-            String::from_utf8_lossy(&o.stderr).contains("vehicle.mass"),
-            "{}",
-            describe(&o)
-        );
+        assert_exit_naming(&o, 2, "vehicle.mass");
     }
 }
 
@@ -185,38 +155,15 @@ fn a_bad_config_is_refused_naming_the_key_and_its_place() {
 fn a_missing_peer_is_reported_not_waited_for_forever() {
     let dir = fresh_dir("nopeer");
     let prefix = unique_prefix("np");
-    let o = Command::new(bin("controller-proc"))
-        .args([
-            "--prefix",
-            &prefix,
-            "--out",
-            dir.to_str().unwrap(),
-            "--startup-timeout",
-            "0.5",
-        ])
-        .output()
-        .unwrap();
-    assert_eq!(o.status.code(), Some(1));
-    assert!(
-        String::from_utf8_lossy(&o.stderr).contains("no planner"),
-        "{}",
-        describe(&o)
-    );
-    let o = Command::new(bin("plant-proc"))
-        .args([
-            "--prefix",
-            &prefix,
-            "--out",
-            dir.to_str().unwrap(),
-            "--startup-timeout",
-            "0.5",
-        ])
-        .output()
-        .unwrap();
-    assert_eq!(o.status.code(), Some(1));
-    assert!(
-        String::from_utf8_lossy(&o.stderr).contains("no controller"),
-        "{}",
-        describe(&o)
-    );
+    for (node, says) in [
+        ("controller-proc", "no planner"),
+        ("plant-proc", "no controller"),
+    ] {
+        let o = Command::new(bin(node))
+            .args(["--prefix", &prefix, "--out", dir.to_str().unwrap()])
+            .args(["--startup-timeout", "0.5"])
+            .output()
+            .unwrap();
+        assert_exit_naming(&o, 1, says);
+    }
 }

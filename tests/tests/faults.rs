@@ -408,12 +408,7 @@ fn bad_scenes_and_colliding_paths_are_refused_with_the_place() {
         ])
         .output()
         .unwrap();
-    assert_eq!(o.status.code(), Some(1), "{}", describe(&o));
-    assert!(
-        String::from_utf8_lossy(&o.stderr).contains("tree_width_px"),
-        "{}",
-        describe(&o)
-    );
+    assert_exit_naming(&o, 1, "tree_width_px");
 }
 
 #[test]

@@ -446,12 +446,7 @@ fn bad_controller_commands_and_options_are_refused_naming_them() {
     let o = launch(&["--help"]);
     assert!(String::from_utf8_lossy(&o.stdout).contains("--controller <CMD>"));
     let o = launch(&["--controller", "no-such-controller --x"]);
-    assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
-    assert!(
-        String::from_utf8_lossy(&o.stderr).contains("'no-such-controller' is not a command"),
-        "{}",
-        describe(&o)
-    );
+    assert_exit_naming(&o, 2, "'no-such-controller' is not a command");
     // The Python runtime refuses what controller-proc would, with argparse's exit status 2.
     for (args, says) in [
         (vec!["--frobnicate"], "unrecognized arguments: --frobnicate"),
@@ -480,12 +475,7 @@ fn bad_controller_commands_and_options_are_refused_naming_them() {
         .current_dir(root())
         .output()
         .unwrap();
-    assert_eq!(o.status.code(), Some(1), "{}", describe(&o));
-    assert!(
-        String::from_utf8_lossy(&o.stderr).contains("vehicle.mass = -1.0 is invalid"),
-        "{}",
-        describe(&o)
-    );
+    assert_exit_naming(&o, 1, "vehicle.mass = -1.0 is invalid");
 }
 
 #[test]

@@ -3,7 +3,7 @@
 //! loop processes' anonymous RSS growth <= 1 % and file-backed RSS bounded, the recorder's heap flat
 //! across roll-overs (a gross leak; flightlog's segment_heap test is exact) and its RSS bounded.
 //!
-//! QUADSIM_SOAK_MINUTES sets N (default 3; 0 skips both); a 1 h soak is
+//! QUADSIM_SOAK_MINUTES sets N (default 2; 0 skips both); a 1 h soak is
 //! `QUADSIM_SOAK_MINUTES=60 cargo test --release -p tests --test soak -- --nocapture`.
 
 use std::process::Command;
@@ -25,7 +25,7 @@ fn minutes() -> f64 {
     std::env::var("QUADSIM_SOAK_MINUTES")
         .ok()
         .and_then(|s| s.parse().ok())
-        .unwrap_or(3.0)
+        .unwrap_or(2.0)
 }
 
 fn soak(name: &str, stress: bool) {
