@@ -712,6 +712,12 @@ mod tests {
         }
     }
 
+    /// The plan of `quadsim run ARGS` on a machine of `cpus` CPUs, as root, for `vehicles`,
+    /// every binary present.
+    fn planned(a: &[&str], cpus: usize, vehicles: u32) -> Result<Plan, PlanError> {
+        plan(&args(a), &machine(cpus), vehicles, Path::new("o"), |_| true)
+    }
+
     fn specs(p: &Plan) -> Vec<&ProcessSpec> {
         p.steps
             .iter()
@@ -732,7 +738,7 @@ mod tests {
 
     #[test]
     fn a_real_time_run_as_root_pins_plant_and_controller_together_with_fifo() {
-        let p = plan(&args(&[]), &machine(2), 1, Path::new("o"), |_| true).unwrap();
+        let p = planned(&[], 2, 1).unwrap();
         let s = specs(&p);
         let roles: Vec<_> = s.iter().map(|s| s.role).collect();
         assert_eq!(
@@ -773,14 +779,7 @@ mod tests {
 
     #[test]
     fn lockstep_gives_each_loop_a_cpu_and_polls_without_fifo() {
-        let p = plan(
-            &args(&["--lockstep", "--no-record"]),
-            &machine(2),
-            1,
-            Path::new("o"),
-            |_| true,
-        )
-        .unwrap();
+        let p = planned(&["--lockstep", "--no-record"], 2, 1).unwrap();
         let s = specs(&p);
         assert_eq!(s.len(), 3);
         assert!(
@@ -793,14 +792,7 @@ mod tests {
 
     #[test]
     fn a_large_fleet_gets_helper_threads_and_no_trajectory_in_real_time() {
-        let p = plan(
-            &args(&["--vehicles", "1000"]),
-            &machine(2),
-            1000,
-            Path::new("o"),
-            |_| true,
-        )
-        .unwrap();
+        let p = planned(&["--vehicles", "1000"], 2, 1000).unwrap();
         let s = specs(&p);
         let plant = argv(s.last().unwrap());
         assert!(
@@ -809,16 +801,9 @@ mod tests {
         );
         assert_eq!(p.notes.len(), 1);
         // The scenario's fleet size counts, not only --vehicles.
-        let p = plan(&args(&[]), &machine(2), 200, Path::new("o"), |_| true).unwrap();
+        let p = planned(&[], 2, 200).unwrap();
         assert!(argv(specs(&p).last().unwrap()).contains("--no-trajectory"));
-        let e = plan(
-            &args(&["--threads", "2"]),
-            &machine(1),
-            1,
-            Path::new("o"),
-            |_| true,
-        )
-        .unwrap_err();
+        let e = planned(&["--threads", "2"], 1, 1).unwrap_err();
         assert_eq!(e, PlanError::ThreadsNeedTwoCpus(1));
     }
 
@@ -869,14 +854,7 @@ mod tests {
         assert!(argv(s[3]).starts_with("ip netns exec B /b/quadsim-bridge --prefix rb_"));
         assert!(argv(s[4]).starts_with("ip netns exec B /b/controller-proc --prefix rb_"));
         assert!(p.binaries.iter().any(|b| b.ends_with("quadsim-bridge")));
-        let e = plan(
-            &args(&["--bridge-core", "0"]),
-            &machine(2),
-            1,
-            Path::new("o"),
-            |_| true,
-        )
-        .unwrap_err();
+        let e = planned(&["--bridge-core", "0"], 2, 1).unwrap_err();
         assert_eq!(e, PlanError::BridgeOptionsAlone);
     }
 
@@ -981,14 +959,7 @@ mod tests {
 
     #[test]
     fn live_without_the_recorder_is_refused() {
-        let e = plan(
-            &args(&["--live", "--no-record"]),
-            &machine(2),
-            1,
-            Path::new("o"),
-            |_| true,
-        )
-        .unwrap_err();
+        let e = planned(&["--live", "--no-record"], 2, 1).unwrap_err();
         assert_eq!(e, PlanError::LiveNeedsRecorder);
     }
 }
