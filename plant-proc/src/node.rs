@@ -21,6 +21,7 @@ use crate::deadline::{Counts, DeadlineBook, Evidence};
 use crate::dynamics::euler_rates;
 use crate::failsafe::{Policy, SafeDescent, Supervisor, Transition};
 use crate::metrics::Metrics;
+use crate::sensors::{Kinematics, Readings, Sensors};
 use crate::separation::Separation;
 use crate::{Plant, PlantError};
 use runtime::crew::{pieces, Crew, Split};
@@ -117,6 +118,10 @@ struct Vehicle {
     transition: Option<FailsafeTransition>,
     /// Its tracking metrics over every settled tick.
     metrics: Metrics,
+    /// Its own sensors (`[sensors]`), when enabled.
+    sensors: Option<Sensors>,
+    /// Its true velocity at the tick before, for the accelerometer.
+    last_velocity: Option<[f64; 3]>,
 }
 
 /// Chunks of the fleet handed to a [`Crew`] per tick (at most; fewer for a small fleet).
@@ -150,6 +155,8 @@ struct PrepareContext {
     vehicles: u32,
     /// Fault injection poisons this tick's states (of the vehicles it names).
     poison: bool,
+    /// The tick, s (the accelerometer's interval).
+    dt: f64,
 }
 
 /// The node's per-vehicle data for a range of vehicles, from `first` on: what one pass of
@@ -163,6 +170,7 @@ struct Lanes<'a> {
     rows: &'a mut [Row],
     applied: &'a mut [ActuatorCommand],
     actuator_flags: &'a mut [u32],
+    readings: &'a mut [Readings],
     /// Failsafe transitions of this range in the tick just settled.
     transitions: u32,
     /// The first error of this range in the pass.
@@ -193,6 +201,7 @@ macro_rules! lanes {
             rows: &mut $node.rows,
             applied: &mut $node.applied,
             actuator_flags: &mut $node.actuator_flags,
+            readings: &mut $node.readings,
             transitions: 0,
             error: None,
         }
@@ -212,21 +221,26 @@ impl<'a> Split for Lanes<'a> {
         let (w0, w1) = self.rows.split_at_mut(mid);
         let (a0, a1) = self.applied.split_at_mut(mid);
         let (s0, s1) = self.actuator_flags.split_at_mut(mid);
-        let part = |first, fleet, measured, truth, reports, rows, applied, actuator_flags| Lanes {
-            first,
-            fleet,
-            measured,
-            truth,
-            reports,
-            rows,
-            applied,
-            actuator_flags,
-            transitions: 0,
-            error: None,
-        };
+        let (g0, g1) = self.readings.split_at_mut(mid);
+        let part =
+            |first, fleet, measured, truth, reports, rows, applied, actuator_flags, readings| {
+                Lanes {
+                    first,
+                    fleet,
+                    measured,
+                    truth,
+                    reports,
+                    rows,
+                    applied,
+                    actuator_flags,
+                    readings,
+                    transitions: 0,
+                    error: None,
+                }
+            };
         (
-            part(self.first, f0, m0, t0, r0, w0, a0, s0),
-            part(self.first + mid, f1, m1, t1, r1, w1, a1, s1),
+            part(self.first, f0, m0, t0, r0, w0, a0, s0, g0),
+            part(self.first + mid, f1, m1, t1, r1, w1, a1, s1, g1),
         )
     }
 }
@@ -316,14 +330,32 @@ impl Lanes<'_> {
         Ok(())
     }
 
-    /// Tick k, step 1, per vehicle: its true state and the state the controller sees.
+    /// Tick k, step 1, per vehicle: its true state, the state the controller sees and what
+    /// its sensors read.
     fn prepare(&mut self, c: &PrepareContext, faults: &Injector) {
-        for (j, v) in self.fleet.iter().enumerate() {
+        for (j, v) in self.fleet.iter_mut().enumerate() {
             let i = (self.first + j) as u32;
             let truth = &mut self.truth[j];
             *truth = v.plant.sample();
             truth.header.vehicle = i;
             truth.header.vehicles = c.vehicles;
+            if let Some(sensors) = v.sensors.as_mut() {
+                let acceleration = match v.last_velocity {
+                    Some(before) => [0, 1, 2].map(|a| (truth.velocity[a] - before[a]) / c.dt),
+                    None => [0.0; 3],
+                };
+                v.last_velocity = Some(truth.velocity);
+                self.readings[j] = sensors.measure(
+                    truth.header.seq,
+                    &Kinematics {
+                        position: truth.position,
+                        velocity: truth.velocity,
+                        acceleration,
+                        euler: truth.euler,
+                        body_rates: truth.body_rates,
+                    },
+                );
+            }
             let mut state = v.plant.measured_sample();
             state.header.flags = c.flags;
             state.header.version = c.version;
@@ -404,6 +436,8 @@ pub struct PlantNode {
     rows: Vec<Row>,
     applied: Vec<ActuatorCommand>,
     actuator_flags: Vec<u32>,
+    /// What each vehicle's sensors read at the current tick (all `None` without `[sensors]`).
+    readings: Vec<Readings>,
 }
 
 impl PlantNode {
@@ -429,6 +463,17 @@ impl PlantNode {
                     last_timely: 0,
                     transition: None,
                     metrics: Metrics::new(v),
+                    sensors: if v.sensors.enabled {
+                        Some(Sensors::new(
+                            &v.sensors,
+                            v.sensors.seed,
+                            v.plant.dt,
+                            v.vehicle.gravity,
+                        )?)
+                    } else {
+                        None
+                    },
+                    last_velocity: None,
                 })
             })
             .collect::<Result<Vec<_>, PlantError>>()?;
@@ -465,6 +510,7 @@ impl PlantNode {
             rows: vec![Row::default(); n],
             applied: vec![ActuatorCommand::default(); n],
             actuator_flags: vec![0; n],
+            readings: vec![Readings::default(); n],
         };
         for (i, v) in node.fleet.iter().enumerate() {
             node.truth[i] = v.plant.sample();
@@ -585,6 +631,7 @@ impl PlantNode {
             version,
             vehicles: self.vehicles,
             poison: self.poison,
+            dt: self.fleet[0].plant.dt(),
         }
     }
 
@@ -624,6 +671,17 @@ impl PlantNode {
     /// [`PlantNode::prepare_states`].
     pub fn true_states(&self) -> &[VehicleState] {
         &self.truth
+    }
+
+    /// What each vehicle's sensors read at the current tick, as of the last
+    /// [`PlantNode::prepare_states`] (every reading `None` without `[sensors]`).
+    pub fn readings(&self) -> &[Readings] {
+        &self.readings
+    }
+
+    /// The IMU biases of vehicle `i` now (gyroscope, accelerometer), when it has sensors.
+    pub fn imu_biases(&self, i: usize) -> Option<([f64; 3], [f64; 3])> {
+        self.fleet.get(i)?.sensors.as_ref().map(Sensors::imu_biases)
     }
 
     /// The last states again, marked as the end of the run (a run stopped early tells the

@@ -15,6 +15,8 @@ pub enum PlantError {
     CommandNotFinite { u: [f64; 4] },
     #[error("the state became non-finite at tick {tick} ({field}); the step was refused")]
     NonFiniteState { tick: u64, field: &'static str },
+    #[error(transparent)]
+    SensorRate(#[from] crate::sensors::RateError),
 }
 
 /// The simulated vehicle.

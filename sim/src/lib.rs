@@ -9,11 +9,14 @@
 //! the three processes, with function calls for the transport.
 //!
 //! The controller is given the measured state (with `[plant.state_noise]`, equal to the true
-//! state without it); the log, the metrics and the observer see the true state. Fault injection
+//! state without it), or with `[estimator] controller_input = "estimate"` the estimate that
+//! the estimator fuses from the vehicle's own sensors (`[sensors]`); the log, the metrics and
+//! the observer see the true state. Fault injection
 //! (`[faults]`) belongs to the transport and is left out here.
 
 use controller::node::{ControllerNode, Taken, Window};
 use controller::{Backstepping, ControllerError};
+use estimator::{EstimationMetrics, EstimatorError, EstimatorNode};
 use flightlog::{FlightLog, LogError, FLEET_SCENE_EVERY};
 use planner::node::{Next, NotFinite, PlannerNode};
 use planner::{Planner, PlannerError};
@@ -47,6 +50,8 @@ pub enum SimError {
     Io(#[from] std::io::Error),
     #[error(transparent)]
     Log(#[from] LogError),
+    #[error("estimator: {0}")]
+    Estimator(#[from] EstimatorError),
 }
 
 /// One step of the loop as seen by an observer (one vehicle's view).
@@ -82,6 +87,11 @@ pub struct ClosedLoop {
     commands: Vec<ActuatorCommand>,
     /// The states of the next tick are prepared (and to be published: `Some(true)`).
     next_published: Option<bool>,
+    /// The estimator (`[estimator]`), its metrics per vehicle, and whether the controller
+    /// flies on its estimate.
+    estimator: Option<EstimatorNode>,
+    estimation: Vec<EstimationMetrics>,
+    feed_estimate: bool,
 }
 
 impl ClosedLoop {
@@ -101,6 +111,15 @@ impl ClosedLoop {
         let mut controller = controller::fleet_from_scenario(&scenario)?;
         let n = plant.vehicles() as usize;
         let first = controller.first_request();
+        let estimator = if scenario.estimator.enabled {
+            Some(EstimatorNode::new(&scenario, plant.true_states())?)
+        } else {
+            None
+        };
+        let estimation = match estimator {
+            Some(_) => vec![EstimationMetrics::new(scenario.estimator.metrics_from); n],
+            None => Vec::new(),
+        };
         let mut sim = Self {
             plant,
             controller,
@@ -109,6 +128,9 @@ impl ClosedLoop {
             measured: vec![VehicleState::default(); n],
             commands: vec![ActuatorCommand::default(); n],
             next_published: None,
+            estimator,
+            estimation,
+            feed_estimate: scenario.estimator.feeds_controller(),
         };
         sim.serve(first)?;
         Ok(sim)
@@ -155,6 +177,15 @@ impl ClosedLoop {
         };
         self.truth.copy_from_slice(self.plant.true_states());
         self.measured.copy_from_slice(self.plant.states());
+        if let Some(e) = self.estimator.as_mut() {
+            e.step(self.plant.readings(), &self.measured);
+            for (i, m) in self.estimation.iter_mut().enumerate() {
+                m.add(&self.truth[i], e.filter(i));
+            }
+            if self.feed_estimate {
+                self.measured.copy_from_slice(e.estimates());
+            }
+        }
         let k = self.plant.tick();
         if published {
             self.controller.take_state(&self.measured)?;
@@ -273,6 +304,16 @@ impl ClosedLoop {
             observe(self);
         }
         Ok(self.plant.metrics())
+    }
+
+    /// Vehicle `i`'s estimate against the truth so far (`None` without `[estimator]`).
+    pub fn estimation(&self, i: usize) -> Option<shared_types::report::estimator::Estimation> {
+        self.estimation.get(i).map(EstimationMetrics::report)
+    }
+
+    /// The estimator (`None` without `[estimator]`).
+    pub fn estimator(&self) -> Option<&EstimatorNode> {
+        self.estimator.as_ref()
     }
 
     /// The closest approach of two vehicles so far.

@@ -79,3 +79,15 @@ fn a_fleet_tick_does_not_allocate() {
     s.validate().unwrap();
     assert_eq!(steady_allocations(&s), 0);
 }
+
+#[test]
+fn the_sensors_and_the_estimator_do_not_allocate() {
+    // The plant's sensor models and the estimator, the controller on the estimate (mocap) and
+    // beside it (GNSS: late fixes through the filter's history); and a fleet of 16 with both.
+    let mut fleet = preset("mocap.toml");
+    fleet.fleet.vehicles = 16;
+    fleet.validate().unwrap();
+    for s in [preset("mocap.toml"), preset("gnss.toml"), fleet] {
+        assert_eq!(steady_allocations(&s), 0);
+    }
+}

@@ -100,6 +100,8 @@ fn run(cli: Cli) -> Result<()> {
         vehicle_steps_per_second: vehicle_steps as f64 / elapsed,
         metrics: metrics.report(),
         fleet,
+        estimation: flown.sim.estimation(0),
+        fusions: flown.sim.estimator().map(|e| *e.fusions()),
     };
     let summary_path = cli.out.join("summary.json");
     fs::write(
@@ -108,6 +110,9 @@ fn run(cli: Cli) -> Result<()> {
     )
     .with_context(|| format!("cannot write {}", summary_path.display()))?;
     print!("{}", plant::metrics::report(&metrics));
+    if let Some(e) = &summary.estimation {
+        println!("{}", estimation_line(e));
+    }
     println!(
         "wrote {}, {} and {}",
         path.display(),
@@ -115,4 +120,21 @@ fn run(cli: Cli) -> Result<()> {
         summary_path.display()
     );
     Ok(())
+}
+
+/// One line of the estimate against the truth, as `quadsim sim` prints it.
+fn estimation_line(e: &shared_types::report::estimator::Estimation) -> String {
+    let f = |x: Option<f64>, unit: &str, scale: f64| match x {
+        Some(x) => format!("{:.3} {unit}", x * scale),
+        None => "-".to_string(),
+    };
+    format!(
+        "estimate (t >= {} s): position RMS {} (max {}), velocity RMS {}, attitude RMS {} (max {})",
+        e.from_s,
+        f(e.position_rms_m, "cm", 100.0),
+        f(e.position_max_m, "cm", 100.0),
+        f(e.velocity_rms_mps, "cm/s", 100.0),
+        f(e.attitude_rms_deg, "deg", 1.0),
+        f(e.attitude_max_deg, "deg", 1.0),
+    )
 }

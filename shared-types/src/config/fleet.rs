@@ -88,7 +88,8 @@ pub struct FleetConfig {
     pub spacing: [f64; 2],
     /// Points: exactly N offsets [dx, dy, dz], m.
     pub points: Vec<[f64; 3]>,
-    /// Vehicle i's wind and state-noise seeds are the scenario's + i * seed_stride (wrapping).
+    /// Vehicle i's wind, state-noise and sensor seeds are the scenario's + i * seed_stride
+    /// (wrapping).
     pub seed_stride: u64,
     /// Closest approach of two vehicles below this is warned, m.
     pub min_separation: f64,
@@ -311,6 +312,8 @@ impl Scenario {
             run: self.run.clone(),
             faults: super::FaultsConfig::default(),
             fleet: FleetConfig::default(),
+            sensors: self.sensors.clone(),
+            estimator: self.estimator.clone(),
             launch: super::LaunchConfig::default(),
             base_dir: self.base_dir.clone(),
         }
@@ -372,6 +375,7 @@ impl Scenario {
         let stride = u64::from(i).wrapping_mul(self.fleet.seed_stride);
         s.plant.wind.seed = s.plant.wind.seed.wrapping_add(stride);
         s.plant.state_noise.seed = s.plant.state_noise.seed.wrapping_add(stride);
+        s.sensors.seed = s.sensors.seed.wrapping_add(stride);
         s
     }
 

@@ -4,22 +4,29 @@
 //! key name and its line and column. [`Scenario::validate`] checks ranges and names the bad field.
 
 mod controller;
+mod estimator;
 mod faults;
 mod fleet;
 mod launch;
 mod planner;
 mod plant;
 mod run;
+mod sensors;
 mod validate;
 mod vehicle;
 
 pub use controller::*;
+pub use estimator::{ControllerInput, EstimatorConfig};
 pub use faults::{ChannelFaults, FaultsConfig};
 pub use fleet::*;
 pub use launch::{Host, LaunchConfig, ProcessLaunch};
 pub use planner::{FrequencyMode, PlannerConfig, PsiMode, StartMode, TakeoffConfig};
 pub use plant::*;
 pub use run::RunConfig;
+pub use sensors::{
+    period_ticks, BarometerConfig, BarometerPart, FixConfig, FixSource, ImuConfig, ImuPart,
+    MagnetometerConfig, MagnetometerPart, SensorsConfig, STANDARD_GRAVITY,
+};
 pub use validate::{finite, invalid, non_negative, positive, toml_error_text, InvalidValue};
 pub use vehicle::VehicleParams;
 
@@ -51,6 +58,10 @@ pub struct Scenario {
     pub run: RunConfig,
     pub faults: FaultsConfig,
     pub fleet: FleetConfig,
+    /// The vehicle's own sensors (off by default: the controller is given the true state).
+    pub sensors: SensorsConfig,
+    /// The state estimator and what the controller flies on (off: the true state).
+    pub estimator: EstimatorConfig,
     /// How `quadsim run` starts the processes (the launcher's; the processes ignore it).
     pub launch: LaunchConfig,
     /// Directory of the scenario file; relative paths inside it (the scene) resolve against it.
@@ -103,6 +114,8 @@ impl Scenario {
         self.run.validate()?;
         self.faults.validate()?;
         self.fleet.validate()?;
+        self.sensors.validate(self.plant.dt)?;
+        self.estimator.validate(self.sensors.enabled)?;
         self.launch.validate()?;
         self.validate_fleet_expansion()?;
         for (name, channel) in [

@@ -15,6 +15,7 @@
 
 pub mod bridge;
 pub mod controller;
+pub mod estimator;
 pub mod planner;
 pub mod plant;
 pub mod recorder;

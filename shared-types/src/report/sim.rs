@@ -1,5 +1,6 @@
 //! `quadsim sim`'s `summary.json`: the in-process run of a scenario (no IPC, no clock).
 
+use super::estimator::{Estimation, Fusions};
 use super::plant::{Fleet, Tracking};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -23,4 +24,10 @@ pub struct Sim {
     pub metrics: Tracking,
     /// The fleet's outcomes (null for one vehicle).
     pub fleet: Option<Fleet>,
+    /// The first vehicle's estimate against the truth (absent without `[estimator]`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub estimation: Option<Estimation>,
+    /// What became of the sensors' readings (absent without `[estimator]`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fusions: Option<Fusions>,
 }

@@ -1,0 +1,51 @@
+//! The estimator's part of a report: what became of the sensors' readings, and how far the
+//! estimate was from the truth (`estimator::metrics`, docs/SENSORS.md).
+
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+/// What became of one kind of measurement.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+pub struct Outcomes {
+    /// Fused into the estimate.
+    pub fused: u64,
+    /// Refused by the innovation gate (chi-square, 99.99 %).
+    pub gated: u64,
+    /// Refused otherwise (a fix older than the history kept).
+    pub refused: u64,
+}
+
+/// What became of the readings, over the fleet.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+pub struct Fusions {
+    /// IMU samples predicted with.
+    pub imu_samples: u64,
+    /// Of which an axis was at its full-scale range.
+    pub imu_saturated: u64,
+    pub position: Outcomes,
+    pub altitude: Outcomes,
+    pub magnetometer: Outcomes,
+}
+
+/// The estimate against the truth, one vehicle, from `from_s` on.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Estimation {
+    /// Start of the window, s.
+    pub from_s: f64,
+    /// Ticks in the window.
+    pub rows: u64,
+    /// RMS and largest |p_est - p|, m.
+    pub position_rms_m: Option<f64>,
+    pub position_max_m: Option<f64>,
+    /// RMS |v_est - v|, m/s.
+    pub velocity_rms_mps: Option<f64>,
+    /// RMS and largest attitude error (the angle of the rotation from the estimate to the
+    /// truth), degrees.
+    pub attitude_rms_deg: Option<f64>,
+    pub attitude_max_deg: Option<f64>,
+    /// Mean normalised estimation error squared of position, velocity and attitude (3 for a
+    /// consistent filter).
+    pub nees: Option<[f64; 3]>,
+    /// Fraction of the window's ticks where each error was within 3 sigma on every axis.
+    pub within_3_sigma: Option<[f64; 3]>,
+}

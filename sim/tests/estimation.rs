@@ -1,0 +1,97 @@
+//! The paper's slalom flown on the estimate (`[estimator] controller_input = "estimate"`):
+//! the controller is given what the error-state EKF fuses from the vehicle's own sensors
+//! (docs/SENSORS.md), not the true state.
+
+use shared_types::config::{ControllerInput, Scenario};
+use sim::ClosedLoop;
+use std::path::Path;
+
+fn preset(name: &str) -> Scenario {
+    Scenario::load(
+        &Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../scenarios")
+            .join(name),
+    )
+    .unwrap()
+}
+
+struct Flight {
+    metrics: plant::metrics::Metrics,
+    estimation: shared_types::report::estimator::Estimation,
+    failsafe_trips: u64,
+}
+
+fn fly(s: &Scenario) -> Flight {
+    let mut sim = ClosedLoop::new(s).unwrap();
+    let metrics = sim.run(|_| {}).unwrap();
+    Flight {
+        metrics,
+        estimation: sim.estimation(0).expect("an estimator"),
+        failsafe_trips: sim.plant_node().failsafe_counts().trips,
+    }
+}
+
+fn tracking(m: &plant::metrics::Metrics) -> f64 {
+    m.position_rms_tracking.expect("a tracking window")
+}
+
+#[test]
+fn on_motion_capture_the_slalom_tracks_within_2_cm_of_the_truth_fed_run() {
+    let truth_fed = ClosedLoop::new(&Scenario::paper())
+        .unwrap()
+        .run(|_| {})
+        .unwrap();
+    let f = fly(&preset("mocap.toml"));
+    let (a, b) = (tracking(&f.metrics), tracking(&truth_fed));
+    eprintln!(
+        "mocap: tracking RMS {a:.4} m (truth-fed {b:.4} m), {:?}",
+        f.estimation
+    );
+    assert!(
+        (a - b).abs() <= 0.02,
+        "tracking RMS {a} m on the estimate, {b} m on the truth"
+    );
+    let attitude = f.estimation.attitude_rms_deg.unwrap();
+    assert!(
+        attitude <= 0.5,
+        "attitude estimation error RMS {attitude} deg"
+    );
+    assert_eq!(f.failsafe_trips, 0);
+}
+
+/// GNSS beside a truth-fed controller (scenarios/gnss.toml): the estimate stays within a few
+/// metres of the truth, the wandering fix error being fused as white noise (the filter is
+/// overconfident there: its position NEES is far above 3). Flown on the estimate, the paper's
+/// gains do not hold the slalom at a 10 Hz fix (docs/SENSORS.md): not asserted here.
+#[test]
+fn on_gnss_the_estimate_stays_within_metres_of_the_truth() {
+    let s = preset("gnss.toml");
+    assert_eq!(s.estimator.controller_input, ControllerInput::Truth);
+    let f = fly(&s);
+    let e = f.estimation;
+    eprintln!("gnss: {e:?}");
+    let (p, a) = (e.position_rms_m.unwrap(), e.attitude_rms_deg.unwrap());
+    assert!(p <= 3.0, "position estimation error RMS {p} m");
+    assert!(a <= 3.0, "attitude estimation error RMS {a} deg");
+    assert_eq!(f.failsafe_trips, 0);
+}
+
+/// Sensors and the estimator running beside a truth-fed controller change nothing of the
+/// flight: every row is the paper run's, bit for bit.
+#[test]
+fn with_the_estimator_beside_a_truth_fed_controller_the_flight_is_bit_identical() {
+    let mut s = preset("mocap.toml");
+    s.estimator.controller_input = ControllerInput::Truth;
+    s.run.duration = 10.0;
+    let mut paper = Scenario::paper();
+    paper.run.duration = 10.0;
+    let mut a = ClosedLoop::new(&s).unwrap();
+    let mut b = ClosedLoop::new(&paper).unwrap();
+    while !b.done() {
+        let (x, y) = (a.tick().unwrap(), b.tick().unwrap());
+        assert_eq!(x.row, y.row);
+        assert_eq!(x.command, y.command);
+    }
+    assert!(a.done());
+    assert!(a.estimation(0).unwrap().rows > 0);
+}
