@@ -15,7 +15,7 @@ pub mod metrics;
 pub mod node;
 
 pub use eskf::{Eskf, Fusion, InitialSigma, Noise, Nominal};
-pub use metrics::EstimationMetrics;
+pub use metrics::{ErrorRow, EstimationMetrics};
 pub use node::{EstimatorError, EstimatorNode};
 use shared_types::config::SensorsConfig;
 

@@ -5,6 +5,40 @@ use crate::eskf::Eskf;
 use shared_types::report::estimator::Estimation;
 use shared_types::VehicleState;
 
+/// One tick of the estimate against the truth, with the filter's own standard deviations
+/// (the estimation-error figure's data).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ErrorRow {
+    /// Simulation time, s.
+    pub t: f64,
+    /// Truth minus estimate, earth frame, m.
+    pub position_error: [f64; 3],
+    /// The filter's position standard deviations, m.
+    pub position_sigma: [f64; 3],
+    /// The local rotation from the estimate to the truth, rad.
+    pub attitude_error: [f64; 3],
+    /// The filter's attitude standard deviations, rad.
+    pub attitude_sigma: [f64; 3],
+}
+
+impl ErrorRow {
+    /// The row of `truth` and `filter`'s estimate of it.
+    pub fn of(truth: &VehicleState, filter: &Eskf) -> Self {
+        let e = filter.errors(truth.position, truth.velocity, truth.euler);
+        let sigma = |at: usize| {
+            let b = filter.block(at);
+            [0, 1, 2].map(|i| b[(i, i)].max(0.0).sqrt())
+        };
+        Self {
+            t: truth.header.sim_time_ns as f64 * 1e-9,
+            position_error: e[0].into(),
+            position_sigma: sigma(0),
+            attitude_error: e[2].into(),
+            attitude_sigma: sigma(6),
+        }
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EstimationMetrics {
     from_s: f64,

@@ -67,6 +67,7 @@ pub const MAX_POINTS_PER_SERIES: usize = 6 * BUCKETS;
 
 pub use flightlog::read::Tree;
 
+pub mod estimation;
 pub mod fleet;
 pub mod scale;
 

@@ -16,7 +16,7 @@
 
 use controller::node::{ControllerNode, Taken, Window};
 use controller::{Backstepping, ControllerError};
-use estimator::{EstimationMetrics, EstimatorError, EstimatorNode};
+use estimator::{ErrorRow, EstimationMetrics, EstimatorError, EstimatorNode};
 use flightlog::{FlightLog, LogError, FLEET_SCENE_EVERY};
 use planner::node::{Next, NotFinite, PlannerNode};
 use planner::{Planner, PlannerError};
@@ -311,6 +311,13 @@ impl ClosedLoop {
         self.estimation.get(i).map(EstimationMetrics::report)
     }
 
+    /// Vehicle `i`'s estimate against the truth at the last tick (`None` without
+    /// `[estimator]`).
+    pub fn estimation_row(&self, i: usize) -> Option<ErrorRow> {
+        let e = self.estimator.as_ref()?;
+        Some(ErrorRow::of(self.truth.get(i)?, e.filter(i)))
+    }
+
     /// The estimator (`None` without `[estimator]`).
     pub fn estimator(&self) -> Option<&EstimatorNode> {
         self.estimator.as_ref()
@@ -363,6 +370,8 @@ pub fn run_to_csv<W: std::io::Write>(
 pub struct Flown {
     pub metrics: Vec<Metrics>,
     pub sim: ClosedLoop,
+    /// Vehicle 0's estimate against the truth, every tick (empty without `[estimator]`).
+    pub estimation: Vec<ErrorRow>,
 }
 
 /// Runs `scenario` in process, writing every vehicle's row of every tick to `trajectory` (a
@@ -378,9 +387,13 @@ pub fn run_recorded<L: std::io::Write + std::io::Seek>(
         log.write_scene(sim.planner(), scenario.run.duration)?;
     }
     let mut failure: Option<SimError> = None;
+    let mut estimation = Vec::new();
     let metrics = sim.run_fleet(|sim| {
         if failure.is_some() {
             return;
+        }
+        if let Some(row) = sim.estimation_row(0) {
+            estimation.push(row);
         }
         for (i, row) in sim.rows().iter().enumerate() {
             if let Err(e) = trajectory.row(i as u32, row) {
@@ -396,7 +409,11 @@ pub fn run_recorded<L: std::io::Write + std::io::Seek>(
     })?;
     match failure {
         Some(e) => Err(e),
-        None => Ok(Flown { metrics, sim }),
+        None => Ok(Flown {
+            metrics,
+            sim,
+            estimation,
+        }),
     }
 }
 

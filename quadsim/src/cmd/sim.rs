@@ -110,16 +110,47 @@ fn run(cli: Cli) -> Result<()> {
     )
     .with_context(|| format!("cannot write {}", summary_path.display()))?;
     print!("{}", plant::metrics::report(&metrics));
+    let mut written = vec![path.display().to_string(), mcap_path.display().to_string()];
     if let Some(e) = &summary.estimation {
         println!("{}", estimation_line(e));
+        let csv = cli.out.join("estimation.csv");
+        write_estimation_csv(&csv, &flown.estimation)
+            .with_context(|| format!("cannot write {}", csv.display()))?;
+        let title = cli
+            .config
+            .as_deref()
+            .and_then(|p| p.file_stem())
+            .map_or("paper".to_string(), |s| s.to_string_lossy().into_owned());
+        let png = figures::estimation::render_estimation(&cli.out, &flown.estimation, &title)
+            .context("drawing the estimation-error figure")?;
+        written.push(csv.display().to_string());
+        written.push(png.display().to_string());
     }
-    println!(
-        "wrote {}, {} and {}",
-        path.display(),
-        mcap_path.display(),
-        summary_path.display()
-    );
+    written.push(summary_path.display().to_string());
+    println!("wrote {}", written.join(", "));
     Ok(())
+}
+
+/// `estimation.csv`: vehicle 0's estimate against the truth every tick, with the filter's own
+/// standard deviations (m and rad).
+fn write_estimation_csv(
+    path: &std::path::Path,
+    rows: &[estimator::ErrorRow],
+) -> std::io::Result<()> {
+    use std::io::Write;
+    let mut w = std::io::BufWriter::new(fs::File::create(path)?);
+    writeln!(w, "t,ex,ey,ez,sx,sy,sz,ephi,etheta,epsi,sphi,stheta,spsi")?;
+    for r in rows {
+        let v: Vec<String> = std::iter::once(r.t)
+            .chain(r.position_error)
+            .chain(r.position_sigma)
+            .chain(r.attitude_error)
+            .chain(r.attitude_sigma)
+            .map(|x| x.to_string())
+            .collect();
+        writeln!(w, "{}", v.join(","))?;
+    }
+    w.flush()
 }
 
 /// One line of the estimate against the truth, as `quadsim sim` prints it.
