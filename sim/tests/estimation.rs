@@ -76,6 +76,44 @@ fn on_gnss_the_estimate_stays_within_metres_of_the_truth() {
     assert_eq!(f.failsafe_trips, 0);
 }
 
+/// A 5 s loss of the fix (from t = 15 s): the filter dead-reckons on the IMU, its position
+/// uncertainty grows, the slalom goes on on the estimate without a failsafe, and the fixes
+/// pull the estimate back when they return.
+#[test]
+fn a_5_s_fix_outage_is_dead_reckoned_and_recovered() {
+    let mut s = preset("mocap.toml");
+    s.sensors.fix.outage = [15.0, 5.0];
+    let mut sim = ClosedLoop::new(&s).unwrap();
+    let (mut before, mut worst, mut last, mut after) = (None, 0.0f64, None, None);
+    while !sim.done() {
+        sim.advance().unwrap();
+        let r = sim.estimation_row(0).unwrap();
+        let error = r.position_error.iter().map(|e| e * e).sum::<f64>().sqrt();
+        let sigma = r.position_sigma[0];
+        let ms = (r.t * 1000.0).round() as u64;
+        match ms {
+            14_990 => before = Some((error, sigma)),
+            15_000..=19_999 => worst = worst.max(error),
+            _ => {}
+        }
+        if ms == 19_990 {
+            last = Some((error, sigma));
+        }
+        if ms == 25_000 {
+            after = Some(error);
+        }
+    }
+    let (before, last, after) = (before.unwrap(), last.unwrap(), after.unwrap());
+    eprintln!("outage: before {before:?}, worst {worst:.4} m, at its end {last:?}, 5 s after {after:.5} m");
+    assert!(
+        last.1 > 20.0 * before.1,
+        "the position uncertainty grows: {before:?} -> {last:?}"
+    );
+    assert!(worst < 2.0, "dead reckoning for 5 s: {worst} m");
+    assert!(after < 0.01, "the fixes pull the estimate back: {after} m");
+    assert_eq!(sim.plant_node().failsafe_counts().trips, 0);
+}
+
 /// Sensors and the estimator running beside a truth-fed controller change nothing of the
 /// flight: every row is the paper run's, bit for bit.
 #[test]

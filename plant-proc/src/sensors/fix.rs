@@ -25,6 +25,8 @@ pub struct Fix {
     /// Fixes measured and not yet available, oldest first; sized once for the latency.
     in_flight: VecDeque<FixReading>,
     period: u64,
+    /// The outage fault: ticks [from, until) measure no fix.
+    outage: (u64, u64),
 }
 
 impl Fix {
@@ -51,7 +53,17 @@ impl Fix {
             stream,
             in_flight: VecDeque::with_capacity(capacity),
             period: period.max(1),
+            outage: (0, 0),
         }
+    }
+
+    /// With the outage fault of `cfg` on a plant of tick `dt`: ticks in it measure no fix.
+    pub fn with_outage(mut self, cfg: &FixConfig, dt: f64) -> Self {
+        if cfg.outage[1] > 0.0 {
+            let from = (cfg.outage[0] / dt).round() as u64;
+            self.outage = (from, from + (cfg.outage[1] / dt).round() as u64);
+        }
+        self
     }
 
     /// Tick `k`: measures when a fix is due, and returns the fix that becomes available at
@@ -59,7 +71,8 @@ impl Fix {
     /// `dt` is the plant's tick.
     pub fn step(&mut self, k: u64, dt: f64, truth: &Kinematics) -> Option<FixReading> {
         let t_ns = (k as f64 * dt * 1e9).round() as u64;
-        if k.is_multiple_of(self.period) {
+        let lost = (self.outage.0..self.outage.1).contains(&k);
+        if k.is_multiple_of(self.period) && !lost {
             let drive = (1.0 - self.a * self.a).sqrt();
             let mut position = truth.position;
             for (i, p) in position.iter_mut().enumerate() {
@@ -124,6 +137,25 @@ mod tests {
             assert_eq!(available, ns(k));
             assert_eq!(measured, ns(k - 100));
         }
+    }
+
+    #[test]
+    fn an_outage_measures_no_fix_and_the_fixes_come_back_after_it() {
+        let cfg = FixConfig {
+            outage: [0.3, 0.4],
+            ..FixConfig::of(FixSource::Mocap)
+        };
+        let mut f = Fix::new(&cfg, Stream::new(0, 4), 0.005, 5, 5).with_outage(&cfg, 0.001);
+        let truth = Kinematics::default();
+        let measured: Vec<u64> = (0..1000)
+            .filter_map(|k| f.step(k, 0.001, &truth))
+            .map(|r| r.measured_ns / 1_000_000)
+            .collect();
+        assert!(
+            measured.iter().all(|&ms| !(300..700).contains(&ms)),
+            "{measured:?}"
+        );
+        assert!(measured.contains(&295) && measured.contains(&700));
     }
 
     #[test]

@@ -125,6 +125,7 @@ impl Sensors {
                 cfg.fix.latency_ticks(dt),
                 periods[3],
             )
+            .with_outage(&cfg.fix, dt)
         });
         Ok(Self {
             imu: imu::Imu::new(

@@ -336,6 +336,8 @@ pub struct FixConfig {
     /// first-order Gauss-Markov process of that time constant and of standard deviation
     /// `noise` (the slow wander of a GNSS solution).
     pub correlation_time: f64,
+    /// A fault: no fix is measured from `outage[0]` for `outage[1]` seconds (0: none).
+    pub outage: [f64; 2],
 }
 
 impl FixConfig {
@@ -350,6 +352,7 @@ impl FixConfig {
                 latency: 0.1,
                 noise: [1.3, 2.0],
                 correlation_time: 60.0,
+                outage: [0.0, 0.0],
             },
             // Vicon/OptiTrack marker accuracy is sub-millimetre; 5 ms from exposure to the
             // stream is typical of the vendors' figures.
@@ -359,6 +362,7 @@ impl FixConfig {
                 latency: 0.005,
                 noise: [0.0005, 0.0005],
                 correlation_time: 0.0,
+                outage: [0.0, 0.0],
             },
             FixSource::None => Self {
                 source,
@@ -366,6 +370,7 @@ impl FixConfig {
                 latency: 0.0,
                 noise: [0.0, 0.0],
                 correlation_time: 0.0,
+                outage: [0.0, 0.0],
             },
         }
     }
@@ -382,7 +387,9 @@ impl FixConfig {
         }
         non_negative("sensors.fix.noise[0]", self.noise[0])?;
         non_negative("sensors.fix.noise[1]", self.noise[1])?;
-        non_negative("sensors.fix.correlation_time", self.correlation_time)
+        non_negative("sensors.fix.correlation_time", self.correlation_time)?;
+        non_negative("sensors.fix.outage[0]", self.outage[0])?;
+        non_negative("sensors.fix.outage[1]", self.outage[1])
     }
 
     /// The latency in whole ticks of `dt`.
@@ -449,6 +456,7 @@ preset_table!(FixConfig, FixTable, source: FixSource, {
     latency: f64,
     noise: [f64; 2],
     correlation_time: f64,
+    outage: [f64; 2],
 });
 
 #[cfg(test)]
