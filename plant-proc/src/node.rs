@@ -679,11 +679,6 @@ impl PlantNode {
         &self.readings
     }
 
-    /// The IMU biases of vehicle `i` now (gyroscope, accelerometer), when it has sensors.
-    pub fn imu_biases(&self, i: usize) -> Option<([f64; 3], [f64; 3])> {
-        self.fleet.get(i)?.sensors.as_ref().map(Sensors::imu_biases)
-    }
-
     /// The last states again, marked as the end of the run (a run stopped early tells the
     /// controller, and through it the planner).
     pub fn end_of_run_states(&mut self, now_ns: u64, version: u32) -> &[VehicleState] {

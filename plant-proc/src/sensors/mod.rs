@@ -183,12 +183,6 @@ impl Sensors {
             },
         }
     }
-
-    /// The IMU's biases now: gyroscope (rad/s) and accelerometer (m/s^2), for the metrics of
-    /// an estimator that estimates them.
-    pub fn imu_biases(&self) -> ([f64; 3], [f64; 3]) {
-        self.imu.biases()
-    }
 }
 
 #[cfg(test)]
