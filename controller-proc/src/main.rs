@@ -53,7 +53,8 @@ fn run() -> Result<()> {
 
     let cfg = ipc::config(&cli.common.prefix, cli.common.delivery())?;
     let ipc_node = ipc::node(&cfg, "controller")?;
-    let mut ports = wire::open(&ipc_node, &cli.common, vehicles, lead)?;
+    let estimate = scenario.estimator.feeds_controller();
+    let mut ports = wire::open(&ipc_node, &cli.common, vehicles, lead, estimate)?;
     if !wire::start_up(
         &mut ports,
         &mut node,
@@ -90,7 +91,13 @@ fn run() -> Result<()> {
         let _ = ports.end_of_run();
     }
     let outcome = report::outcome(&run);
-    let fields = report::fields(&node, &run, cli.common.mlock, ports.crew.threads());
+    let fields = report::fields(
+        &node,
+        &run,
+        cli.common.mlock,
+        ports.crew.threads(),
+        estimate,
+    );
     process::write_report(
         &cli.common.out,
         "controller",

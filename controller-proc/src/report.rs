@@ -22,6 +22,7 @@ pub fn fields<L: ControlLaw>(
     run: &Run,
     mlock: MemoryLock,
     threads: usize,
+    estimate: bool,
 ) -> Controller {
     let steady = run.steady;
     let arena_end = malloc_arena();
@@ -32,6 +33,7 @@ pub fn fields<L: ControlLaw>(
         steady: Steady::report(steady),
         memory_lock: format!("{mlock:?}"),
         threads,
+        input: Some(if estimate { "estimate" } else { "truth" }.to_string()),
         rss_steady_start_bytes: run.heap.rss_start,
         heap: Some(Heap {
             locked_bytes: run.heap.locked,

@@ -1,5 +1,6 @@
-//! The controller's iceoryx2 ports: the states it answers, the commands it publishes, the
-//! references it takes and asks for; and the start-up wait for the planner's first window.
+//! The controller's iceoryx2 ports: the states it answers (the plant's, or the estimator's
+//! estimates: the same samples), the commands it publishes, the references it takes and asks
+//! for; and the start-up wait for the planner's first window.
 
 use crate::run_loop::Ports;
 use anyhow::{bail, Context, Result};
@@ -12,23 +13,25 @@ use shared_types::{services, ActuatorCommand, ReferenceRequest, ReferenceSample,
 use std::time::Duration;
 
 /// Opens the ports of a fleet of `vehicles` on `node` (a reference buffer for `lead` ticks
-/// ahead), and the loop's helper thread.
+/// ahead; the estimator's estimates as the states when `estimate`), and the loop's helper
+/// thread.
 pub fn open<'n>(
     node: &'n Node<Svc>,
     common: &CommonArgs,
     vehicles: u32,
     lead: usize,
+    estimate: bool,
 ) -> Result<Ports<'n>> {
     let buffers = ipc::Buffers::for_fleet(vehicles);
+    let (input, input_event) = services::controller_input(estimate);
+    let buffer = if estimate {
+        buffers.estimate
+    } else {
+        buffers.state
+    };
     Ok(Ports {
-        states: ipc::subscriber::<VehicleState, _>(
-            node,
-            services::STATE,
-            buffers.state,
-            buffers.state,
-            vehicles,
-        )?,
-        state_event: ipc::listener(node, services::STATE_EVENT)?,
+        states: ipc::subscriber::<VehicleState, _>(node, input, buffer, buffer, vehicles)?,
+        state_event: ipc::listener(node, input_event)?,
         commands: Sender::<ActuatorCommand>::new(
             node,
             services::COMMAND,

@@ -1,11 +1,16 @@
 //! The error-state extended Kalman filter of an INS (J. Solà, "Quaternion kinematics for the
 //! error-state Kalman filter", 2017, sections 5 and 6; the equation numbers below are his).
 //!
-//! Nominal state x = (p, v, q, b_a, b_g, b_m): position and velocity (earth frame, z up), the
-//! attitude quaternion q (body to earth: R(q) is R(alpha) of the paper's eq. (4)), the
-//! accelerometer and gyroscope biases, the magnetometer's hard-iron offset. Error state
-//! dx = (dp, dv, dtheta, db_a, db_g, db_m), 18 values, with the attitude error local
-//! (q_true = q (x) Exp(dtheta)), and its covariance P.
+//! Nominal state x = (p, v, q, b_a, b_g, b_m, b_f): position and velocity (earth frame, z up),
+//! the attitude quaternion q (body to earth: R(q) is R(alpha) of the paper's eq. (4)), the
+//! accelerometer and gyroscope biases, the magnetometer's hard-iron offset, the fix's
+//! correlated error. Error state dx = (dp, dv, dtheta, db_a, db_g, db_m, db_f), 21 values, with
+//! the attitude error local (q_true = q (x) Exp(dtheta)), and its covariance P.
+//!
+//! The fix's error b_f is a first-order Gauss-Markov process when the fix source has one
+//! (GNSS: `sensors.fix.correlation_time` > 0): b_f <- exp(-dt / T_c) b_f, its variance held at
+//! the receiver's sigma^2, the fix y = p + b_f + v. A white fix (T_c = 0, motion capture)
+//! leaves the block at zero: the filter is then the 18-state one, value for value.
 //!
 //! * [`Eskf::predict`] on every IMU sample: the nominal state integrated with the bias-corrected
 //!   readings (eq. 260), P <- F P F^T + Q (eqs. 269-270).
@@ -16,6 +21,10 @@
 //! * A fix measured before now (its latency) is compared with the position the filter had at
 //!   its measurement time (a short history of positions, shifted by every later correction),
 //!   and the correction applied now.
+//! * [`Eskf::output`], what a controller flies on: the filter's state, or with
+//!   [`Eskf::with_output_time_constant`] the output predictor's (PX4 EKF2's output complementary
+//!   filter): each correction's step is held back as an offset that decays with that time
+//!   constant, so the output follows the IMU at once and the corrections smoothly.
 //!
 //! Everything is on the stack (nalgebra's fixed-size matrices) and a fixed ring: nothing
 //! allocates after [`Eskf::new`].
@@ -23,7 +32,7 @@
 use nalgebra::{Matrix3, SMatrix, SVector, UnitQuaternion, Vector3};
 
 /// The error state's dimension.
-pub const N: usize = 18;
+pub const N: usize = 21;
 type Cov = SMatrix<f64, N, N>;
 
 /// Offsets of the error state's blocks.
@@ -33,6 +42,7 @@ const THETA: usize = 6;
 const BA: usize = 9;
 const BG: usize = 12;
 const MB: usize = 15;
+const FB: usize = 18;
 
 /// Fixes refused by the gate in a row after which the next one is fused ungated: the estimate
 /// has left the fixes' reach (a fix lost for a while, an IMU clipped), and the fixes win.
@@ -41,6 +51,10 @@ pub const GATED_FIXES_BEFORE_RESET: u32 = 5;
 /// Standard deviation of the acceleration an accelerometer at its range did not measure,
 /// m/s^2 per sample: a clipped sample's velocity step is uncertain by this much.
 pub const CLIPPED_ACCEL_SIGMA: f64 = 30.0;
+
+/// A correlated fix's white noise as a share of its sigma, at least (the rest of its error is
+/// the Gauss-Markov states').
+pub const FIX_WHITE_SHARE: f64 = 0.01;
 
 /// Chi-square gates of the innovations (99.99 %): 1 and 3 degrees of freedom.
 pub const GATE_1: f64 = 15.137;
@@ -56,6 +70,8 @@ pub struct Nominal {
     pub gyro_bias: Vector3<f64>,
     /// The magnetometer's hard-iron offset, body frame, uT.
     pub mag_bias: Vector3<f64>,
+    /// The fix's correlated error (fix minus true position), earth frame, m.
+    pub fix_bias: Vector3<f64>,
 }
 
 impl Nominal {
@@ -68,6 +84,7 @@ impl Nominal {
             accel_bias: Vector3::zeros(),
             gyro_bias: Vector3::zeros(),
             mag_bias: Vector3::zeros(),
+            fix_bias: Vector3::zeros(),
         }
     }
 
@@ -89,6 +106,11 @@ pub struct Noise {
     pub accel_walk: f64,
     /// Standard deviation of a fix, horizontal and vertical, m.
     pub fix: [f64; 2],
+    /// Correlation time of the fix's error, s: > 0, a Gauss-Markov error estimated as the
+    /// states b_f (the sigmas above are its spread); 0, white noise.
+    pub fix_correlation: f64,
+    /// The fix's latency, s: how much its error may have changed by the time it is fused.
+    pub fix_latency: f64,
     /// Standard deviation of a barometer reading, m.
     pub altitude: f64,
     /// Standard deviation of a magnetometer reading per axis, uT.
@@ -179,6 +201,27 @@ pub struct Eskf {
     t_ns: u64,
     /// Fixes refused by the gate in a row.
     gated_fixes: u32,
+    /// The output predictor: its time constant (s; 0: off) and the offset of the output from
+    /// the filter's state (position, velocity, and the attitude's local rotation).
+    output_tau: f64,
+    offset: Offset,
+}
+
+/// What the output predictor holds back of the filter's corrections.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Offset {
+    position: Vector3<f64>,
+    velocity: Vector3<f64>,
+    /// q_output = attitude (x) q_filter (earth frame: the IMU's turns leave it unchanged).
+    attitude: UnitQuaternion<f64>,
+}
+
+impl Offset {
+    const ZERO: Self = Self {
+        position: Vector3::new(0.0, 0.0, 0.0),
+        velocity: Vector3::new(0.0, 0.0, 0.0),
+        attitude: UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(1.0, 0.0, 0.0, 0.0)),
+    };
 }
 
 fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
@@ -208,6 +251,12 @@ impl Eskf {
                 cov[(block + i, block + i)] = s * s;
             }
         }
+        if noise.fix_correlation > 0.0 {
+            let [sh, sv] = noise.fix;
+            for (i, s) in [sh, sh, sv].into_iter().enumerate() {
+                cov[(FB + i, FB + i)] = s * s;
+            }
+        }
         let mut h = History::new(history + 1);
         h.push(t_ns, initial.position);
         Self {
@@ -217,11 +266,40 @@ impl Eskf {
             history: h,
             t_ns,
             gated_fixes: 0,
+            output_tau: 0.0,
+            offset: Offset::ZERO,
         }
     }
 
+    /// With an output predictor of time constant `tau` s (0: none, the output is the filter's
+    /// state): a correction of the filter reaches [`Eskf::output`] as
+    /// dx (1 - exp(-t / tau)), not as a step.
+    pub fn with_output_time_constant(mut self, tau: f64) -> Self {
+        self.output_tau = if tau.is_finite() && tau > 0.0 {
+            tau
+        } else {
+            0.0
+        };
+        self
+    }
+
+    /// The filter's state.
     pub fn state(&self) -> &Nominal {
         &self.x
+    }
+
+    /// What a controller flies on: the filter's state plus what the output predictor still
+    /// holds back of its corrections (the filter's state itself without an output predictor).
+    pub fn output(&self) -> Nominal {
+        if self.output_tau == 0.0 {
+            return self.x;
+        }
+        Nominal {
+            position: self.x.position + self.offset.position,
+            velocity: self.x.velocity + self.offset.velocity,
+            attitude: self.offset.attitude * self.x.attitude,
+            ..self.x
+        }
     }
 
     pub fn covariance(&self) -> &SMatrix<f64, N, N> {
@@ -234,7 +312,7 @@ impl Eskf {
     }
 
     /// The 3x3 block of P of the error block starting at `at` (0 position, 3 velocity,
-    /// 6 attitude, 9 accelerometer bias, 12 gyroscope bias, 15 hard iron).
+    /// 6 attitude, 9 accelerometer bias, 12 gyroscope bias, 15 hard iron, 18 fix error).
     pub fn block(&self, at: usize) -> Matrix3<f64> {
         self.cov.fixed_view::<3, 3>(at, at).into_owned()
     }
@@ -253,6 +331,12 @@ impl Eskf {
         self.x.velocity += a * dt;
         let turn = UnitQuaternion::from_scaled_axis(w_body * dt);
         self.x.attitude *= turn;
+        let fix_keep = if n.fix_correlation > 0.0 {
+            (-dt / n.fix_correlation).exp()
+        } else {
+            1.0
+        };
+        self.x.fix_bias *= fix_keep;
         // eq. (269): F_x.
         let mut f = Cov::identity();
         let i3 = Matrix3::identity();
@@ -263,6 +347,7 @@ impl Eskf {
         f.fixed_view_mut::<3, 3>(THETA, THETA)
             .copy_from(&turn.to_rotation_matrix().into_inner().transpose());
         f.fixed_view_mut::<3, 3>(THETA, BG).copy_from(&(-i3 * dt));
+        f.fixed_view_mut::<3, 3>(FB, FB).copy_from(&(i3 * fix_keep));
         // eq. (270): F_i Q_i F_i^T, the discrete noises of velocity, angle and biases.
         let mut cov = f * self.cov * f.transpose();
         let clip = if clipped {
@@ -281,9 +366,25 @@ impl Eskf {
                 cov[(block + i, block + i)] += q;
             }
         }
+        if n.fix_correlation > 0.0 {
+            // The Gauss-Markov error's driving noise keeps its variance at sigma^2.
+            let [sh, sv] = n.fix;
+            let q = 1.0 - fix_keep * fix_keep;
+            for (i, s) in [sh, sh, sv].into_iter().enumerate() {
+                cov[(FB + i, FB + i)] += s * s * q;
+            }
+        }
         self.cov = (cov + cov.transpose()) * 0.5;
         self.t_ns = t_ns;
         self.history.push(t_ns, self.x.position);
+        if self.output_tau > 0.0 {
+            // The output predictor lets go of exp(-dt / tau) of what it holds back.
+            let keep = (-dt / self.output_tau).exp();
+            let o = &mut self.offset;
+            o.position *= keep;
+            o.velocity *= keep;
+            o.attitude = UnitQuaternion::from_scaled_axis(o.attitude.scaled_axis() * keep);
+        }
     }
 
     /// Fuses a position fix measured at `measured_ns` (at or before now).
@@ -291,12 +392,24 @@ impl Eskf {
         let Some(then) = self.history.at(measured_ns) else {
             return Fusion::Refused;
         };
-        let y = Vector3::from(position) - then;
         let mut h = SMatrix::<f64, 3, N>::zeros();
         h.fixed_view_mut::<3, 3>(0, P)
             .copy_from(&Matrix3::identity());
         let [sh, sv] = self.noise.fix;
-        let r = Matrix3::from_diagonal(&Vector3::new(sh * sh, sh * sh, sv * sv));
+        let (y, white) = if self.noise.fix_correlation > 0.0 {
+            // y = p + b_f + v: v is what b_f changed since the fix was measured (its latency),
+            // with a floor.
+            h.fixed_view_mut::<3, 3>(0, FB)
+                .copy_from(&Matrix3::identity());
+            let moved = 1.0 - (-2.0 * self.noise.fix_latency / self.noise.fix_correlation).exp();
+            (
+                Vector3::from(position) - then - self.x.fix_bias,
+                moved.max(FIX_WHITE_SHARE * FIX_WHITE_SHARE),
+            )
+        } else {
+            (Vector3::from(position) - then, 1.0)
+        };
+        let r = Matrix3::from_diagonal(&Vector3::new(sh * sh, sh * sh, sv * sv)) * white;
         let gate = if self.gated_fixes >= GATED_FIXES_BEFORE_RESET {
             f64::INFINITY
         } else {
@@ -363,13 +476,24 @@ impl Eskf {
         self.cov = (cov + cov.transpose()) * 0.5;
         // Injection, eq. (283).
         let dp = Vector3::new(dx[P], dx[P + 1], dx[P + 2]);
-        self.x.position += dp;
-        self.x.velocity += Vector3::new(dx[V], dx[V + 1], dx[V + 2]);
-        self.x.attitude *=
+        let dv = Vector3::new(dx[V], dx[V + 1], dx[V + 2]);
+        let turn =
             UnitQuaternion::from_scaled_axis(Vector3::new(dx[THETA], dx[THETA + 1], dx[THETA + 2]));
+        let before = self.x.attitude;
+        self.x.position += dp;
+        self.x.velocity += dv;
+        self.x.attitude *= turn;
+        if self.output_tau > 0.0 {
+            // The output stays where it was: the offset takes the step back.
+            let o = &mut self.offset;
+            o.position -= dp;
+            o.velocity -= dv;
+            o.attitude = o.attitude * before * self.x.attitude.inverse();
+        }
         self.x.accel_bias += Vector3::new(dx[BA], dx[BA + 1], dx[BA + 2]);
         self.x.gyro_bias += Vector3::new(dx[BG], dx[BG + 1], dx[BG + 2]);
         self.x.mag_bias += Vector3::new(dx[MB], dx[MB + 1], dx[MB + 2]);
+        self.x.fix_bias += Vector3::new(dx[FB], dx[FB + 1], dx[FB + 2]);
         self.history.shift(&dp);
         Fusion::Fused { nis }
     }
@@ -427,6 +551,8 @@ mod tests {
             magnetometer: 0.3,
             mag_walk: 0.0,
             gravity: 9.81,
+            fix_correlation: 0.0,
+            fix_latency: 0.0,
         }
     }
 
@@ -557,6 +683,70 @@ mod tests {
             left.norm() > 0.05,
             "the part along the field stays: {left:?}"
         );
+    }
+
+    /// The output predictor: a correction leaves the output where it was, then reaches it as
+    /// dx (1 - exp(-t / tau)); without one the output is the filter's state.
+    #[test]
+    fn the_output_predictor_hands_a_correction_over_its_time_constant() {
+        let start = Nominal::at([0.0; 3], [0.0; 3], [0.0; 3]);
+        let plain = Eskf::new(start, sigma(), noise(), 0, 10);
+        assert_eq!(plain.output(), *plain.state());
+        let mut f = Eskf::new(start, sigma(), noise(), 0, 10).with_output_time_constant(0.25);
+        assert!(matches!(
+            f.fuse_position(0, [0.5, 0.0, 0.0]),
+            Fusion::Fused { .. }
+        ));
+        let dx = f.state().position.x;
+        assert!(dx > 0.4);
+        assert!(f.output().position.x.abs() < 1e-15, "no step");
+        for k in 1..=250 {
+            f.predict([0.0; 3], [0.0, 0.0, 9.81], 0.001, k * 1_000_000, false);
+        }
+        // After one time constant: 1 - 1/e of the correction (the filter's own state holds).
+        let seen = f.output().position.x / f.state().position.x;
+        assert!((seen - (1.0 - (-1.0f64).exp())).abs() < 1e-9, "{seen}");
+        assert!((f.state().position.x - dx).abs() < 1e-9);
+    }
+
+    /// A Gauss-Markov fix error as filter states: with the position known well (the pad), a
+    /// fix far off is taken as the receiver's error, not as a move of the vehicle; a white fix
+    /// (T_c = 0) moves the position.
+    #[test]
+    fn a_correlated_fix_error_is_estimated_as_its_own_state() {
+        let pad = InitialSigma {
+            position: 0.05,
+            ..sigma()
+        };
+        let gnss = Noise {
+            fix: [1.3, 2.0],
+            fix_correlation: 60.0,
+            fix_latency: 0.1,
+            ..noise()
+        };
+        let start = Nominal::at([0.0; 3], [0.0; 3], [0.0; 3]);
+        let mut f = Eskf::new(start, pad, gnss, 0, 10);
+        assert!(matches!(
+            f.fuse_position(0, [1.0, 0.0, 0.0]),
+            Fusion::Fused { .. }
+        ));
+        let x = *f.state();
+        assert!(x.fix_bias.x > 0.99 && x.position.x.abs() < 0.01, "{x:?}");
+        // It wanders back to 0 with the correlation time.
+        for k in 1..=1000 {
+            f.predict([0.0; 3], [0.0, 0.0, 9.81], 0.001, k * 1_000_000, false);
+        }
+        let b = f.state().fix_bias.x;
+        assert!((b / x.fix_bias.x - (-1.0f64 / 60.0).exp()).abs() < 1e-9);
+        let white = Noise {
+            fix_correlation: 0.0,
+            ..gnss
+        };
+        let mut g = Eskf::new(start, pad, white, 0, 10);
+        g.fuse_position(0, [1.0, 0.0, 0.0]);
+        assert_eq!(g.state().fix_bias, Vector3::zeros());
+        assert_eq!(g.block(FB), Matrix3::zeros());
+        assert!(g.state().position.x > 0.0);
     }
 
     #[test]

@@ -38,6 +38,8 @@ impl Noise {
             gyro_walk: cfg.imu.gyro_bias_random_walk,
             accel_walk: cfg.imu.accel_bias_random_walk,
             fix: cfg.fix.noise,
+            fix_correlation: cfg.fix.correlation_time,
+            fix_latency: cfg.fix.latency,
             altitude: cfg.barometer.noise.max(1e-3),
             magnetometer: m.noise.max(1e-3),
             mag_walk: HARD_IRON_WALK,

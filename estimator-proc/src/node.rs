@@ -7,7 +7,7 @@ use crate::eskf::{Eskf, Fusion, InitialSigma, Noise, Nominal};
 use shared_types::config::Scenario;
 use shared_types::report::estimator::Fusions;
 use shared_types::sensors::Readings;
-use shared_types::VehicleState;
+use shared_types::{sensor, EstimateStatus, Header, SensorSample, VehicleState};
 
 /// Errors of building the node.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -27,6 +27,8 @@ pub struct EstimatorNode {
     estimates: Vec<VehicleState>,
     earth_field: [f64; 3],
     fusions: Fusions,
+    /// Each vehicle's readings of the last tick that were not fused ([`sensor`] bits).
+    rejected: Vec<u32>,
 }
 
 impl EstimatorNode {
@@ -61,6 +63,7 @@ impl EstimatorNode {
                     s.header.sim_time_ns,
                     history,
                 )
+                .with_output_time_constant(e.output_time_constant)
             })
             .collect();
         Ok(Self {
@@ -69,6 +72,7 @@ impl EstimatorNode {
             estimates: initial.to_vec(),
             earth_field: sensors.magnetometer.field,
             fusions: Fusions::default(),
+            rejected: vec![0; vehicles],
         })
     }
 
@@ -78,43 +82,75 @@ impl EstimatorNode {
     /// own telemetry, not estimated).
     pub fn step(&mut self, readings: &[Readings], states: &[VehicleState]) -> &[VehicleState] {
         for (i, (r, s)) in readings.iter().zip(states).enumerate() {
-            let f = &mut self.filters[i];
-            if let Some(imu) = r.imu {
-                let dt = imu.t_ns.saturating_sub(f.time_ns()) as f64 * 1e-9;
-                if dt > 0.0 {
-                    f.predict(imu.gyro, imu.accel, dt, imu.t_ns, imu.saturated);
-                }
-                let b = f.state().gyro_bias;
-                self.rates[i] = [imu.gyro[0] - b.x, imu.gyro[1] - b.y, imu.gyro[2] - b.z];
-                self.fusions.imu_samples += 1;
-                self.fusions.imu_saturated += u64::from(imu.saturated);
-            }
-            if let Some(b) = r.barometer {
-                count(&mut self.fusions.altitude, f.fuse_altitude(b.altitude));
-            }
-            if let Some(m) = r.magnetometer {
-                count(
-                    &mut self.fusions.magnetometer,
-                    f.fuse_magnetometer(m.field, self.earth_field),
-                );
-            }
-            if let Some(p) = r.fix {
-                count(
-                    &mut self.fusions.position,
-                    f.fuse_position(p.measured_ns, p.position),
-                );
-            }
-            let x = f.state();
-            self.estimates[i] = VehicleState {
-                header: s.header,
-                position: x.position.into(),
-                velocity: x.velocity.into(),
-                euler: x.euler(),
-                body_rates: self.rates[i],
-                rotor_speeds: s.rotor_speeds,
-            };
+            self.update(i, r, s.header, s.rotor_speeds);
         }
         &self.estimates
+    }
+
+    /// Tick k from the wire: [`EstimatorNode::step`] with each vehicle's [`SensorSample`]
+    /// (its readings, header and rotor speeds), entry i for vehicle i.
+    pub fn step_samples(&mut self, samples: &[SensorSample]) -> &[VehicleState] {
+        for (i, s) in samples.iter().enumerate() {
+            self.update(i, &Readings::of_sample(s), s.header, s.rotor_speeds);
+        }
+        &self.estimates
+    }
+
+    /// Vehicle `i`'s filter takes the readings of a tick; its estimate gets `header` and the
+    /// motors' telemetry `rotor_speeds`.
+    fn update(&mut self, i: usize, r: &Readings, header: Header, rotor_speeds: [f64; 4]) {
+        let f = &mut self.filters[i];
+        if let Some(imu) = r.imu {
+            let dt = imu.t_ns.saturating_sub(f.time_ns()) as f64 * 1e-9;
+            if dt > 0.0 {
+                f.predict(imu.gyro, imu.accel, dt, imu.t_ns, imu.saturated);
+            }
+            let b = f.state().gyro_bias;
+            self.rates[i] = [imu.gyro[0] - b.x, imu.gyro[1] - b.y, imu.gyro[2] - b.z];
+            self.fusions.imu_samples += 1;
+            self.fusions.imu_saturated += u64::from(imu.saturated);
+        }
+        let mut rejected = 0;
+        if let Some(b) = r.barometer {
+            let f = f.fuse_altitude(b.altitude);
+            rejected |= rejection(f, sensor::BAROMETER);
+            count(&mut self.fusions.altitude, f);
+        }
+        if let Some(m) = r.magnetometer {
+            let f = f.fuse_magnetometer(m.field, self.earth_field);
+            rejected |= rejection(f, sensor::MAGNETOMETER);
+            count(&mut self.fusions.magnetometer, f);
+        }
+        if let Some(p) = r.fix {
+            let f = f.fuse_position(p.measured_ns, p.position);
+            rejected |= rejection(f, sensor::FIX);
+            count(&mut self.fusions.position, f);
+        }
+        self.rejected[i] = rejected;
+        // What the controller flies on: the output predictor's state.
+        let x = f.output();
+        self.estimates[i] = VehicleState {
+            header,
+            position: x.position.into(),
+            velocity: x.velocity.into(),
+            euler: x.euler(),
+            body_rates: self.rates[i],
+            rotor_speeds,
+        };
+    }
+
+    /// Stamps the estimates of the last tick with their publication time.
+    pub fn stamp(&mut self, publish_ns: u64) {
+        for e in &mut self.estimates {
+            e.header.publish_time_ns = publish_ns;
+        }
+    }
+
+    /// Marks the estimates of the last tick as the end of the run.
+    pub fn mark_end_of_run(&mut self) {
+        for e in &mut self.estimates {
+            e.header.flags |= shared_types::FLAG_END_OF_RUN;
+        }
     }
 
     /// The estimated states of the last tick.
@@ -127,9 +163,44 @@ impl EstimatorNode {
         &self.filters[i]
     }
 
+    /// Vehicle `i`'s account of the last tick for the wire: the standard deviations of its
+    /// estimate, its biases and the readings rejected; the header is the estimate's, the
+    /// timing fields are the process's to fill.
+    pub fn status(&self, i: usize) -> EstimateStatus {
+        let f = &self.filters[i];
+        let sigma = |at: usize| {
+            let b = f.block(at);
+            [0, 1, 2].map(|j| b[(j, j)].max(0.0).sqrt())
+        };
+        let x = f.state();
+        EstimateStatus {
+            header: self.estimates[i].header,
+            position_sigma: sigma(0),
+            velocity_sigma: sigma(3),
+            attitude_sigma: sigma(6),
+            accel_bias: x.accel_bias.into(),
+            gyro_bias: x.gyro_bias.into(),
+            rejected: self.rejected[i],
+            ..EstimateStatus::default()
+        }
+    }
+
+    /// Vehicle `i`'s readings of the last tick that were not fused ([`sensor`] bits).
+    pub fn rejected(&self, i: usize) -> u32 {
+        self.rejected[i]
+    }
+
     /// What became of the readings so far, over the fleet.
     pub fn fusions(&self) -> &Fusions {
         &self.fusions
+    }
+}
+
+/// `bit` when the reading was not fused.
+fn rejection(f: Fusion, bit: u32) -> u32 {
+    match f {
+        Fusion::Fused { .. } => 0,
+        Fusion::Gated { .. } | Fusion::Refused => bit,
     }
 }
 

@@ -83,6 +83,8 @@ fn run(seed: u64) -> Outcome {
         gyro_walk: imu_cfg.gyro_bias_random_walk,
         accel_walk: imu_cfg.accel_bias_random_walk,
         fix: fix_cfg.noise,
+        fix_correlation: fix_cfg.correlation_time,
+        fix_latency: latency as f64 * DT,
         altitude: baro_cfg.noise,
         magnetometer: mag_cfg.noise,
         mag_walk: 0.0,

@@ -22,7 +22,7 @@
 #endif
 
 /* Version of the wire layout; peers refuse a mismatch. */
-#define QUADSIM_CONTRACT_VERSION 4u
+#define QUADSIM_CONTRACT_VERSION 5u
 /* Header.flags: the last sample of the run; the receiver should finish and exit. */
 #define QUADSIM_FLAG_END_OF_RUN 1u
 /* Header.flags: the sample was produced in lockstep mode. */
@@ -71,6 +71,26 @@
 #define QUADSIM_SERVICE_REFERENCE_REQUEST_EVENT "quadsim/reference/request/event"
 /* Cycle reports, plant -> recorders (N entries). */
 #define QUADSIM_SERVICE_CYCLE "quadsim/cycle"
+/* Sensor samples, plant -> estimator, recorder (N entries), before each state. */
+#define QUADSIM_SERVICE_SENSORS "quadsim/sensors"
+/* Event notified after each sensor sample. */
+#define QUADSIM_SERVICE_SENSORS_EVENT "quadsim/sensors/event"
+/* Estimated states (VehicleState), estimator -> controller, recorder (N entries). */
+#define QUADSIM_SERVICE_ESTIMATE "quadsim/estimate"
+/* Event notified after each estimate sample. */
+#define QUADSIM_SERVICE_ESTIMATE_EVENT "quadsim/estimate/event"
+/* Estimator status samples, estimator -> plant, recorder (N entries). */
+#define QUADSIM_SERVICE_ESTIMATE_STATUS "quadsim/estimate/status"
+/* SensorSample.present: an IMU sample (gyroscope and accelerometer). */
+#define QUADSIM_SENSOR_IMU 1u
+/* SensorSample.present: a barometer sample. */
+#define QUADSIM_SENSOR_BAROMETER 2u
+/* SensorSample.present: a magnetometer sample. */
+#define QUADSIM_SENSOR_MAGNETOMETER 4u
+/* SensorSample.present: a position fix. */
+#define QUADSIM_SENSOR_FIX 8u
+/* SensorSample.present: an IMU axis was at its full-scale range. */
+#define QUADSIM_SENSOR_IMU_SATURATED 16u
 /* The iceoryx2 prefix of a run when none is given. */
 #define QUADSIM_DEFAULT_PREFIX "quadsim_"
 /* Service attribute: the fleet size N of the run (decimal). */
@@ -95,6 +115,8 @@
 #define QUADSIM_REFERENCE_BUFFER 2048u
 /* Subscriber buffer of the cycle-report service for N = 1. */
 #define QUADSIM_CYCLE_BUFFER 1024u
+/* Subscriber buffer of the sensor, estimate and estimator-status services for N = 1. */
+#define QUADSIM_SENSOR_BUFFER 1024u
 /* Subscriber buffer of the request service. */
 #define QUADSIM_REQUEST_BUFFER 64u
 /* Shared memory a service's subscriber buffers may take together. */
@@ -281,5 +303,100 @@ QUADSIM_STATIC_ASSERT(offsetof(quadsim_CycleReport, host_stalls) == 72, "quadsim
 QUADSIM_STATIC_ASSERT(offsetof(quadsim_CycleReport, loop_misses) == 80, "quadsim_CycleReport.loop_misses: offset 80 in Rust");
 QUADSIM_STATIC_ASSERT(offsetof(quadsim_CycleReport, slips) == 88, "quadsim_CycleReport.slips: offset 88 in Rust");
 QUADSIM_STATIC_ASSERT(offsetof(quadsim_CycleReport, applied_u) == 96, "quadsim_CycleReport.applied_u: offset 96 in Rust");
+
+/* iceoryx2 type name of quadsim_SensorSample: services match on it, its size and alignment. */
+#define QUADSIM_TYPE_NAME_SENSOR_SAMPLE "quadsim::SensorSample"
+/* What a vehicle's own sensors read at tick k, plant -> estimator (and recorders), published
+ * every tick before the state when `[sensors]` is enabled (docs/SENSORS.md). A reading that was
+ * not sampled at this tick (or, for the fix, did not become available) has its bit of `present`
+ * clear and zeros. */
+typedef struct quadsim_SensorSample {
+    /* seq = k; sim_time_ns = t_k. */
+    quadsim_Header header;
+    /* Bit set of `sensor` flags: the readings this sample holds. */
+    uint32_t present;
+    uint32_t _reserved;
+    /* IMU: time of measurement, ns of simulated time. */
+    uint64_t imu_time_ns;
+    /* Body rates as the gyroscope measures them, rad/s. */
+    double gyro[3];
+    /* Specific force in the body frame as the accelerometer measures it, m/s^2 (at rest, level:
+     * (0, 0, +g)). */
+    double accel[3];
+    /* Barometer: time of measurement, ns. */
+    uint64_t barometer_time_ns;
+    /* Altitude above the start, m. */
+    double altitude;
+    /* Magnetometer: time of measurement, ns. */
+    uint64_t magnetometer_time_ns;
+    /* The magnetic field in the body frame, uT. */
+    double field[3];
+    /* Position fix: time the position was measured, ns of simulated time. */
+    uint64_t fix_measured_ns;
+    /* Time the fix became available (measured + latency), ns. */
+    uint64_t fix_available_ns;
+    /* Position, earth frame, m. */
+    double fix_position[3];
+    /* The motors' own telemetry (their controllers' speed readings), rad/s, as in
+     * `VehicleState::rotor_speeds`. */
+    double rotor_speeds[4];
+} quadsim_SensorSample;
+QUADSIM_STATIC_ASSERT(sizeof(quadsim_SensorSample) == 224, "quadsim_SensorSample: 224 bytes in Rust");
+QUADSIM_STATIC_ASSERT(QUADSIM_ALIGNOF(quadsim_SensorSample) == 8, "quadsim_SensorSample: alignment 8 in Rust");
+QUADSIM_STATIC_ASSERT(offsetof(quadsim_SensorSample, header) == 0, "quadsim_SensorSample.header: offset 0 in Rust");
+QUADSIM_STATIC_ASSERT(offsetof(quadsim_SensorSample, present) == 40, "quadsim_SensorSample.present: offset 40 in Rust");
+QUADSIM_STATIC_ASSERT(offsetof(quadsim_SensorSample, _reserved) == 44, "quadsim_SensorSample._reserved: offset 44 in Rust");
+QUADSIM_STATIC_ASSERT(offsetof(quadsim_SensorSample, imu_time_ns) == 48, "quadsim_SensorSample.imu_time_ns: offset 48 in Rust");
+QUADSIM_STATIC_ASSERT(offsetof(quadsim_SensorSample, gyro) == 56, "quadsim_SensorSample.gyro: offset 56 in Rust");
+QUADSIM_STATIC_ASSERT(offsetof(quadsim_SensorSample, accel) == 80, "quadsim_SensorSample.accel: offset 80 in Rust");
+QUADSIM_STATIC_ASSERT(offsetof(quadsim_SensorSample, barometer_time_ns) == 104, "quadsim_SensorSample.barometer_time_ns: offset 104 in Rust");
+QUADSIM_STATIC_ASSERT(offsetof(quadsim_SensorSample, altitude) == 112, "quadsim_SensorSample.altitude: offset 112 in Rust");
+QUADSIM_STATIC_ASSERT(offsetof(quadsim_SensorSample, magnetometer_time_ns) == 120, "quadsim_SensorSample.magnetometer_time_ns: offset 120 in Rust");
+QUADSIM_STATIC_ASSERT(offsetof(quadsim_SensorSample, field) == 128, "quadsim_SensorSample.field: offset 128 in Rust");
+QUADSIM_STATIC_ASSERT(offsetof(quadsim_SensorSample, fix_measured_ns) == 152, "quadsim_SensorSample.fix_measured_ns: offset 152 in Rust");
+QUADSIM_STATIC_ASSERT(offsetof(quadsim_SensorSample, fix_available_ns) == 160, "quadsim_SensorSample.fix_available_ns: offset 160 in Rust");
+QUADSIM_STATIC_ASSERT(offsetof(quadsim_SensorSample, fix_position) == 168, "quadsim_SensorSample.fix_position: offset 168 in Rust");
+QUADSIM_STATIC_ASSERT(offsetof(quadsim_SensorSample, rotor_speeds) == 192, "quadsim_SensorSample.rotor_speeds: offset 192 in Rust");
+
+/* iceoryx2 type name of quadsim_EstimateStatus: services match on it, its size and alignment. */
+#define QUADSIM_TYPE_NAME_ESTIMATE_STATUS "quadsim::EstimateStatus"
+/* The estimator's account of tick k, estimator -> plant (its deadline evidence) and recorders,
+ * published right after the estimate (a `VehicleState` on the estimate service): the standard
+ * deviations of the estimate, the biases it found and its timing. */
+typedef struct quadsim_EstimateStatus {
+    /* seq = k; publish_time_ns: when the estimate of tick k left. */
+    quadsim_Header header;
+    /* CLOCK_MONOTONIC when the estimator took the sensor sample of tick k, ns. */
+    uint64_t sensors_received_ns;
+    /* CPU time of the estimator's thread from taking that sample to publishing the estimate, ns
+     * (CLOCK_THREAD_CPUTIME_ID; 0 when not measured). */
+    uint64_t compute_cpu_ns;
+    /* Standard deviation of the position error, earth frame, m. */
+    double position_sigma[3];
+    /* Standard deviation of the velocity error, earth frame, m/s. */
+    double velocity_sigma[3];
+    /* Standard deviation of the attitude error (a rotation vector in the body frame), rad. */
+    double attitude_sigma[3];
+    /* Estimated accelerometer bias, body frame, m/s^2. */
+    double accel_bias[3];
+    /* Estimated gyroscope bias, body frame, rad/s. */
+    double gyro_bias[3];
+    /* Bit set of `sensor` flags: the readings of this tick the filter rejected (gated on their
+     * innovation, or refused). */
+    uint32_t rejected;
+    uint32_t _reserved;
+} quadsim_EstimateStatus;
+QUADSIM_STATIC_ASSERT(sizeof(quadsim_EstimateStatus) == 184, "quadsim_EstimateStatus: 184 bytes in Rust");
+QUADSIM_STATIC_ASSERT(QUADSIM_ALIGNOF(quadsim_EstimateStatus) == 8, "quadsim_EstimateStatus: alignment 8 in Rust");
+QUADSIM_STATIC_ASSERT(offsetof(quadsim_EstimateStatus, header) == 0, "quadsim_EstimateStatus.header: offset 0 in Rust");
+QUADSIM_STATIC_ASSERT(offsetof(quadsim_EstimateStatus, sensors_received_ns) == 40, "quadsim_EstimateStatus.sensors_received_ns: offset 40 in Rust");
+QUADSIM_STATIC_ASSERT(offsetof(quadsim_EstimateStatus, compute_cpu_ns) == 48, "quadsim_EstimateStatus.compute_cpu_ns: offset 48 in Rust");
+QUADSIM_STATIC_ASSERT(offsetof(quadsim_EstimateStatus, position_sigma) == 56, "quadsim_EstimateStatus.position_sigma: offset 56 in Rust");
+QUADSIM_STATIC_ASSERT(offsetof(quadsim_EstimateStatus, velocity_sigma) == 80, "quadsim_EstimateStatus.velocity_sigma: offset 80 in Rust");
+QUADSIM_STATIC_ASSERT(offsetof(quadsim_EstimateStatus, attitude_sigma) == 104, "quadsim_EstimateStatus.attitude_sigma: offset 104 in Rust");
+QUADSIM_STATIC_ASSERT(offsetof(quadsim_EstimateStatus, accel_bias) == 128, "quadsim_EstimateStatus.accel_bias: offset 128 in Rust");
+QUADSIM_STATIC_ASSERT(offsetof(quadsim_EstimateStatus, gyro_bias) == 152, "quadsim_EstimateStatus.gyro_bias: offset 152 in Rust");
+QUADSIM_STATIC_ASSERT(offsetof(quadsim_EstimateStatus, rejected) == 176, "quadsim_EstimateStatus.rejected: offset 176 in Rust");
+QUADSIM_STATIC_ASSERT(offsetof(quadsim_EstimateStatus, _reserved) == 180, "quadsim_EstimateStatus._reserved: offset 180 in Rust");
 
 #endif /* QUADSIM_CONTRACT_H */

@@ -17,6 +17,14 @@
 //!   [`RESOLVE_TICKS`]: nothing to attribute by;
 //! * **link miss** (`link_misses`): the command was published by the deadline and reached the
 //!   plant after it: the transport between the hosts (quadsim-bridge) made it late;
+//! * with an estimator between the plant and the controller (its [`StageEvidence`] per tick,
+//!   from its status samples), a miss is first looked for there: **estimator woke late**
+//!   (`estimator_late_wakes`: it took the sensor sample of that tick late), **estimator
+//!   descheduled** (`estimator_descheduled`), or, when the estimate left in time and the
+//!   controller took it in time and ran on the CPU, an **estimator loop miss**
+//!   (`estimator_loop_misses`) if the estimator's compute took longer than the controller's,
+//!   a loop miss otherwise; the controller's lateness is then measured from the estimate's
+//!   publication, not the state's;
 //! * **controller absent**: its node was dead or gone, or the failsafe flew (a crash, not a
 //!   lateness) and no command published in time came for that state.
 //!
@@ -52,6 +60,33 @@ impl Evidence {
         }
     }
 }
+/// What an estimator's status says about its handling of one tick (CLOCK_MONOTONIC but the
+/// CPU time).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct StageEvidence {
+    /// When it took the sensor sample.
+    pub received_ns: u64,
+    /// When it published the estimate.
+    pub publish_ns: u64,
+    /// CPU time of its thread in between (0: not measured).
+    pub compute_cpu_ns: u64,
+}
+
+impl StageEvidence {
+    /// The evidence a wire status carries.
+    pub fn of(s: &shared_types::EstimateStatus) -> Self {
+        Self {
+            received_ns: s.sensors_received_ns,
+            publish_ns: s.header.publish_time_ns,
+            compute_cpu_ns: s.compute_cpu_ns,
+        }
+    }
+
+    fn wall_ns(&self) -> u64 {
+        self.publish_ns.saturating_sub(self.received_ns)
+    }
+}
+
 /// A miss still waiting for the controller's answer is called a loop miss after this many ticks.
 pub const RESOLVE_TICKS: u64 = 50;
 
@@ -75,6 +110,8 @@ pub struct DeadlineBook {
     publish_ns: [u64; RING],
     published_late: [bool; RING],
     pending: [Pending; RING],
+    /// The estimator's evidence per tick (tick, evidence), when there is an estimator.
+    stage: [(u64, Option<StageEvidence>); RING],
     /// How many of `pending` are active (most ticks: none, and the scans are skipped).
     active: usize,
     counts: Counts,
@@ -88,6 +125,7 @@ impl DeadlineBook {
             publish_ns: [0; RING],
             published_late: [false; RING],
             pending: [Pending::default(); RING],
+            stage: [(0, None); RING],
             active: 0,
             counts: Counts::default(),
         }
@@ -176,6 +214,19 @@ impl DeadlineBook {
         None
     }
 
+    /// The estimator's status of tick `k` arrived, with its evidence.
+    pub fn stage_arrived(&mut self, k: u64, evidence: StageEvidence) {
+        self.stage[(k % RING as u64) as usize] = (k, Some(evidence));
+    }
+
+    /// The estimator's evidence of tick `k`, if it came and is still remembered.
+    fn stage_of(&self, k: u64) -> Option<StageEvidence> {
+        match self.stage[(k % RING as u64) as usize] {
+            (tick, Some(e)) if tick == k => Some(e),
+            _ => None,
+        }
+    }
+
     /// A command answering state `seq` arrived, with its evidence. Resolves the pending misses
     /// up to `seq`.
     pub fn command_arrived(&mut self, seq: u64, evidence: Evidence, current: u64) {
@@ -203,17 +254,35 @@ impl DeadlineBook {
                 self.counts.controller_absent += 1;
                 continue;
             }
+            let remembered = current.saturating_sub(p.tick) < RING as u64;
+            // The controller's input left at the state's publication, or (an estimator in
+            // between) at the estimate's.
+            let mut input_ns = self.publish_ns[i];
+            let mut stage_wall_ns = 0;
+            if let Some(e) = self.stage_of(p.tick) {
+                if e.received_ns.saturating_sub(self.publish_ns[i]) > self.threshold_ns {
+                    self.counts.estimator_late_wakes += 1;
+                    continue;
+                }
+                if e.compute_cpu_ns > 0
+                    && e.wall_ns().saturating_sub(e.compute_cpu_ns) > self.threshold_ns
+                {
+                    self.counts.estimator_descheduled += 1;
+                    continue;
+                }
+                input_ns = e.publish_ns;
+                stage_wall_ns = e.wall_ns();
+            }
             // Late for *that* state: a controller that skipped state p (it took a later one)
             // did not take p in time either.
-            let controller_late = (current.saturating_sub(p.tick) < RING as u64)
-                && evidence
-                    .state_received_ns
-                    .saturating_sub(self.publish_ns[i])
-                    > self.threshold_ns;
+            let controller_late = remembered
+                && evidence.state_received_ns.saturating_sub(input_ns) > self.threshold_ns;
             if controller_late {
                 self.counts.controller_late_wakes += 1;
             } else if descheduled {
                 self.counts.controller_descheduled += 1;
+            } else if stage_wall_ns > wall {
+                self.counts.estimator_loop_misses += 1;
             } else {
                 self.counts.loop_misses += 1;
             }

@@ -42,7 +42,7 @@ fn run() -> Result<()> {
 
     let cfg = ipc::config(&cli.common.prefix, cli.common.delivery())?;
     let ipc_node = ipc::node(&cfg, "plant")?;
-    let mut ports = wire::open(&ipc_node, &cli, vehicles)?;
+    let mut ports = wire::open(&ipc_node, &cli, vehicles, scenario.sensors.enabled)?;
     if !wire::wait_for_controller(&ipc_node, &ports, &cli, vehicles)? {
         return Ok(());
     }

@@ -17,7 +17,7 @@
 //!    it, the commands applied, the cycle reports and the trajectory rows of tick k;
 //! 4. [`PlantNode::step`]: x_{k+1} = RK4(x_k, u_k, dt) for every vehicle.
 
-use crate::deadline::{Counts, DeadlineBook, Evidence};
+use crate::deadline::{Counts, DeadlineBook, Evidence, StageEvidence};
 use crate::dynamics::euler_rates;
 use crate::failsafe::{Policy, SafeDescent, Supervisor, Transition};
 use crate::metrics::Metrics;
@@ -30,8 +30,8 @@ use runtime::inbox::{check_contract, Refusal};
 use shared_types::config::Scenario;
 use shared_types::trajectory::Row;
 use shared_types::{
-    ActuatorCommand, CycleReport, Finite, Header, VehicleState, FLAG_END_OF_RUN, FLAG_LOCKSTEP,
-    NO_DURATION, OUTCOME_HELD, OUTCOME_ON_TIME,
+    ActuatorCommand, CycleReport, EstimateStatus, Finite, Header, SensorSample, VehicleState,
+    CONTRACT_VERSION, FLAG_END_OF_RUN, FLAG_LOCKSTEP, NO_DURATION, OUTCOME_HELD, OUTCOME_ON_TIME,
 };
 
 /// What the plant does with a late wake-up of its own (a host stall).
@@ -438,6 +438,14 @@ pub struct PlantNode {
     actuator_flags: Vec<u32>,
     /// What each vehicle's sensors read at the current tick (all `None` without `[sensors]`).
     readings: Vec<Readings>,
+    /// The readings as wire samples (empty without `[sensors]`).
+    sensor_samples: Vec<SensorSample>,
+}
+
+/// Each vehicle's true state at the start of `scenario` (on its pad), as a plant node begins:
+/// where an estimator starts its filters.
+pub fn initial_states(scenario: &Scenario) -> Result<Vec<VehicleState>, PlantError> {
+    Ok(PlantNode::new(scenario, Settings::default())?.truth)
 }
 
 impl PlantNode {
@@ -511,6 +519,11 @@ impl PlantNode {
             applied: vec![ActuatorCommand::default(); n],
             actuator_flags: vec![0; n],
             readings: vec![Readings::default(); n],
+            sensor_samples: if scenario.sensors.enabled {
+                vec![SensorSample::default(); n]
+            } else {
+                Vec::new()
+            },
         };
         for (i, v) in node.fleet.iter().enumerate() {
             node.truth[i] = v.plant.sample();
@@ -677,6 +690,23 @@ impl PlantNode {
     /// [`PlantNode::prepare_states`] (every reading `None` without `[sensors]`).
     pub fn readings(&self) -> &[Readings] {
         &self.readings
+    }
+
+    /// The sensor samples of the current tick for the wire (empty without `[sensors]`): each
+    /// vehicle's readings with the header of its state (as last prepared, or marked as the end
+    /// of the run) stamped `publish_ns`, and its rotor speeds (the motors' telemetry).
+    pub fn sensor_samples(&mut self, publish_ns: u64) -> &[SensorSample] {
+        for ((out, r), s) in self
+            .sensor_samples
+            .iter_mut()
+            .zip(&self.readings)
+            .zip(&self.measured)
+        {
+            let mut header = s.header;
+            header.publish_time_ns = publish_ns;
+            *out = r.to_sample(header, s.rotor_speeds);
+        }
+        &self.sensor_samples
     }
 
     /// The last states again, marked as the end of the run (a run stopped early tells the
@@ -900,7 +930,7 @@ impl PlantNode {
             wake_jitter_ns: if lockstep { NO_DURATION } else { lateness },
             deadline_slack_ns: slack.unwrap_or(NO_DURATION),
             not_our_code: counts.not_our_code(),
-            loop_misses: counts.loop_misses,
+            loop_misses: counts.code_misses(),
             slips: self.slips,
         };
         (settled, context)
@@ -992,6 +1022,17 @@ impl PlantNode {
         let result = lanes!(self).step();
         self.tick += 1;
         result
+    }
+
+    /// An estimator's status sample arrived (entries for the fleet, all with the same
+    /// timing): the evidence its miss attribution needs. Statuses of another contract, or
+    /// with no entry, are ignored (they carry evidence only).
+    pub fn on_estimator_statuses(&mut self, batch: &[EstimateStatus]) {
+        if let Some(s) = batch.first() {
+            if s.header.version == CONTRACT_VERSION {
+                self.book.stage_arrived(s.header.seq, StageEvidence::of(s));
+            }
+        }
     }
 
     /// A command sample that arrived after the last tick (the run's grace period): late when

@@ -150,7 +150,7 @@ fn steal_since(start: Option<&[(String, u64)]>) -> Option<BTreeMap<String, u64>>
 pub fn line(node: &PlantNode, run: &Run) -> String {
     let c = node.counts();
     format!(
-        "{}: {} ticks in {:.2} s, misses {} (host stall {}, controller woke late {}, descheduled {}, link {}, loop {}, unanswered {}, controller absent {}), {} late commands",
+        "{}: {} ticks in {:.2} s, misses {} (host stall {}, controller woke late {}, descheduled {}, link {}, loop {}, estimator woke late {}, estimator descheduled {}, estimator loop {}, unanswered {}, controller absent {}), {} late commands",
         outcome(run),
         node.tick(),
         run.wall_s,
@@ -160,6 +160,9 @@ pub fn line(node: &PlantNode, run: &Run) -> String {
         c.controller_descheduled,
         c.link_misses,
         c.loop_misses,
+        c.estimator_late_wakes,
+        c.estimator_descheduled,
+        c.estimator_loop_misses,
         c.unanswered,
         c.controller_absent,
         c.late_commands

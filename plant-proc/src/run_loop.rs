@@ -12,7 +12,9 @@ use runtime::inbox::Refusal;
 use runtime::ipc::{self, IpcError, Sender, Svc, Wake};
 use runtime::liveness::Watchdog;
 use runtime::steady::{Mark, Steady};
-use shared_types::{ActuatorCommand, CycleReport, VehicleState, FLAG_END_OF_RUN};
+use shared_types::{
+    ActuatorCommand, CycleReport, EstimateStatus, SensorSample, VehicleState, FLAG_END_OF_RUN,
+};
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 
@@ -22,6 +24,10 @@ const WARMUP: u64 = 1000;
 /// The plant's ports.
 pub struct Ports<'n> {
     pub states: Sender<'n, VehicleState>,
+    /// The sensors' readings, before each state (`[sensors]` enabled).
+    pub sensors: Option<Sender<'n, SensorSample>>,
+    /// The estimator's statuses (`[sensors]` enabled): its deadline evidence.
+    pub statuses: Option<iceoryx2::port::subscriber::Subscriber<Svc, [EstimateStatus], ()>>,
     pub cycles: Sender<'n, CycleReport>,
     pub commands: iceoryx2::port::subscriber::Subscriber<Svc, [ActuatorCommand], ()>,
     pub command_event: iceoryx2::port::listener::Listener<Svc>,
@@ -141,7 +147,7 @@ pub fn run(
             live.host_stalls
                 .store(counts.not_our_code(), Ordering::Relaxed);
             live.loop_misses
-                .store(counts.loop_misses, Ordering::Relaxed);
+                .store(counts.code_misses(), Ordering::Relaxed);
             live.health_flagged
                 .store(node.health_flagged(), Ordering::Relaxed);
             live.link_misses
@@ -183,7 +189,7 @@ pub fn run(
 }
 
 fn loans(ports: &Ports<'_>) -> u64 {
-    ports.states.sent + ports.cycles.sent
+    ports.states.sent + ports.cycles.sent + ports.sensors.as_ref().map_or(0, |s| s.sent)
 }
 
 /// Publishes the node's prepared states (unless fault injection dropped them, `publish`
@@ -194,6 +200,16 @@ fn send_state(
     publish: bool,
 ) -> Result<u64, LoopError> {
     let t = monotonic_ns();
+    // The sensors first: the estimator between the plant and the controller starts sooner.
+    if let Some(sensors) = ports.sensors.as_mut() {
+        sensors
+            .send(node.sensor_samples(t))
+            .map_err(|source| LoopError::Delivery {
+                tick: node.tick(),
+                what: "sensor sample",
+                source,
+            })?;
+    }
     if publish {
         node.stamp_states(t);
         ports
@@ -221,6 +237,12 @@ fn wait_for_answer(
     let fd = ipc::listener_fd(&ports.command_event);
     loop {
         let t = monotonic_ns();
+        // The estimator's evidence of a tick comes before the command that answers it.
+        if let Some(statuses) = ports.statuses.as_ref() {
+            while let Some(s) = statuses.receive().map_err(LoopError::Receive)? {
+                node.on_estimator_statuses(s.payload());
+            }
+        }
         while let Some(c) = ports.commands.receive().map_err(LoopError::Receive)? {
             let had = node.answered();
             node.on_commands(c.payload(), t)?;
@@ -273,6 +295,10 @@ fn finish(node: &mut PlantNode, ports: &mut Ports<'_>, options: &Options) {
         let states = node.end_of_run_states(monotonic_ns(), options.version);
         debug_assert!(states.iter().all(|s| s.header.flags & FLAG_END_OF_RUN != 0));
         let _ = ports.states.send(states);
+        if let Some(sensors) = ports.sensors.as_mut() {
+            // The end of the run reaches a controller on the estimate through the estimator.
+            let _ = sensors.send(node.sensor_samples(monotonic_ns()));
+        }
     }
     let fd = ipc::listener_fd(&ports.command_event);
     let grace_end = monotonic_ns() + 2 * node.period_ns();

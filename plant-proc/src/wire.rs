@@ -6,13 +6,38 @@ use crate::run_loop::Ports;
 use anyhow::{bail, Context, Result};
 use iceoryx2::node::Node;
 use runtime::ipc::{self, Sender, Svc};
-use shared_types::{services, ActuatorCommand, CycleReport, VehicleState};
+use shared_types::{
+    services, ActuatorCommand, CycleReport, EstimateStatus, SensorSample, VehicleState,
+};
 use std::time::Duration;
 
 /// Opens the ports of a fleet of `vehicles` on `node`, and the loop's helper thread.
-pub fn open<'n>(node: &'n Node<Svc>, cli: &Cli, vehicles: u32) -> Result<Ports<'n>> {
+pub fn open<'n>(node: &'n Node<Svc>, cli: &Cli, vehicles: u32, sensors: bool) -> Result<Ports<'n>> {
     let buffers = ipc::Buffers::for_fleet(vehicles);
     Ok(Ports {
+        sensors: sensors
+            .then(|| {
+                Sender::<SensorSample>::new(
+                    node,
+                    services::SENSORS,
+                    buffers.sensors,
+                    vehicles,
+                    vehicles as usize,
+                    Some(services::SENSORS_EVENT),
+                )
+            })
+            .transpose()?,
+        statuses: sensors
+            .then(|| {
+                ipc::subscriber::<EstimateStatus, _>(
+                    node,
+                    services::ESTIMATE_STATUS,
+                    buffers.status,
+                    64.min(buffers.status),
+                    vehicles,
+                )
+            })
+            .transpose()?,
         states: Sender::<VehicleState>::new(
             node,
             services::STATE,
@@ -44,8 +69,8 @@ pub fn open<'n>(node: &'n Node<Svc>, cli: &Cli, vehicles: u32) -> Result<Ports<'
     })
 }
 
-/// Waits `--startup-timeout` for a controller (a subscriber of the states and a publisher of
-/// the commands). Ok(false): a termination was asked meanwhile; an error: none came.
+/// Waits `--startup-timeout` for a controller (a subscriber of the states, or of the sensors
+/// through an estimator, and a publisher of the commands). Ok(false): a termination was asked meanwhile; an error: none came.
 pub fn wait_for_controller(
     node: &Node<Svc>,
     ports: &Ports<'_>,
@@ -55,7 +80,10 @@ pub fn wait_for_controller(
     let buffers = ipc::Buffers::for_fleet(vehicles);
     let timeout = Duration::from_secs_f64(cli.startup_timeout);
     let controller_up = ipc::wait_until(timeout, || {
-        let (subs, _) = ports.states.peers()?;
+        let (mut subs, _) = ports.states.peers()?;
+        if let Some(sensors) = ports.sensors.as_ref() {
+            subs += sensors.peers()?.0;
+        }
         let (_, pubs) =
             ipc::peers::<ActuatorCommand, _>(node, services::COMMAND, buffers.command, vehicles)?;
         Ok(subs > 0 && pubs > 0)

@@ -13,7 +13,7 @@ when this file and the Rust definitions differ.
 import ctypes
 
 # Version of the wire layout; peers refuse a mismatch.
-CONTRACT_VERSION = 4
+CONTRACT_VERSION = 5
 # Header.flags: the last sample of the run; the receiver should finish and exit.
 FLAG_END_OF_RUN = 1
 # Header.flags: the sample was produced in lockstep mode.
@@ -62,6 +62,26 @@ SERVICE_REFERENCE_REQUEST = "quadsim/reference/request"
 SERVICE_REFERENCE_REQUEST_EVENT = "quadsim/reference/request/event"
 # Cycle reports, plant -> recorders (N entries).
 SERVICE_CYCLE = "quadsim/cycle"
+# Sensor samples, plant -> estimator, recorder (N entries), before each state.
+SERVICE_SENSORS = "quadsim/sensors"
+# Event notified after each sensor sample.
+SERVICE_SENSORS_EVENT = "quadsim/sensors/event"
+# Estimated states (VehicleState), estimator -> controller, recorder (N entries).
+SERVICE_ESTIMATE = "quadsim/estimate"
+# Event notified after each estimate sample.
+SERVICE_ESTIMATE_EVENT = "quadsim/estimate/event"
+# Estimator status samples, estimator -> plant, recorder (N entries).
+SERVICE_ESTIMATE_STATUS = "quadsim/estimate/status"
+# SensorSample.present: an IMU sample (gyroscope and accelerometer).
+SENSOR_IMU = 1
+# SensorSample.present: a barometer sample.
+SENSOR_BAROMETER = 2
+# SensorSample.present: a magnetometer sample.
+SENSOR_MAGNETOMETER = 4
+# SensorSample.present: a position fix.
+SENSOR_FIX = 8
+# SensorSample.present: an IMU axis was at its full-scale range.
+SENSOR_IMU_SATURATED = 16
 # The iceoryx2 prefix of a run when none is given.
 DEFAULT_PREFIX = "quadsim_"
 # Service attribute: the fleet size N of the run (decimal).
@@ -86,6 +106,8 @@ COMMAND_BUFFER = 256
 REFERENCE_BUFFER = 2048
 # Subscriber buffer of the cycle-report service for N = 1.
 CYCLE_BUFFER = 1024
+# Subscriber buffer of the sensor, estimate and estimator-status services for N = 1.
+SENSOR_BUFFER = 1024
 # Subscriber buffer of the request service.
 REQUEST_BUFFER = 64
 # Shared memory a service's subscriber buffers may take together.
@@ -264,7 +286,81 @@ class CycleReport(ctypes.Structure):
         return "quadsim::CycleReport"
 
 
-TYPES = (Header, VehicleState, ActuatorCommand, ReferenceSample, ReferenceRequest, CycleReport)
+class SensorSample(ctypes.Structure):
+    """What a vehicle's own sensors read at tick k, plant -> estimator (and recorders), published every tick before the state when `[sensors]` is enabled (docs/SENSORS.md). A reading that was not sampled at this tick (or, for the fix, did not become available) has its bit of `present` clear and zeros."""
+
+    _fields_ = [
+        # seq = k; sim_time_ns = t_k.
+        ("header", Header),
+        # Bit set of `sensor` flags: the readings this sample holds.
+        ("present", ctypes.c_uint32),
+        ("_reserved", ctypes.c_uint32),
+        # IMU: time of measurement, ns of simulated time.
+        ("imu_time_ns", ctypes.c_uint64),
+        # Body rates as the gyroscope measures them, rad/s.
+        ("gyro", ctypes.c_double * 3),
+        # Specific force in the body frame as the accelerometer measures it, m/s^2 (at rest,
+        # level: (0, 0, +g)).
+        ("accel", ctypes.c_double * 3),
+        # Barometer: time of measurement, ns.
+        ("barometer_time_ns", ctypes.c_uint64),
+        # Altitude above the start, m.
+        ("altitude", ctypes.c_double),
+        # Magnetometer: time of measurement, ns.
+        ("magnetometer_time_ns", ctypes.c_uint64),
+        # The magnetic field in the body frame, uT.
+        ("field", ctypes.c_double * 3),
+        # Position fix: time the position was measured, ns of simulated time.
+        ("fix_measured_ns", ctypes.c_uint64),
+        # Time the fix became available (measured + latency), ns.
+        ("fix_available_ns", ctypes.c_uint64),
+        # Position, earth frame, m.
+        ("fix_position", ctypes.c_double * 3),
+        # The motors' own telemetry (their controllers' speed readings), rad/s, as in
+        # `VehicleState::rotor_speeds`.
+        ("rotor_speeds", ctypes.c_double * 4),
+    ]
+
+    @staticmethod
+    def type_name():
+        """The iceoryx2 type name: services match on it, the size and the alignment."""
+        return "quadsim::SensorSample"
+
+
+class EstimateStatus(ctypes.Structure):
+    """The estimator's account of tick k, estimator -> plant (its deadline evidence) and recorders, published right after the estimate (a `VehicleState` on the estimate service): the standard deviations of the estimate, the biases it found and its timing."""
+
+    _fields_ = [
+        # seq = k; publish_time_ns: when the estimate of tick k left.
+        ("header", Header),
+        # CLOCK_MONOTONIC when the estimator took the sensor sample of tick k, ns.
+        ("sensors_received_ns", ctypes.c_uint64),
+        # CPU time of the estimator's thread from taking that sample to publishing the estimate,
+        # ns (CLOCK_THREAD_CPUTIME_ID; 0 when not measured).
+        ("compute_cpu_ns", ctypes.c_uint64),
+        # Standard deviation of the position error, earth frame, m.
+        ("position_sigma", ctypes.c_double * 3),
+        # Standard deviation of the velocity error, earth frame, m/s.
+        ("velocity_sigma", ctypes.c_double * 3),
+        # Standard deviation of the attitude error (a rotation vector in the body frame), rad.
+        ("attitude_sigma", ctypes.c_double * 3),
+        # Estimated accelerometer bias, body frame, m/s^2.
+        ("accel_bias", ctypes.c_double * 3),
+        # Estimated gyroscope bias, body frame, rad/s.
+        ("gyro_bias", ctypes.c_double * 3),
+        # Bit set of `sensor` flags: the readings of this tick the filter rejected (gated on
+        # their innovation, or refused).
+        ("rejected", ctypes.c_uint32),
+        ("_reserved", ctypes.c_uint32),
+    ]
+
+    @staticmethod
+    def type_name():
+        """The iceoryx2 type name: services match on it, the size and the alignment."""
+        return "quadsim::EstimateStatus"
+
+
+TYPES = (Header, VehicleState, ActuatorCommand, ReferenceSample, ReferenceRequest, CycleReport, SensorSample, EstimateStatus)
 
 # The layout in Rust: type -> (size, alignment, {field: (offset, size)}).
 LAYOUT = {
@@ -274,6 +370,8 @@ LAYOUT = {
     "ReferenceSample": (184, 8, {"header": (0, 40), "position": (40, 24), "velocity": (64, 24), "acceleration": (88, 24), "jerk": (112, 24), "snap": (136, 24), "psi": (160, 24)}),
     "ReferenceRequest": (56, 8, {"header": (0, 40), "from_": (40, 8), "horizon": (48, 8)}),
     "CycleReport": (128, 8, {"header": (0, 40), "round_trip_ns": (40, 8), "wake_jitter_ns": (48, 8), "deadline_slack_ns": (56, 8), "outcome": (64, 4), "_reserved": (68, 4), "host_stalls": (72, 8), "loop_misses": (80, 8), "slips": (88, 8), "applied_u": (96, 32)}),
+    "SensorSample": (224, 8, {"header": (0, 40), "present": (40, 4), "_reserved": (44, 4), "imu_time_ns": (48, 8), "gyro": (56, 24), "accel": (80, 24), "barometer_time_ns": (104, 8), "altitude": (112, 8), "magnetometer_time_ns": (120, 8), "field": (128, 24), "fix_measured_ns": (152, 8), "fix_available_ns": (160, 8), "fix_position": (168, 24), "rotor_speeds": (192, 32)}),
+    "EstimateStatus": (184, 8, {"header": (0, 40), "sensors_received_ns": (40, 8), "compute_cpu_ns": (48, 8), "position_sigma": (56, 24), "velocity_sigma": (80, 24), "attitude_sigma": (104, 24), "accel_bias": (128, 24), "gyro_bias": (152, 24), "rejected": (176, 4), "_reserved": (180, 4)}),
 }
 
 

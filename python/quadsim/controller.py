@@ -150,6 +150,8 @@ def parse_args(argv=None, prog=None):
     p.add_argument("--lockstep", action="store_true", help="lockstep run (no sample lost; the plant waits for each command)")
     p.add_argument("--helper-core", metavar="CPU", type=int,
                    help="accepted for controller-proc compatibility; this runtime computes on one thread")
+    p.add_argument("--estimator", action="store_true",
+                   help="fly on the estimate: the states come from estimator-proc (the scenario's [sensors] must be enabled)")
     p.add_argument("--contract-version", metavar="N", type=int, help=argparse.SUPPRESS)
     p.add_argument("--startup-timeout", metavar="SECONDS", type=float, default=10.0,
                    help="seconds to wait for the planner's first reference")
@@ -223,7 +225,7 @@ def _kind(e):
 class Ports:
     """The controller's ports, opened (or created) with runtime::ipc's QoS."""
 
-    def __init__(self, args, vehicles, lead):
+    def __init__(self, args, vehicles, lead, estimate=False):
         self.args = args
         self.vehicles = vehicles
         cfg = iox2.config.default()
@@ -238,10 +240,16 @@ class Ports:
         except Exception as e:  # iceoryx2 raises its own classes; named in the message
             raise RunError(f"creating node {NAME}: {type(e).__name__}: {e}") from None
         n = vehicles
-        state_buf = c.buffer_for(c.STATE_BUFFER, n, ctypes.sizeof(c.VehicleState))
         command_buf = c.buffer_for(c.COMMAND_BUFFER, n, ctypes.sizeof(c.ActuatorCommand))
-        self.states = self._pubsub(c.SERVICE_STATE, c.VehicleState, state_buf).subscriber_builder().buffer_size(state_buf).create()
-        self.state_event = self._event(c.SERVICE_STATE_EVENT).listener_builder().create()
+        # The states flown on: the plant's, or the estimator's estimates (the same samples).
+        if estimate:
+            state_service, state_event = c.SERVICE_ESTIMATE, c.SERVICE_ESTIMATE_EVENT
+            state_buf = c.buffer_for(c.SENSOR_BUFFER, n, ctypes.sizeof(c.VehicleState))
+        else:
+            state_service, state_event = c.SERVICE_STATE, c.SERVICE_STATE_EVENT
+            state_buf = c.buffer_for(c.STATE_BUFFER, n, ctypes.sizeof(c.VehicleState))
+        self.states = self._pubsub(state_service, c.VehicleState, state_buf).subscriber_builder().buffer_size(state_buf).create()
+        self.state_event = self._event(state_event).listener_builder().create()
         self.commands = self._publisher(c.SERVICE_COMMAND, c.ActuatorCommand, command_buf, n)
         self.command_event = self._event(c.SERVICE_COMMAND_EVENT).notifier_builder().create()
         self.references = (self._pubsub(c.SERVICE_REFERENCE, c.ReferenceSample, c.REFERENCE_BUFFER)
@@ -372,7 +380,7 @@ class Runtime:
 
     def __init__(self, factory, args):
         self.args = args
-        self.scenario = Scenario(args.config, args.duration, args.vehicles)
+        self.scenario = Scenario(args.config, args.duration, args.vehicles, args.estimator)
         n = self.scenario.vehicles
         self.n = n
         self.lead = self.scenario.lead_ticks
@@ -508,7 +516,7 @@ class Runtime:
 
     def start(self):
         args = self.args
-        self.ports = Ports(args, self.n, self.lead)
+        self.ports = Ports(args, self.n, self.lead, self.scenario.flies_on_estimate)
         t0 = time.monotonic()
         while not self.ports.planner_subscribed():
             if Terminate.requested:
@@ -772,6 +780,7 @@ class Runtime:
                 "major": ru.ru_majflt - steady["faults"].ru_majflt},
             "memory_lock": {"off": "Off", "all": "All", "on-fault": "OnFault"}[self.args.mlock],
             "threads": 1,
+            "input": "estimate" if self.scenario.flies_on_estimate else "truth",
             "rss_steady_start_bytes": None if steady is None else steady["rss"],
             "warnings": self.warnings,
             "histograms": {

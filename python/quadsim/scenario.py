@@ -76,7 +76,7 @@ def _number(origin, key, value, check, what):
 class Scenario:
     """The keys of a scenario a controller uses. ``path`` None: the paper's scenario."""
 
-    def __init__(self, path=None, duration=None, vehicles=None):
+    def __init__(self, path=None, duration=None, vehicles=None, estimator=False):
         self.path = path
         origin = str(path) if path else "the paper's scenario"
         data = {}
@@ -125,6 +125,18 @@ class Scenario:
         self.vehicles = n
         self.offsets = self._offsets(get, origin)
         self.sweeps = get("fleet", "sweep", [])
+        # What the controller flies on (the Rust processes validate the rest of both tables).
+        sensors = get("sensors", "enabled", False) is True
+        enabled = get("estimator", "enabled", False) is True
+        fed = get("estimator", "controller_input", "truth")
+        if fed not in ("truth", "estimate"):
+            raise ScenarioError(f"{origin}: estimator.controller_input = {fed!r} is invalid: must be \"truth\" or \"estimate\"")
+        if estimator:
+            if not sensors:
+                raise ScenarioError("--estimator = true is invalid: needs sensors.enabled = true: add [sensors] enabled = true "
+                                    "to the scenario, or use scenarios/mocap.toml or scenarios/gnss.toml")
+            enabled, fed = True, "estimate"
+        self.flies_on_estimate = enabled and fed == "estimate"
 
     def _offsets(self, get, origin):
         n = self.vehicles

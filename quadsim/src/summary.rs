@@ -7,6 +7,7 @@
 use serde::de::DeserializeOwned;
 use serde::Serialize;
 use shared_types::report::controller::Controller;
+use shared_types::report::estimator::Estimator;
 use shared_types::report::planner::Planner;
 use shared_types::report::plant::{Axis, Plant, Tracking};
 use shared_types::report::recorder::Recorder;
@@ -160,6 +161,7 @@ pub struct Reports {
     pub controller: Option<Report<Controller>>,
     pub planner: Option<Report<Planner>>,
     pub recorder: Option<Report<Recorder>>,
+    pub estimator: Option<Report<Estimator>>,
 }
 
 impl Reports {
@@ -170,6 +172,7 @@ impl Reports {
             controller: read_report(dir, "controller")?,
             planner: read_report(dir, "planner")?,
             recorder: read_report(dir, "recorder")?,
+            estimator: read_report(dir, "estimator")?,
         })
     }
 
@@ -189,9 +192,13 @@ impl Reports {
         self.recorder.as_ref().map(|r| &r.fields)
     }
 
-    /// Every process's common fields, by name (`plant`, `controller`, `planner`, `recorder`),
-    /// with its `outcome` (None: it wrote no report).
-    fn processes(&self) -> [(&'static str, Option<(&Process, &str)>); 4] {
+    pub fn estimator(&self) -> Option<&Estimator> {
+        self.estimator.as_ref().map(|r| &r.fields)
+    }
+
+    /// Every process's common fields, by name (`plant`, `controller`, `planner`, `recorder`,
+    /// `estimator`), with its `outcome` (None: it wrote no report).
+    fn processes(&self) -> [(&'static str, Option<(&Process, &str)>); 5] {
         [
             (
                 "plant",
@@ -217,12 +224,18 @@ impl Reports {
                     .as_ref()
                     .map(|r| (&r.process, &*r.fields.outcome)),
             ),
+            (
+                "estimator",
+                self.estimator
+                    .as_ref()
+                    .map(|r| (&r.process, &*r.fields.outcome)),
+            ),
         ]
     }
 
     /// One figure of each process's common fields.
     fn per_process<T>(&self, figure: impl Fn(&Process) -> Option<T>) -> out::PerProcess<T> {
-        let [p, c, l, r] = self
+        let [p, c, l, r, e] = self
             .processes()
             .map(|(_, r)| r.and_then(|(p, _)| figure(p)));
         out::PerProcess {
@@ -230,6 +243,7 @@ impl Reports {
             controller: c,
             planner: l,
             recorder: r,
+            estimator: e,
         }
     }
 }
@@ -349,6 +363,7 @@ pub fn summary_of(
             plant: plant.map(|p| p.outcome.clone()),
             controller: controller.map(|c| c.outcome.clone()),
             planner: planner.map(|p| p.outcome.clone()),
+            estimator: r.estimator().map(|e| e.outcome.clone()),
         },
         cycles: plant.map(|p| p.ticks),
         wall_time_s: plant.map(|p| p.wall_time_s),
@@ -360,6 +375,9 @@ pub fn summary_of(
             controller_descheduled: dl(|d| d.controller_descheduled),
             link: dl(|d| d.link_misses),
             loop_: dl(|d| d.loop_misses),
+            estimator_late_wake: dl(|d| d.estimator_late_wakes),
+            estimator_descheduled: dl(|d| d.estimator_descheduled),
+            estimator_loop: dl(|d| d.estimator_loop_misses),
             unanswered: dl(|d| d.unanswered),
             controller_absent: dl(|d| d.controller_absent),
             late_commands: dl(|d| d.late_commands),
@@ -388,6 +406,8 @@ pub fn summary_of(
             plant_wake_jitter: plant.map(|p| p.histograms.plant_wake_jitter),
             state_to_controller_wake: controller.map(|c| c.histograms.controller_wake),
             controller_compute: controller.map(|c| c.histograms.controller_compute),
+            sensors_to_estimator_wake: r.estimator().map(|e| e.histograms.estimator_wake),
+            estimator_compute: r.estimator().map(|e| e.histograms.estimator_compute),
             round_trip: plant.map(|p| p.histograms.round_trip),
             deadline_slack: plant.map(|p| p.histograms.deadline_slack),
             plant_compute: plant.map(|p| p.histograms.plant_compute),
@@ -400,6 +420,8 @@ pub fn summary_of(
             plant_cycles: plant.and_then(|p| p.steady.steady_cycles),
             controller_steady: controller.and_then(|c| c.steady.steady_allocations),
             controller_cycles: controller.and_then(|c| c.steady.steady_cycles),
+            estimator_steady: r.estimator().and_then(|e| e.steady.steady_allocations),
+            estimator_cycles: r.estimator().and_then(|e| e.steady.steady_cycles),
         },
         page_faults: out::Faults {
             memory_lock: plant.map(|p| p.memory_lock.clone()),
@@ -409,6 +431,11 @@ pub fn summary_of(
         rss_bytes: r.per_process(|p| p.rss_bytes),
         peak_rss_bytes: r.per_process(|p| p.peak_rss_bytes),
         tracking: plant.map(|p| p.metrics),
+        estimator: r.estimator().map(|e| out::EstimatorRun {
+            controller_input: controller.and_then(|c| c.input.clone()),
+            counts: e.counts,
+            fusions: e.fusions,
+        }),
     }
 }
 
@@ -468,23 +495,36 @@ fn text(
     );
     let _ = writeln!(
         out,
-        "  {} cycles in {:.2} s wall ({:.0} steps/s); outcome: plant {}, controller {}, planner {}",
+        "  {} cycles in {:.2} s wall ({:.0} steps/s); outcome: plant {}, controller {}, planner {}{}",
         json(&summary.cycles),
         or_zero(summary.wall_time_s),
         or_zero(summary.steps_per_second),
         json(&summary.outcome.plant),
         json(&summary.outcome.controller),
-        json(&summary.outcome.planner)
+        json(&summary.outcome.planner),
+        match &summary.outcome.estimator {
+            Some(o) => format!(", estimator {}", json(o)),
+            None => String::new(),
+        }
     );
     let _ = writeln!(
         out,
-        "  misses {} (host stall {}, controller woke late {}, controller descheduled {}, link {}, loop {}, unanswered {}, controller absent {}); late commands {}; state gaps {}; states skipped {}",
+        "  misses {} (host stall {}, controller woke late {}, controller descheduled {}, link {}, loop {}{}, unanswered {}, controller absent {}); late commands {}; state gaps {}; states skipped {}",
         json(&m.total),
         json(&m.host_stall),
         json(&m.controller_late_wake),
         json(&m.controller_descheduled),
         json(&m.link),
         json(&m.loop_),
+        match &summary.estimator {
+            Some(_) => format!(
+                ", estimator woke late {}, estimator descheduled {}, estimator loop {}",
+                json(&m.estimator_late_wake),
+                json(&m.estimator_descheduled),
+                json(&m.estimator_loop)
+            ),
+            None => String::new(),
+        },
         json(&m.unanswered),
         json(&m.controller_absent),
         json(&m.late_commands),
@@ -573,7 +613,16 @@ fn text(
     for (name, h) in [
         ("plant wake jitter", h.plant_wake_jitter),
         (
-            "state publish -> controller wake",
+            "sensors publish -> estimator wake",
+            h.sensors_to_estimator_wake,
+        ),
+        ("estimator compute + publish", h.estimator_compute),
+        (
+            if summary.estimator.is_some() {
+                "input publish -> controller wake"
+            } else {
+                "state publish -> controller wake"
+            },
             h.state_to_controller_wake,
         ),
         ("controller compute + publish", h.controller_compute),

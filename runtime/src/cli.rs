@@ -8,7 +8,8 @@ use std::path::{Path, PathBuf};
 /// Options shared by plant-proc, controller-proc and planner-proc.
 #[derive(Debug, Clone, clap::Args)]
 pub struct CommonArgs {
-    /// Scenario file (TOML) shared by all three processes; the paper's scenario when omitted.
+    /// Scenario file (TOML) shared by every process of the run; the paper's scenario when
+    /// omitted.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// iceoryx2 prefix of this run: processes talk only to peers with the same prefix.
@@ -45,6 +46,11 @@ pub struct CommonArgs {
     /// loop (same scheduling as the loop; worth it from about 100 vehicles); default: none.
     #[arg(long, value_name = "CPU")]
     pub helper_core: Option<usize>,
+    /// Fly the controller on the estimate: turns on `[estimator]` with `controller_input =
+    /// "estimate"` (the scenario's `[sensors]` must be enabled; give every process of the run
+    /// the same).
+    #[arg(long)]
+    pub estimator: bool,
     /// Testing only: stamp published samples with this contract version (peers must refuse it).
     #[arg(long, value_name = "N", hide = true)]
     pub contract_version: Option<u32>,
@@ -90,6 +96,12 @@ impl CommonArgs {
             s.run.duration = d;
             s.run.validate().map_err(|source| ConfigError::Invalid {
                 path: origin("--duration"),
+                source,
+            })?;
+        }
+        if self.estimator {
+            s.fly_on_estimate().map_err(|source| ConfigError::Invalid {
+                path: origin("--estimator"),
                 source,
             })?;
         }

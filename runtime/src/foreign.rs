@@ -172,6 +172,56 @@ pub fn constants() -> Vec<Constant> {
             "Cycle reports, plant -> recorders (N entries).",
         ),
         text(
+            "SERVICE_SENSORS",
+            services::SENSORS,
+            "Sensor samples, plant -> estimator, recorder (N entries), before each state.",
+        ),
+        text(
+            "SERVICE_SENSORS_EVENT",
+            services::SENSORS_EVENT,
+            "Event notified after each sensor sample.",
+        ),
+        text(
+            "SERVICE_ESTIMATE",
+            services::ESTIMATE,
+            "Estimated states (VehicleState), estimator -> controller, recorder (N entries).",
+        ),
+        text(
+            "SERVICE_ESTIMATE_EVENT",
+            services::ESTIMATE_EVENT,
+            "Event notified after each estimate sample.",
+        ),
+        text(
+            "SERVICE_ESTIMATE_STATUS",
+            services::ESTIMATE_STATUS,
+            "Estimator status samples, estimator -> plant, recorder (N entries).",
+        ),
+        int(
+            "SENSOR_IMU",
+            w::sensor::IMU as u64,
+            "SensorSample.present: an IMU sample (gyroscope and accelerometer).",
+        ),
+        int(
+            "SENSOR_BAROMETER",
+            w::sensor::BAROMETER as u64,
+            "SensorSample.present: a barometer sample.",
+        ),
+        int(
+            "SENSOR_MAGNETOMETER",
+            w::sensor::MAGNETOMETER as u64,
+            "SensorSample.present: a magnetometer sample.",
+        ),
+        int(
+            "SENSOR_FIX",
+            w::sensor::FIX as u64,
+            "SensorSample.present: a position fix.",
+        ),
+        int(
+            "SENSOR_IMU_SATURATED",
+            w::sensor::IMU_SATURATED as u64,
+            "SensorSample.present: an IMU axis was at its full-scale range.",
+        ),
+        text(
             "DEFAULT_PREFIX",
             services::DEFAULT_PREFIX,
             "The iceoryx2 prefix of a run when none is given.",
@@ -226,6 +276,11 @@ pub fn constants() -> Vec<Constant> {
             "CYCLE_BUFFER",
             ipc::CYCLE_BUFFER as u64,
             "Subscriber buffer of the cycle-report service for N = 1.",
+        ),
+        int(
+            "SENSOR_BUFFER",
+            ipc::SENSOR_BUFFER as u64,
+            "Subscriber buffer of the sensor, estimate and estimator-status services for N = 1.",
         ),
         int(
             "REQUEST_BUFFER",

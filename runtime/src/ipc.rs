@@ -37,6 +37,8 @@ pub const REFERENCE_BUFFER: usize = 2048;
 pub const CYCLE_BUFFER: usize = 1024;
 /// Subscriber buffer of the request service.
 pub const REQUEST_BUFFER: usize = 64;
+/// Subscriber buffer of the sensor, estimate and estimator-status services (as the state's).
+pub const SENSOR_BUFFER: usize = 1024;
 
 /// Subscriber buffers of the contract's services for a fleet of N (every process of a run
 /// computes the same): the N = 1 depths above, fewer samples where N entries would not fit
@@ -48,12 +50,20 @@ pub struct Buffers {
     pub reference: usize,
     pub cycle: usize,
     pub request: usize,
+    /// The sensor samples'.
+    pub sensors: usize,
+    /// The estimates' (VehicleState, as [`Buffers::state`]).
+    pub estimate: usize,
+    /// The estimator statuses'.
+    pub status: usize,
 }
 
 impl Buffers {
     pub fn for_fleet(vehicles: u32) -> Self {
         use core::mem::size_of;
-        use shared_types::{ActuatorCommand, CycleReport, VehicleState};
+        use shared_types::{
+            ActuatorCommand, CycleReport, EstimateStatus, SensorSample, VehicleState,
+        };
         let n = vehicles as usize;
         Self {
             state: buffer_for(STATE_BUFFER, n, size_of::<VehicleState>()),
@@ -61,6 +71,9 @@ impl Buffers {
             reference: REFERENCE_BUFFER,
             cycle: buffer_for(CYCLE_BUFFER, n, size_of::<CycleReport>()),
             request: REQUEST_BUFFER,
+            sensors: buffer_for(SENSOR_BUFFER, n, size_of::<SensorSample>()),
+            estimate: buffer_for(SENSOR_BUFFER, n, size_of::<VehicleState>()),
+            status: buffer_for(SENSOR_BUFFER, n, size_of::<EstimateStatus>()),
         }
     }
 }

@@ -22,6 +22,31 @@ pub const REFERENCE_REQUEST_EVENT: &str = "quadsim/reference/request/event";
 /// Cycle reports ([`crate::CycleReport`]), plant -> recorders; no wake-up event (recorders poll).
 pub const CYCLE: &str = "quadsim/cycle";
 
+/// Sensor samples ([`crate::SensorSample`]), plant -> estimator (and recorders), every tick of
+/// a run with `[sensors]`, published before the state.
+pub const SENSORS: &str = "quadsim/sensors";
+/// Wake-up event for [`SENSORS`].
+pub const SENSORS_EVENT: &str = "quadsim/sensors/event";
+/// Estimated states ([`crate::VehicleState`]), estimator -> controller (and recorders): what a
+/// controller flies on when its input is the estimate. Same layout as [`STATE`], so a
+/// controller takes either without a change.
+pub const ESTIMATE: &str = "quadsim/estimate";
+/// Wake-up event for [`ESTIMATE`].
+pub const ESTIMATE_EVENT: &str = "quadsim/estimate/event";
+/// The estimator's account of each tick ([`crate::EstimateStatus`]), estimator -> plant (its
+/// deadline evidence) and recorders; no wake-up event (they poll).
+pub const ESTIMATE_STATUS: &str = "quadsim/estimate/status";
+
+/// The services a controller takes its states from and is woken by: the plant's true state,
+/// or the estimator's estimate.
+pub fn controller_input(estimate: bool) -> (&'static str, &'static str) {
+    if estimate {
+        (ESTIMATE, ESTIMATE_EVENT)
+    } else {
+        (STATE, STATE_EVENT)
+    }
+}
+
 /// Default iceoryx2 prefix when none is given.
 pub const DEFAULT_PREFIX: &str = "quadsim_";
 

@@ -9,7 +9,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Version of the wire layout. Bump on any change to a sample below; peers refuse a mismatch.
-pub const CONTRACT_VERSION: u32 = 4;
+pub const CONTRACT_VERSION: u32 = 5;
 
 /// [`Header::flags`]: this is the last sample of the run; the receiver should finish and exit.
 pub const FLAG_END_OF_RUN: u32 = 1 << 0;
@@ -206,6 +206,71 @@ wire_types! {
         /// The command applied over [t_k, t_k+1) (u1..u4).
         pub applied_u: [f64; 4],
     }
+
+    /// What a vehicle's own sensors read at tick k, plant -> estimator (and recorders), published
+    /// every tick before the state when `[sensors]` is enabled (docs/SENSORS.md). A reading that
+    /// was not sampled at this tick (or, for the fix, did not become available) has its bit of
+    /// `present` clear and zeros.
+    #[type_name("quadsim::SensorSample")]
+    pub struct SensorSample {
+        /// seq = k; sim_time_ns = t_k.
+        pub header: Header,
+        /// Bit set of [`sensor`] flags: the readings this sample holds.
+        pub present: u32,
+        pub _reserved: u32,
+        /// IMU: time of measurement, ns of simulated time.
+        pub imu_time_ns: u64,
+        /// Body rates as the gyroscope measures them, rad/s.
+        pub gyro: [f64; 3],
+        /// Specific force in the body frame as the accelerometer measures it, m/s^2 (at rest,
+        /// level: (0, 0, +g)).
+        pub accel: [f64; 3],
+        /// Barometer: time of measurement, ns.
+        pub barometer_time_ns: u64,
+        /// Altitude above the start, m.
+        pub altitude: f64,
+        /// Magnetometer: time of measurement, ns.
+        pub magnetometer_time_ns: u64,
+        /// The magnetic field in the body frame, uT.
+        pub field: [f64; 3],
+        /// Position fix: time the position was measured, ns of simulated time.
+        pub fix_measured_ns: u64,
+        /// Time the fix became available (measured + latency), ns.
+        pub fix_available_ns: u64,
+        /// Position, earth frame, m.
+        pub fix_position: [f64; 3],
+        /// The motors' own telemetry (their controllers' speed readings), rad/s, as in
+        /// [`VehicleState::rotor_speeds`].
+        pub rotor_speeds: [f64; 4],
+    }
+
+    /// The estimator's account of tick k, estimator -> plant (its deadline evidence) and
+    /// recorders, published right after the estimate (a [`VehicleState`] on the estimate
+    /// service): the standard deviations of the estimate, the biases it found and its timing.
+    #[type_name("quadsim::EstimateStatus")]
+    pub struct EstimateStatus {
+        /// seq = k; publish_time_ns: when the estimate of tick k left.
+        pub header: Header,
+        /// CLOCK_MONOTONIC when the estimator took the sensor sample of tick k, ns.
+        pub sensors_received_ns: u64,
+        /// CPU time of the estimator's thread from taking that sample to publishing the
+        /// estimate, ns (CLOCK_THREAD_CPUTIME_ID; 0 when not measured).
+        pub compute_cpu_ns: u64,
+        /// Standard deviation of the position error, earth frame, m.
+        pub position_sigma: [f64; 3],
+        /// Standard deviation of the velocity error, earth frame, m/s.
+        pub velocity_sigma: [f64; 3],
+        /// Standard deviation of the attitude error (a rotation vector in the body frame), rad.
+        pub attitude_sigma: [f64; 3],
+        /// Estimated accelerometer bias, body frame, m/s^2.
+        pub accel_bias: [f64; 3],
+        /// Estimated gyroscope bias, body frame, rad/s.
+        pub gyro_bias: [f64; 3],
+        /// Bit set of [`sensor`] flags: the readings of this tick the filter rejected (gated on
+        /// their innovation, or refused).
+        pub rejected: u32,
+        pub _reserved: u32,
+    }
 }
 
 impl Header {
@@ -266,6 +331,20 @@ pub mod health {
     }
 }
 
+/// Bits of [`SensorSample::present`] and [`EstimateStatus::rejected`].
+pub mod sensor {
+    /// An IMU sample (gyroscope and accelerometer).
+    pub const IMU: u32 = 1 << 0;
+    /// A barometer sample.
+    pub const BAROMETER: u32 = 1 << 1;
+    /// A magnetometer sample.
+    pub const MAGNETOMETER: u32 = 1 << 2;
+    /// A position fix.
+    pub const FIX: u32 = 1 << 3;
+    /// [`super::SensorSample::present`] only: an IMU axis was at its full-scale range.
+    pub const IMU_SATURATED: u32 = 1 << 4;
+}
+
 /// [`CycleReport::outcome`]: the command answering the state was applied on time.
 pub const OUTCOME_ON_TIME: u32 = 0;
 /// [`CycleReport::outcome`]: no timely command; the plant held the previous one.
@@ -306,6 +385,27 @@ impl Finite for CycleReport {
     }
 }
 
+impl Finite for SensorSample {
+    fn is_finite(&self) -> bool {
+        all_finite(&self.gyro)
+            && all_finite(&self.accel)
+            && self.altitude.is_finite()
+            && all_finite(&self.field)
+            && all_finite(&self.fix_position)
+            && all_finite(&self.rotor_speeds)
+    }
+}
+
+impl Finite for EstimateStatus {
+    fn is_finite(&self) -> bool {
+        all_finite(&self.position_sigma)
+            && all_finite(&self.velocity_sigma)
+            && all_finite(&self.attitude_sigma)
+            && all_finite(&self.accel_bias)
+            && all_finite(&self.gyro_bias)
+    }
+}
+
 impl Finite for ReferenceSample {
     fn is_finite(&self) -> bool {
         all_finite(&self.position)
@@ -336,7 +436,9 @@ stamped!(
     ActuatorCommand,
     ReferenceSample,
     ReferenceRequest,
-    CycleReport
+    CycleReport,
+    SensorSample,
+    EstimateStatus
 );
 
 // Layout assertions: a change here is a contract change and must bump CONTRACT_VERSION.
@@ -349,6 +451,8 @@ const _: () = {
     assert!(size_of::<ReferenceRequest>() == 56);
     assert!(size_of::<CycleReport>() == 40 + 24 + 8 + 24 + 32);
     assert!(size_of::<ReferenceSample>() == 40 + 18 * 8);
+    assert!(size_of::<SensorSample>() == 40 + 8 + 8 + 48 + 16 + 32 + 16 + 24 + 32);
+    assert!(size_of::<EstimateStatus>() == 40 + 16 + 15 * 8 + 8);
     assert!(align_of::<VehicleState>() == 8);
     assert!(align_of::<ActuatorCommand>() == 8);
     assert!(align_of::<ReferenceSample>() == 8);

@@ -178,7 +178,8 @@ impl ClosedLoop {
         self.truth.copy_from_slice(self.plant.true_states());
         self.measured.copy_from_slice(self.plant.states());
         if let Some(e) = self.estimator.as_mut() {
-            e.step(self.plant.readings(), &self.measured);
+            // The wire's sensor samples, as estimator-proc takes them from plant-proc.
+            e.step_samples(self.plant.sensor_samples(0));
             for (i, m) in self.estimation.iter_mut().enumerate() {
                 m.add(&self.truth[i], e.filter(i));
             }

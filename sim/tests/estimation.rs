@@ -59,20 +59,36 @@ fn on_motion_capture_the_slalom_tracks_within_2_cm_of_the_truth_fed_run() {
     assert_eq!(f.failsafe_trips, 0);
 }
 
-/// GNSS beside a truth-fed controller (scenarios/gnss.toml): the estimate stays within a few
-/// metres of the truth, the wandering fix error being fused as white noise (the filter is
-/// overconfident there: its position NEES is far above 3). Flown on the estimate, the paper's
-/// gains do not hold the slalom at a 10 Hz fix (docs/SENSORS.md): not asserted here.
+/// GNSS beside a truth-fed controller (scenarios/gnss.toml with controller_input = "truth"):
+/// the estimate stays within a few metres of the truth, the receiver's wandering error being
+/// estimated as filter states from the pad's known position on.
 #[test]
 fn on_gnss_the_estimate_stays_within_metres_of_the_truth() {
-    let s = preset("gnss.toml");
-    assert_eq!(s.estimator.controller_input, ControllerInput::Truth);
+    let mut s = preset("gnss.toml");
+    s.estimator.controller_input = ControllerInput::Truth;
     let f = fly(&s);
     let e = f.estimation;
-    eprintln!("gnss: {e:?}");
+    eprintln!("gnss beside the truth: {e:?}");
     let (p, a) = (e.position_rms_m.unwrap(), e.attitude_rms_deg.unwrap());
     assert!(p <= 3.0, "position estimation error RMS {p} m");
     assert!(a <= 3.0, "attitude estimation error RMS {a} deg");
+    assert_eq!(f.failsafe_trips, 0);
+}
+
+/// The GNSS preset as it stands (scenarios/gnss.toml): the slalom flown on the estimate
+/// within 1 m RMS of the reference after 5 s, no failsafe. The error left is the receiver's
+/// own wander (of this seed's realisation: docs/SENSORS.md), not the loop's.
+#[test]
+fn on_gnss_the_slalom_flown_on_the_estimate_tracks_within_1_m() {
+    let s = preset("gnss.toml");
+    assert_eq!(s.estimator.controller_input, ControllerInput::Estimate);
+    let f = fly(&s);
+    let rms = tracking(&f.metrics);
+    eprintln!(
+        "gnss on the estimate: tracking RMS {rms:.3} m, max {:?} m, {:?}",
+        f.metrics.position_max_tracking, f.estimation
+    );
+    assert!(rms <= 1.0, "tracking RMS {rms} m on the GNSS estimate");
     assert_eq!(f.failsafe_trips, 0);
 }
 

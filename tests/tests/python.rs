@@ -87,6 +87,15 @@ print(json.dumps(out))
         assert_eq!(n(k), u64::from(v), "{k}");
     }
     for (k, v) in [
+        ("SENSOR_IMU", sensor::IMU),
+        ("SENSOR_BAROMETER", sensor::BAROMETER),
+        ("SENSOR_MAGNETOMETER", sensor::MAGNETOMETER),
+        ("SENSOR_FIX", sensor::FIX),
+        ("SENSOR_IMU_SATURATED", sensor::IMU_SATURATED),
+    ] {
+        assert_eq!(n(k), u64::from(v), "{k}");
+    }
+    for (k, v) in [
         ("SERVICE_STATE", services::STATE),
         ("SERVICE_STATE_EVENT", services::STATE_EVENT),
         ("SERVICE_COMMAND", services::COMMAND),
@@ -99,6 +108,11 @@ print(json.dumps(out))
             services::REFERENCE_REQUEST_EVENT,
         ),
         ("SERVICE_CYCLE", services::CYCLE),
+        ("SERVICE_SENSORS", services::SENSORS),
+        ("SERVICE_SENSORS_EVENT", services::SENSORS_EVENT),
+        ("SERVICE_ESTIMATE", services::ESTIMATE),
+        ("SERVICE_ESTIMATE_EVENT", services::ESTIMATE_EVENT),
+        ("SERVICE_ESTIMATE_STATUS", services::ESTIMATE_STATUS),
         ("DEFAULT_PREFIX", services::DEFAULT_PREFIX),
         ("ATTRIBUTE_VEHICLES", ipc::VEHICLES_KEY),
     ] {
@@ -111,6 +125,7 @@ print(json.dumps(out))
         ("REFERENCE_BUFFER", ipc::REFERENCE_BUFFER),
         ("CYCLE_BUFFER", ipc::CYCLE_BUFFER),
         ("REQUEST_BUFFER", ipc::REQUEST_BUFFER),
+        ("SENSOR_BUFFER", ipc::SENSOR_BUFFER),
         ("SERVICE_BUDGET_BYTES", ipc::SERVICE_BUDGET_BYTES),
         ("MIN_BUFFER", ipc::MIN_BUFFER),
         ("MAX_PUBLISHERS", ipc::MAX_PUBLISHERS),
@@ -139,7 +154,9 @@ print(json.dumps(out))
             "ActuatorCommand",
             "ReferenceSample",
             "ReferenceRequest",
-            "CycleReport"
+            "CycleReport",
+            "SensorSample",
+            "EstimateStatus"
         ])
     );
     let ty = |name: &str| &py["types"][name];
@@ -227,6 +244,44 @@ print(json.dumps(out))
             loop_misses,
             slips,
             applied_u
+        ]
+    );
+    layout!(
+        SensorSample,
+        "SensorSample",
+        "quadsim::SensorSample",
+        [
+            header,
+            present,
+            _reserved,
+            imu_time_ns,
+            gyro,
+            accel,
+            barometer_time_ns,
+            altitude,
+            magnetometer_time_ns,
+            field,
+            fix_measured_ns,
+            fix_available_ns,
+            fix_position,
+            rotor_speeds
+        ]
+    );
+    layout!(
+        EstimateStatus,
+        "EstimateStatus",
+        "quadsim::EstimateStatus",
+        [
+            header,
+            sensors_received_ns,
+            compute_cpu_ns,
+            position_sigma,
+            velocity_sigma,
+            attitude_sigma,
+            accel_bias,
+            gyro_bias,
+            rejected,
+            _reserved
         ]
     );
 }

@@ -81,6 +81,13 @@ pub fn main(mut a: RunArgs) -> i32 {
     if let Some(n) = a.vehicles {
         scenario.fleet.vehicles = n;
     }
+    if a.estimator {
+        if let Err(e) = scenario.fly_on_estimate() {
+            return bad(&e);
+        }
+    }
+    a.runs_estimator = scenario.estimator.enabled;
+    a.controller_on_estimate = scenario.estimator.feeds_controller();
     a.launch = scenario.launch.clone();
     let bin_dir = match std::env::current_exe() {
         Ok(p) => p.parent().map(Path::to_path_buf).unwrap_or_default(),

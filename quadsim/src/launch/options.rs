@@ -5,8 +5,9 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 
 /// Runs the paper's scenario (or --config FILE) through its processes: plant-proc,
-/// controller-proc (or --controller CMD) and planner-proc exchange samples through iceoryx2
-/// shared memory at 1 kHz; quadsim-recorder writes flight.mcap. Writes trajectory.csv, the
+/// controller-proc (or --controller CMD) and planner-proc (and estimator-proc, with the
+/// scenario's [estimator] or --estimator) exchange samples through iceoryx2 shared memory at
+/// 1 kHz; quadsim-recorder writes flight.mcap. Writes trajectory.csv, the
 /// latency histograms (*.hgrm), each process's report and summary.json into the output folder,
 /// and the figures into its figures/.
 ///
@@ -76,6 +77,13 @@ pub struct RunArgs {
     /// as a shell splits them (quote a path with a space) and runs in the current folder.
     #[arg(long, value_name = "CMD")]
     pub controller: Option<String>,
+    /// Fly the controller on the estimate (docs/SENSORS.md): estimator-proc runs between the
+    /// plant and the controller, fusing the vehicle's own sensors; the scenario's [sensors]
+    /// must be enabled (scenarios/mocap.toml, scenarios/gnss.toml). Every process is given
+    /// --estimator, controller-proc, the Python runtime and --controller CMD alike. A
+    /// scenario whose [estimator] is enabled runs estimator-proc without it.
+    #[arg(long)]
+    pub estimator: bool,
     /// Run the controller on another host, linked by two quadsim-bridge processes over Zenoh
     /// (docs/BRIDGE.md): HOSTCMD prefixes every command of that host (e.g. "ip netns exec
     /// B"; the host must see this folder), or is "print": print the commands to run there and
@@ -166,6 +174,14 @@ pub struct RunArgs {
     /// every option above that names the same setting overrides it.
     #[arg(skip)]
     pub launch: shared_types::config::LaunchConfig,
+    /// The scenario's `[estimator]` is enabled (not an option: read from --config, or set by
+    /// --estimator): estimator-proc runs between the plant and the controller.
+    #[arg(skip)]
+    pub runs_estimator: bool,
+    /// The controller flies on the estimate (the scenario's `controller_input`, or
+    /// --estimator).
+    #[arg(skip)]
+    pub controller_on_estimate: bool,
 }
 
 /// How --rt locks memory.

@@ -67,6 +67,8 @@ pub enum PlanError {
         "--remote-prefix, --bridge-* and --remote-bridge-arg need --remote-controller or --remote"
     )]
     BridgeOptionsAlone,
+    #[error("the estimate does not cross the bridge between hosts yet: run the controller on this host, or fly on the truth (no --estimator, [estimator] controller_input = \"truth\")")]
+    EstimatorRemote,
     #[error("--threads 2 needs 2 CPUs; this machine has {0}")]
     ThreadsNeedTwoCpus(usize),
     #[error("CPU {cpu} of {option} does not exist (valid: 0..{last})")]
@@ -172,6 +174,9 @@ pub fn plan(
         _ => from_table(),
     };
     let is_remote = |r: RemoteRole| remote_roles.contains(&r);
+    if is_remote(RemoteRole::Controller) && a.controller_on_estimate {
+        return Err(PlanError::EstimatorRemote);
+    }
     if is_remote(RemoteRole::Recorder) && a.no_record {
         return Err(PlanError::RemoteRecorderOff);
     }
@@ -340,6 +345,9 @@ pub fn plan(
     // Every process of a lockstep run knows it: the services never overflow (nothing lost).
     if lockstep {
         common.push("--lockstep".into());
+    }
+    if a.estimator {
+        common.push("--estimator".into());
     }
     let mut remote_common = common.clone();
     if remote_host.is_some() {
@@ -616,6 +624,28 @@ pub fn plan(
             }
         }
     }
+    // The estimator sits between the plant and the controller: on the controller's CPU, just
+    // below it (it wakes first, on the sensors, and hands over the estimate); in lockstep
+    // unpinned and woken by events (both loops' CPUs spin).
+    if a.runs_estimator {
+        let mut argv = [
+            vec![m.bin_dir.join("estimator-proc").display().to_string()],
+            common.clone(),
+        ]
+        .concat();
+        if rt {
+            argv.extend(fifo(priority(&table.controller, CONTROLLER_FIFO)));
+            argv.extend(["--mlock".into(), a.mlock.as_arg().to_string()]);
+        }
+        if !lockstep {
+            argv.extend(core(controller_core));
+            argv.extend(["--poll-us".into(), poll_us.to_string()]);
+        }
+        steps.extend(Step::start(
+            spec(Role::Estimator, "estimator-proc".into(), os(&argv), 0),
+            ready,
+        ));
+    }
     if !is_remote(RemoteRole::Controller) {
         let argv = [controller_words, common.clone(), controller_args].concat();
         steps.extend(Step::start(
@@ -667,6 +697,9 @@ pub fn plan(
         .collect();
     if controller_command.is_none() {
         binaries.push(m.bin_dir.join("controller-proc"));
+    }
+    if a.runs_estimator {
+        binaries.push(m.bin_dir.join("estimator-proc"));
     }
     if record {
         binaries.push(m.bin_dir.join("quadsim-recorder"));

@@ -14,6 +14,7 @@ pub enum Role {
     Bridge,
     /// The other host's bridge, started here through the host command.
     RemoteBridge,
+    Estimator,
     Controller,
     Plant,
 }
@@ -26,6 +27,7 @@ impl Role {
             Role::Recorder => "recorder",
             Role::Bridge => "bridge",
             Role::RemoteBridge => "remote-bridge",
+            Role::Estimator => "estimator",
             Role::Controller => "controller",
             Role::Plant => "plant",
         }

@@ -28,6 +28,10 @@ pub struct EstimatorConfig {
     pub initial_attitude_sigma: f64,
     /// The estimation metrics count from this time on, s.
     pub metrics_from: f64,
+    /// The output predictor's time constant, s (PX4 EKF2's output complementary filter): each
+    /// correction of the filter reaches the estimate the controller flies on over this time,
+    /// not as a step. 0: the controller is given the filter's state itself.
+    pub output_time_constant: f64,
 }
 
 impl Default for EstimatorConfig {
@@ -38,6 +42,7 @@ impl Default for EstimatorConfig {
             initial_position_sigma: 0.05,
             initial_attitude_sigma: 0.02,
             metrics_from: 5.0,
+            output_time_constant: 0.0,
         }
     }
 }
@@ -60,6 +65,13 @@ impl EstimatorConfig {
                 "must be a finite number >= 0",
             ));
         }
+        if !(self.output_time_constant.is_finite() && self.output_time_constant >= 0.0) {
+            return Err(invalid(
+                "estimator.output_time_constant",
+                self.output_time_constant,
+                "must be a finite number >= 0",
+            ));
+        }
         if self.enabled && !sensors {
             return Err(invalid(
                 "estimator.enabled",
@@ -74,6 +86,21 @@ impl EstimatorConfig {
                 "needs estimator.enabled = true",
             ));
         }
+        Ok(())
+    }
+
+    /// Turns the estimator on and feeds the controller its estimate; `sensors`: whether
+    /// `[sensors]` is enabled (the estimator needs them).
+    pub fn feed_controller(&mut self, sensors: bool) -> Result<(), InvalidValue> {
+        if !sensors {
+            return Err(invalid(
+                "--estimator",
+                true,
+                "needs sensors.enabled = true: add [sensors] enabled = true to the scenario, or use scenarios/mocap.toml or scenarios/gnss.toml",
+            ));
+        }
+        self.enabled = true;
+        self.controller_input = ControllerInput::Estimate;
         Ok(())
     }
 

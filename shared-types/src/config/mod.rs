@@ -75,6 +75,11 @@ impl Scenario {
         Self::default()
     }
 
+    /// `--estimator`: the controller flies on the estimate of the scenario's sensors.
+    pub fn fly_on_estimate(&mut self) -> Result<(), InvalidValue> {
+        self.estimator.feed_controller(self.sensors.enabled)
+    }
+
     /// Parses TOML text; `origin` names the source in messages.
     pub fn from_toml_str(text: &str, origin: &Path) -> Result<Self, ConfigError> {
         let mut scenario: Scenario = toml::from_str(text).map_err(|e| ConfigError::Parse {

@@ -23,6 +23,9 @@ pub struct Controller {
     pub memory_lock: String,
     /// Threads that computed the fleet's commands.
     pub threads: usize,
+    /// What it flew on: `truth` (the plant's states) or `estimate` (the estimator's).
+    #[serde(default)]
+    pub input: Option<String>,
     /// Resident set size when the steady part started, bytes.
     pub rss_steady_start_bytes: Option<u64>,
     /// The controller's heap (absent from the Python controller's report).

@@ -49,3 +49,47 @@ pub struct Estimation {
     /// Fraction of the window's ticks where each error was within 3 sigma on every axis.
     pub within_3_sigma: Option<[f64; 3]>,
 }
+
+/// `estimator.json`: what the estimator process (estimator-proc) did.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Estimator {
+    /// The process's counters.
+    #[serde(flatten)]
+    pub counts: Counts,
+    /// What became of the sensors' readings.
+    pub fusions: Fusions,
+    /// `end of run`, `interrupted`, `the plant is gone` or `failed`.
+    pub outcome: String,
+    /// Why the run failed (null unless `outcome` is `failed`).
+    pub failure: Option<String>,
+    /// What the loop thread did over the steady part of the run.
+    #[serde(flatten)]
+    pub steady: super::Steady,
+    /// The memory lock in force: `Off`, `All` or `OnFault`.
+    pub memory_lock: String,
+    /// The estimator's latency histograms.
+    pub histograms: Histograms,
+}
+
+/// The estimator process's counters. A sensor or estimate sample carries the whole fleet.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+pub struct Counts {
+    /// Sensor samples taken.
+    pub sensor_samples: u64,
+    /// Sensor samples missing from the sequence (lost: the filter predicted over the gap).
+    pub sensor_gaps: u64,
+    /// Vehicle entries with a non-finite reading (their readings of that tick dropped).
+    pub non_finite_readings: u64,
+    /// Estimate samples published (one per sensor sample).
+    pub estimates_published: u64,
+}
+
+/// The estimator's latency histograms.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Histograms {
+    /// Sensor sample published (by the plant) to the estimator's taking it.
+    pub estimator_wake: super::Latency,
+    /// The estimator's compute of a tick, from taking the sensor sample to publishing the
+    /// estimate and its status.
+    pub estimator_compute: super::Latency,
+}

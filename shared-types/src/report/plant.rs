@@ -98,6 +98,14 @@ pub struct Deadlines {
     pub controller_descheduled: u64,
     /// Misses of our own loop: the controller woke on time, ran on the CPU, and was late.
     pub loop_misses: u64,
+    /// Misses where the estimator (between the plant and the controller) took the on-time
+    /// sensor sample late.
+    pub estimator_late_wakes: u64,
+    /// Misses where the estimator woke on time but was off the CPU during its compute.
+    pub estimator_descheduled: u64,
+    /// Misses of the estimator's code: everyone woke on time and ran on the CPU, and the
+    /// estimator's compute took longer than the controller's.
+    pub estimator_loop_misses: u64,
     /// Misses never answered in time to be told apart (no evidence either way).
     pub unanswered: u64,
     /// Misses while the controller's node was dead or gone (a crash, not a lateness).
@@ -118,6 +126,9 @@ impl Deadlines {
             + self.controller_late_wakes
             + self.controller_descheduled
             + self.loop_misses
+            + self.estimator_late_wakes
+            + self.estimator_descheduled
+            + self.estimator_loop_misses
             + self.unanswered
             + self.controller_absent
             + self.link_misses
@@ -129,7 +140,14 @@ impl Deadlines {
         self.host_stalls
             + self.controller_late_wakes
             + self.controller_descheduled
+            + self.estimator_late_wakes
+            + self.estimator_descheduled
             + self.link_misses
+    }
+
+    /// Misses whose evidence indicts our code (the controller's or the estimator's).
+    pub fn code_misses(&self) -> u64 {
+        self.loop_misses + self.estimator_loop_misses
     }
 }
 

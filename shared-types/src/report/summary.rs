@@ -80,6 +80,19 @@ pub struct Summary {
     pub peak_rss_bytes: PerProcess<u64>,
     /// Vehicle 0's tracking metrics (the plant's `metrics`).
     pub tracking: Option<Tracking>,
+    /// The estimator between the plant and the controller (null: none ran).
+    pub estimator: Option<EstimatorRun>,
+}
+
+/// What the estimator process did (its report, `estimator.json`).
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+pub struct EstimatorRun {
+    /// The controller flew on its estimate (the controller's report; null: not told).
+    pub controller_input: Option<String>,
+    /// The process's counters.
+    pub counts: super::estimator::Counts,
+    /// What became of the sensors' readings.
+    pub fusions: super::estimator::Fusions,
 }
 
 /// How a process ended.
@@ -145,6 +158,7 @@ pub struct Outcomes {
     pub plant: Option<String>,
     pub controller: Option<String>,
     pub planner: Option<String>,
+    pub estimator: Option<String>,
 }
 
 /// Deadlines missed, by cause (null: no plant report).
@@ -163,6 +177,12 @@ pub struct Misses {
     /// Our own loop was late.
     #[serde(rename = "loop")]
     pub loop_: Option<u64>,
+    /// The estimator took the sensor sample late.
+    pub estimator_late_wake: Option<u64>,
+    /// The estimator woke on time but was off the CPU during its compute.
+    pub estimator_descheduled: Option<u64>,
+    /// The estimator's own code was late.
+    pub estimator_loop: Option<u64>,
     /// Never answered in time to be told apart.
     pub unanswered: Option<u64>,
     /// The controller's node was dead or gone.
@@ -202,6 +222,10 @@ pub struct Hops {
     pub state_to_controller_wake: Option<Latency>,
     /// The controller's compute and publish.
     pub controller_compute: Option<Latency>,
+    /// Sensor sample published to the estimator's wake-up.
+    pub sensors_to_estimator_wake: Option<Latency>,
+    /// The estimator's compute and publish.
+    pub estimator_compute: Option<Latency>,
     /// State published to its command received by the plant.
     pub round_trip: Option<Latency>,
     /// Time left to the deadline when the command came.
@@ -218,6 +242,7 @@ pub struct PerProcess<T> {
     pub controller: Option<T>,
     pub planner: Option<T>,
     pub recorder: Option<T>,
+    pub estimator: Option<T>,
 }
 
 /// Heap allocations over the steady part of the run and the cycles it lasted (null: no
@@ -228,6 +253,8 @@ pub struct Allocations {
     pub plant_cycles: Option<u64>,
     pub controller_steady: Option<u64>,
     pub controller_cycles: Option<u64>,
+    pub estimator_steady: Option<u64>,
+    pub estimator_cycles: Option<u64>,
 }
 
 /// Page faults over the steady part of the run.
