@@ -810,6 +810,56 @@ mod tests {
         assert_eq!(s[3].stderr, Stderr::LogAndTerminal);
     }
 
+    /// [`planned`] of a scenario whose `[estimator]` runs (and feeds the controller).
+    fn planned_with_estimator(a: &[&str], cpus: usize) -> Result<Plan, PlanError> {
+        let mut a = args(a);
+        a.runs_estimator = true;
+        a.controller_on_estimate = true;
+        plan(&a, &machine(cpus), 1, Path::new("o"), |_| true)
+    }
+
+    #[test]
+    fn the_estimator_starts_before_the_controller_on_its_cpu_just_below_it() {
+        let p = planned_with_estimator(&["--estimator", "--no-record"], 2).unwrap();
+        let s = specs(&p);
+        let roles: Vec<_> = s.iter().map(|s| s.role).collect();
+        assert_eq!(
+            roles,
+            [
+                Role::Planner,
+                Role::Estimator,
+                Role::Controller,
+                Role::Plant
+            ]
+        );
+        assert_eq!(
+            argv(s[1]),
+            "/b/estimator-proc --prefix quadsim_ --out o --estimator --fifo 82 --mlock on-fault --core 1 --poll-us 0"
+        );
+        // Every process is told, a --controller CMD alike.
+        assert!(s.iter().all(|s| argv(s).contains(" --estimator")));
+        assert!(p.binaries.iter().any(|b| b.ends_with("estimator-proc")));
+        // Without it, no estimator and no binary to build.
+        let p = planned(&["--no-record"], 2, 1).unwrap();
+        assert!(specs(&p).iter().all(|s| s.role != Role::Estimator));
+        assert!(!p.binaries.iter().any(|b| b.ends_with("estimator-proc")));
+    }
+
+    #[test]
+    fn in_lockstep_the_estimator_is_unpinned_and_woken_by_events() {
+        let p = planned_with_estimator(&["--lockstep", "--no-record"], 2).unwrap();
+        let e = argv(specs(&p)[1]);
+        assert_eq!(e, "/b/estimator-proc --prefix quadsim_ --out o --lockstep");
+    }
+
+    #[test]
+    fn a_remote_controller_on_the_estimate_is_refused() {
+        assert_eq!(
+            planned_with_estimator(&["--remote-controller", "ip netns exec B"], 2).err(),
+            Some(PlanError::EstimatorRemote)
+        );
+    }
+
     #[test]
     fn lockstep_gives_each_loop_a_cpu_and_polls_without_fifo() {
         let p = planned(&["--lockstep", "--no-record"], 2, 1).unwrap();
