@@ -9,6 +9,10 @@
 //! * `fleet_tick/{1,100,1000}`: one in-process tick of a fleet of N vehicles in lanes (every
 //!   vehicle's controller and plant, the metrics and the separation sweep), throughput in
 //!   vehicle-steps.
+//! * `estimator_tick/{mocap,gnss}/{1,100}`: one tick of the estimator node of a fleet of N
+//!   (every vehicle's filter predicts with its IMU sample and fuses the tick's readings), over
+//!   the 200 ticks after t = 5 s of the slalom flown on the truth with those sensors (so every
+//!   rate's fusions are in), throughput in vehicle-steps.
 //! * `trajectory_row`: one fleet row of `trajectory.csv` formatted into the writer thread's line
 //!   buffer (the thread's cost per vehicle per tick), from the state of t = 5 s.
 //!
@@ -185,6 +189,55 @@ fn fleet_tick(c: &mut Criterion) {
     group.finish();
 }
 
+fn estimator_tick(c: &mut Criterion) {
+    use shared_types::config::FixSource;
+    use shared_types::sensors::Readings;
+    const TICKS: usize = 200;
+    let mut group = c.benchmark_group("estimator_tick");
+    for (name, source) in [("mocap", FixSource::Mocap), ("gnss", FixSource::Gnss)] {
+        for n in [1u32, 100] {
+            let mut scenario = Scenario::paper();
+            scenario.run.duration = 10.0;
+            scenario.fleet.vehicles = n;
+            scenario.sensors.enabled = true;
+            scenario.sensors.fix = shared_types::config::FixConfig::of(source);
+            scenario.estimator.enabled = true;
+            let mut sim =
+                mid_flight_loop(&scenario, MID_FLIGHT_SECONDS).expect("the slalom with sensors");
+            let start = sim.estimator().expect("the estimator is on").clone();
+            // The wire's sensor samples of the next TICKS ticks, as the plant publishes them.
+            let mut ticks = Vec::with_capacity(TICKS);
+            for _ in 0..TICKS {
+                let node = sim.plant_node();
+                let samples: Vec<_> = node
+                    .readings()
+                    .iter()
+                    .zip(node.states())
+                    .map(|(r, s)| r.to_sample(s.header, s.rotor_speeds))
+                    .collect();
+                ticks.push(samples);
+                sim.advance().expect("in flight");
+            }
+            assert!(ticks
+                .iter()
+                .all(|t| t.iter().all(|s| Readings::of_sample(s).imu.is_some())));
+            group.throughput(criterion::Throughput::Elements(u64::from(n) * TICKS as u64));
+            group.bench_function(format!("{name}/{n}"), |b| {
+                b.iter_batched_ref(
+                    || start.clone(),
+                    |node| {
+                        for t in &ticks {
+                            black_box(node.step_samples(black_box(t)));
+                        }
+                    },
+                    criterion::BatchSize::LargeInput,
+                )
+            });
+        }
+    }
+    group.finish();
+}
+
 fn trajectory_row(c: &mut Criterion) {
     let scenario = Scenario::paper();
     let sim = mid_flight_loop(&scenario, MID_FLIGHT_SECONDS).expect("the paper's run");
@@ -204,6 +257,6 @@ fn trajectory_row(c: &mut Criterion) {
 criterion_group! {
     name = benches;
     config = Criterion::default().without_plots();
-    targets = controller_step, plant_step, reference_sample, closed_loop_step, fleet_tick, trajectory_row
+    targets = controller_step, plant_step, reference_sample, closed_loop_step, fleet_tick, estimator_tick, trajectory_row
 }
 criterion_main!(benches);
