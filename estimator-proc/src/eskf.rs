@@ -29,6 +29,7 @@
 //! Everything is on the stack (nalgebra's fixed-size matrices) and a fixed ring: nothing
 //! allocates after [`Eskf::new`].
 
+use crate::covariance::{self, Transition};
 use nalgebra::{Matrix3, SMatrix, SVector, UnitQuaternion, Vector3};
 
 /// The error state's dimension.
@@ -51,6 +52,15 @@ pub const GATED_FIXES_BEFORE_RESET: u32 = 5;
 /// Standard deviation of the acceleration an accelerometer at its range did not measure,
 /// m/s^2 per sample: a clipped sample's velocity step is uncertain by this much.
 pub const CLIPPED_ACCEL_SIGMA: f64 = 30.0;
+
+/// The coasting filter's (no IMU: [`Eskf::coast`]) process noise, what the vehicle's model
+/// leaves out (drag, wind, the rotors' gyroscopic torque, its parameters' errors): of the
+/// acceleration, m/s^2 per sqrt(s), and of the rotation, rad/s per sqrt(s).
+/// (Small: the backstepping law answers the steps of a loosely held estimate; on the mocap
+/// slalom 0.2 m/s^2 makes 19 cm of tracking error and 0.5 m/s^2 loses the vehicle,
+/// docs/SENSORS.md.)
+pub const COAST_ACCEL_SIGMA: f64 = 0.05;
+pub const COAST_RATE_SIGMA: f64 = 0.005;
 
 /// A correlated fix's white noise as a share of its sigma, at least (the rest of its error is
 /// the Gauss-Markov states').
@@ -321,10 +331,51 @@ impl Eskf {
     /// frame) held over `dt` seconds, ending at `t_ns`; `clipped`: an axis was at its range
     /// (the velocity step is then uncertain by [`CLIPPED_ACCEL_SIGMA`]).
     pub fn predict(&mut self, gyro: [f64; 3], accel: [f64; 3], dt: f64, t_ns: u64, clipped: bool) {
-        let n = &self.noise;
-        let r = self.x.attitude.to_rotation_matrix().into_inner();
         let a_body = Vector3::from(accel) - self.x.accel_bias;
         let w_body = Vector3::from(gyro) - self.x.gyro_bias;
+        let clip = if clipped {
+            (CLIPPED_ACCEL_SIGMA * dt).powi(2)
+        } else {
+            0.0
+        };
+        self.propagate(w_body, a_body, dt, t_ns, [clip, 0.0], true);
+    }
+
+    /// Propagates the state over `dt` seconds, ending at `t_ns`, without an IMU sample (the
+    /// IMU is not trusted: stuck), on a model's body rates `rates` (rad/s) and specific force
+    /// `specific_force` (m/s^2, body frame) in place of the IMU's: what the model leaves out is
+    /// process noise, [`COAST_ACCEL_SIGMA`] m/s^2 and [`COAST_RATE_SIGMA`] rad/s per sqrt(s),
+    /// on the velocity and the attitude. The biases are not seen (they stay as they were,
+    /// their uncertainty growing by their walks).
+    pub fn coast(&mut self, rates: [f64; 3], specific_force: [f64; 3], dt: f64, t_ns: u64) {
+        let q = [
+            COAST_ACCEL_SIGMA * COAST_ACCEL_SIGMA * dt,
+            COAST_RATE_SIGMA * COAST_RATE_SIGMA * dt,
+        ];
+        self.propagate(
+            Vector3::from(rates),
+            Vector3::from(specific_force),
+            dt,
+            t_ns,
+            q,
+            false,
+        );
+    }
+
+    /// eqs. (260), (269)-(270) with the body's rates `w_body` and specific force `a_body`
+    /// (bias-corrected), adding `extra` to the velocity's and the attitude's process noise
+    /// per axis; `measured`: they are the IMU's (its biases enter the error's dynamics).
+    fn propagate(
+        &mut self,
+        w_body: Vector3<f64>,
+        a_body: Vector3<f64>,
+        dt: f64,
+        t_ns: u64,
+        extra: [f64; 2],
+        measured: bool,
+    ) {
+        let n = &self.noise;
+        let r = self.x.attitude.to_rotation_matrix().into_inner();
         let a = r * a_body - Vector3::new(0.0, 0.0, n.gravity);
         // eq. (260): the nominal state.
         self.x.position += self.x.velocity * dt + a * (0.5 * dt * dt);
@@ -337,27 +388,20 @@ impl Eskf {
             1.0
         };
         self.x.fix_bias *= fix_keep;
-        // eq. (269): F_x.
-        let mut f = Cov::identity();
-        let i3 = Matrix3::identity();
-        f.fixed_view_mut::<3, 3>(P, V).copy_from(&(i3 * dt));
-        f.fixed_view_mut::<3, 3>(V, THETA)
-            .copy_from(&(-r * skew(&a_body) * dt));
-        f.fixed_view_mut::<3, 3>(V, BA).copy_from(&(-r * dt));
-        f.fixed_view_mut::<3, 3>(THETA, THETA)
-            .copy_from(&turn.to_rotation_matrix().into_inner().transpose());
-        f.fixed_view_mut::<3, 3>(THETA, BG).copy_from(&(-i3 * dt));
-        f.fixed_view_mut::<3, 3>(FB, FB).copy_from(&(i3 * fix_keep));
-        // eq. (270): F_i Q_i F_i^T, the discrete noises of velocity, angle and biases.
-        let mut cov = f * self.cov * f.transpose();
-        let clip = if clipped {
-            (CLIPPED_ACCEL_SIGMA * dt).powi(2)
-        } else {
-            0.0
+        // eq. (269): F_x, and F_x P F_x^T by its blocks (`covariance`).
+        let f = Transition {
+            dt,
+            v_theta: -r * skew(&a_body) * dt,
+            v_accel_bias: measured.then(|| -r * dt),
+            theta_theta: turn.to_rotation_matrix().into_inner().transpose(),
+            theta_gyro_bias: measured.then_some(-dt),
+            fix_keep,
         };
+        // eq. (270): F_i Q_i F_i^T, the discrete noises of velocity, angle and biases.
+        let mut cov = covariance::predict(&self.cov, &f);
         for (block, q) in [
-            (V, n.accel_density * n.accel_density * dt + clip),
-            (THETA, n.gyro_density * n.gyro_density * dt),
+            (V, n.accel_density * n.accel_density * dt + extra[0]),
+            (THETA, n.gyro_density * n.gyro_density * dt + extra[1]),
             (BA, n.accel_walk * n.accel_walk * dt),
             (BG, n.gyro_walk * n.gyro_walk * dt),
             (MB, n.mag_walk * n.mag_walk * dt),
@@ -471,8 +515,11 @@ impl Eskf {
         }
         let k = ph * s_inv;
         let dx = k * y;
-        let ikh = Cov::identity() - k * h;
-        let cov = ikh * self.cov * ikh.transpose() + k * r * k.transpose();
+        // Joseph form, (I - K H) P (I - K H)^T + K R K^T, expanded (the same for any K):
+        // P - A - A^T + K S K^T with A = K H P = K (P H^T)^T, rank M, about 2 N^2 M
+        // multiplications in place of the dense products' 2 N^3.
+        let a = k * ph.transpose();
+        let cov = self.cov - a - a.transpose() + k * s * k.transpose();
         self.cov = (cov + cov.transpose()) * 0.5;
         // Injection, eq. (283).
         let dp = Vector3::new(dx[P], dx[P + 1], dx[P + 2]);

@@ -10,6 +10,7 @@
 //! it at 1 kHz between the plant and the controller comes with the sensor samples of the
 //! contract.
 
+pub mod covariance;
 pub mod eskf;
 pub mod metrics;
 pub mod node;

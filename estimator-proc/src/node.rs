@@ -5,7 +5,9 @@
 
 use crate::eskf::{Eskf, Fusion, InitialSigma, Noise, Nominal};
 use shared_types::config::Scenario;
-use shared_types::report::estimator::Fusions;
+use shared_types::config::{FixSource, VehicleParams};
+use shared_types::mixer::forces_to_inputs;
+use shared_types::report::estimator::{Fusions, SensorHealth, SourceHealth, SourceState};
 use shared_types::sensors::Readings;
 use shared_types::{sensor, EstimateStatus, Header, SensorSample, VehicleState};
 
@@ -16,6 +18,91 @@ pub enum EstimatorError {
     NoSensors,
     #[error("the estimator was given {given} initial states for a fleet of {vehicles}")]
     Fleet { given: usize, vehicles: usize },
+}
+
+/// IMU samples in a row that repeat the one before them bit for bit after which the IMU is
+/// taken as stuck (5 ms at 1 kHz). Real MEMS noise never repeats all six axes exactly; an IMU
+/// without noise (the `ideal` part) is not watched.
+pub const STUCK_REPEATS: u32 = 5;
+
+/// A source whose last reading was gated (or, the IMU, clipped) less than this ago is
+/// degraded, ns.
+pub const DEGRADED_HOLD_NS: u64 = 1_000_000_000;
+
+/// A source with no reading fused (the IMU: no sample predicted with) for longer than this is
+/// lost, ns.
+pub const LOST_AFTER_NS: u64 = 500_000_000;
+
+/// Sources of the health watch.
+const IMU: usize = 0;
+const BAROMETER: usize = 1;
+const MAGNETOMETER: usize = 2;
+const FIX: usize = 3;
+
+/// What one vehicle's node watches of its sensors.
+#[derive(Debug, Clone, Copy)]
+struct Watch {
+    /// The last IMU sample's six values, bit for bit, and how many samples in a row repeated
+    /// the one before.
+    imu_bits: Option<[u64; 6]>,
+    repeats: u32,
+    /// Stuck detection is on (the IMU has noise).
+    detect_stuck: bool,
+    /// Per source: the last time a reading was taken (fused, or the IMU predicted with), and
+    /// the last time one was gated or refused (the IMU: clipped), ns.
+    taken_ns: [u64; 4],
+    troubled_ns: [Option<u64>; 4],
+    fitted: [bool; 4],
+    health: SensorHealth,
+}
+
+impl Watch {
+    fn source(&mut self, i: usize) -> &mut SourceHealth {
+        match i {
+            IMU => &mut self.health.imu,
+            BAROMETER => &mut self.health.barometer,
+            MAGNETOMETER => &mut self.health.magnetometer,
+            _ => &mut self.health.fix,
+        }
+    }
+
+    /// The sources' states at `now_ns`, changes counted.
+    fn judge(&mut self, now_ns: u64, imu_stuck: bool) {
+        for i in [IMU, BAROMETER, MAGNETOMETER, FIX] {
+            let state = if !self.fitted[i] {
+                SourceState::Absent
+            } else if (i == IMU && imu_stuck)
+                || now_ns.saturating_sub(self.taken_ns[i]) > LOST_AFTER_NS
+            {
+                SourceState::Lost
+            } else if self.troubled_ns[i]
+                .is_some_and(|t| now_ns.saturating_sub(t) < DEGRADED_HOLD_NS)
+            {
+                SourceState::Degraded
+            } else {
+                SourceState::Ok
+            };
+            let h = self.source(i);
+            if h.state != state {
+                h.state = state;
+                h.changed_ns = now_ns;
+                match state {
+                    SourceState::Ok => h.to_ok += 1,
+                    SourceState::Degraded => h.to_degraded += 1,
+                    SourceState::Lost => h.to_lost += 1,
+                    SourceState::Absent => {}
+                }
+            }
+        }
+    }
+
+    /// A reading of source `i` at `now_ns` became `f`.
+    fn took(&mut self, i: usize, now_ns: u64, f: Fusion) {
+        match f {
+            Fusion::Fused { .. } => self.taken_ns[i] = now_ns,
+            Fusion::Gated { .. } | Fusion::Refused => self.troubled_ns[i] = Some(now_ns),
+        }
+    }
 }
 
 /// The estimators of a fleet.
@@ -29,6 +116,50 @@ pub struct EstimatorNode {
     fusions: Fusions,
     /// Each vehicle's readings of the last tick that were not fused ([`sensor`] bits).
     rejected: Vec<u32>,
+    /// Each vehicle's watch of its sensors' health.
+    watch: Vec<Watch>,
+    /// The vehicle's model a filter coasts on while its IMU is stuck.
+    model: RigidBody,
+}
+
+/// The vehicle's rigid-body model of eq. (1), driven by the motors' speed telemetry: what a
+/// filter predicts with while its IMU is not trusted.
+#[derive(Debug, Clone, Copy)]
+struct RigidBody {
+    mass: f64,
+    arm: f64,
+    inertia: [f64; 3],
+    thrust_coefficient: f64,
+    yaw_moment_ratio: f64,
+}
+
+impl RigidBody {
+    fn of(v: &VehicleParams) -> Self {
+        Self {
+            mass: v.mass,
+            arm: v.arm_length,
+            inertia: [v.jx, v.jy, v.jz],
+            thrust_coefficient: v.thrust_coefficient,
+            yaw_moment_ratio: v.yaw_moment_ratio(),
+        }
+    }
+
+    /// The body rates `w` after `dt` s under rotor speeds `rotor_speeds` (eq. (1): J w' =
+    /// -w x J w + tau, the gyroscopic torque left out) and the specific force, body frame.
+    fn step(&self, w: [f64; 3], rotor_speeds: [f64; 4], dt: f64) -> ([f64; 3], [f64; 3]) {
+        let forces = rotor_speeds.map(|s| self.thrust_coefficient * s * s.abs());
+        let u = forces_to_inputs(&forces, self.yaw_moment_ratio);
+        let tau = [self.arm * u[2], self.arm * u[1], u[3]];
+        let j = self.inertia;
+        let jw = [j[0] * w[0], j[1] * w[1], j[2] * w[2]];
+        let cross = [
+            w[1] * jw[2] - w[2] * jw[1],
+            w[2] * jw[0] - w[0] * jw[2],
+            w[0] * jw[1] - w[1] * jw[0],
+        ];
+        let next = [0, 1, 2].map(|i| w[i] + (tau[i] - cross[i]) / j[i] * dt);
+        (next, [0.0, 0.0, u[0] / self.mass])
+    }
 }
 
 impl EstimatorNode {
@@ -73,6 +204,24 @@ impl EstimatorNode {
             earth_field: sensors.magnetometer.field,
             fusions: Fusions::default(),
             rejected: vec![0; vehicles],
+            watch: initial
+                .iter()
+                .map(|s| {
+                    let fitted = [true, true, true, sensors.fix.source != FixSource::None];
+                    let mut w = Watch {
+                        imu_bits: None,
+                        repeats: 0,
+                        detect_stuck: noise.gyro_density > 0.0 && noise.accel_density > 0.0,
+                        taken_ns: [s.header.sim_time_ns; 4],
+                        troubled_ns: [None; 4],
+                        fitted,
+                        health: SensorHealth::default(),
+                    };
+                    w.judge(s.header.sim_time_ns, false);
+                    w
+                })
+                .collect(),
+            model: RigidBody::of(&scenario.vehicle),
         })
     }
 
@@ -100,32 +249,69 @@ impl EstimatorNode {
     /// motors' telemetry `rotor_speeds`.
     fn update(&mut self, i: usize, r: &Readings, header: Header, rotor_speeds: [f64; 4]) {
         let f = &mut self.filters[i];
-        if let Some(imu) = r.imu {
-            let dt = imu.t_ns.saturating_sub(f.time_ns()) as f64 * 1e-9;
-            if dt > 0.0 {
-                f.predict(imu.gyro, imu.accel, dt, imu.t_ns, imu.saturated);
-            }
-            let b = f.state().gyro_bias;
-            self.rates[i] = [imu.gyro[0] - b.x, imu.gyro[1] - b.y, imu.gyro[2] - b.z];
-            self.fusions.imu_samples += 1;
-            self.fusions.imu_saturated += u64::from(imu.saturated);
-        }
+        let w = &mut self.watch[i];
+        let now = header.sim_time_ns;
         let mut rejected = 0;
+        if let Some(imu) = r.imu {
+            let bits = [
+                imu.gyro[0],
+                imu.gyro[1],
+                imu.gyro[2],
+                imu.accel[0],
+                imu.accel[1],
+                imu.accel[2],
+            ]
+            .map(f64::to_bits);
+            w.repeats = if w.detect_stuck && w.imu_bits == Some(bits) {
+                w.repeats.saturating_add(1)
+            } else {
+                0
+            };
+            w.imu_bits = Some(bits);
+            let dt = imu.t_ns.saturating_sub(f.time_ns()) as f64 * 1e-9;
+            if w.repeats >= STUCK_REPEATS {
+                // Stuck: not trusted. The filter coasts on the vehicle's model, driven by the
+                // motors' telemetry from the last rates estimated; those are the rates given.
+                if dt > 0.0 {
+                    let (next, force) = self.model.step(self.rates[i], rotor_speeds, dt);
+                    f.coast(self.rates[i], force, dt, imu.t_ns);
+                    self.rates[i] = next;
+                }
+                w.health.imu_stuck_samples += 1;
+                rejected |= sensor::IMU;
+            } else {
+                if dt > 0.0 {
+                    f.predict(imu.gyro, imu.accel, dt, imu.t_ns, imu.saturated);
+                }
+                let b = f.state().gyro_bias;
+                self.rates[i] = [imu.gyro[0] - b.x, imu.gyro[1] - b.y, imu.gyro[2] - b.z];
+                self.fusions.imu_saturated += u64::from(imu.saturated);
+                w.taken_ns[IMU] = now;
+                if imu.saturated {
+                    w.troubled_ns[IMU] = Some(now);
+                }
+            }
+            self.fusions.imu_samples += 1;
+        }
         if let Some(b) = r.barometer {
             let f = f.fuse_altitude(b.altitude);
             rejected |= rejection(f, sensor::BAROMETER);
             count(&mut self.fusions.altitude, f);
+            w.took(BAROMETER, now, f);
         }
         if let Some(m) = r.magnetometer {
             let f = f.fuse_magnetometer(m.field, self.earth_field);
             rejected |= rejection(f, sensor::MAGNETOMETER);
             count(&mut self.fusions.magnetometer, f);
+            w.took(MAGNETOMETER, now, f);
         }
         if let Some(p) = r.fix {
             let f = f.fuse_position(p.measured_ns, p.position);
             rejected |= rejection(f, sensor::FIX);
             count(&mut self.fusions.position, f);
+            w.took(FIX, now, f);
         }
+        w.judge(now, w.repeats >= STUCK_REPEATS);
         self.rejected[i] = rejected;
         // What the controller flies on: the output predictor's state.
         let x = f.output();
@@ -190,6 +376,16 @@ impl EstimatorNode {
         self.rejected[i]
     }
 
+    /// Vehicle `i`'s sensors' health as its filter judges them (after the last tick).
+    pub fn health(&self, i: usize) -> &SensorHealth {
+        &self.watch[i].health
+    }
+
+    /// Whether vehicle `i`'s IMU is taken as stuck (its filter coasting).
+    pub fn imu_stuck(&self, i: usize) -> bool {
+        self.watch[i].repeats >= STUCK_REPEATS
+    }
+
     /// What became of the readings so far, over the fleet.
     pub fn fusions(&self) -> &Fusions {
         &self.fusions
@@ -237,8 +433,10 @@ mod tests {
         ));
     }
 
-    /// On a fake clock: exact readings of a vehicle at rest hold the estimate, and every
-    /// reading is counted by what became of it.
+    /// On a fake clock: exact readings of a vehicle at rest hold the estimate (x and y: the
+    /// repeated readings of an IMU with noise are taken as stuck from the 5th on, and the
+    /// filter coasts on the model, whose rotors here do not turn), and every reading is
+    /// counted by what became of it.
     #[test]
     fn exact_readings_at_rest_hold_the_estimate_and_are_counted() {
         let s = scenario();
@@ -273,7 +471,92 @@ mod tests {
         }
         let f = node.fusions();
         assert_eq!(f.imu_samples, 200);
+        // The scenario's IMU has noise: exact repeats are a stuck IMU, and were caught.
+        assert!(node.imu_stuck(0));
+        assert_eq!(
+            node.health(0).imu_stuck_samples,
+            200 - u64::from(STUCK_REPEATS)
+        );
         assert_eq!(f.position.fused, 2);
         assert_eq!(f.altitude.fused + f.magnetometer.fused, 0);
+    }
+
+    /// On a fake clock: a noisy IMU reads on, then repeats one reading; the repeats are taken
+    /// as stuck at the STUCK_REPEATS-th, the IMU goes lost (the filter coasting, the IMU bit
+    /// rejected), and back to ok when it reads again. The barometer, gated, goes degraded;
+    /// silent for 0.5 s, lost; fused again, degraded, then ok a second later. No fix source:
+    /// absent.
+    #[test]
+    fn stuck_readings_and_gated_or_missing_ones_move_the_health_states() {
+        let mut s = scenario();
+        s.sensors.fix.source = FixSource::None;
+        let start = VehicleState::default();
+        let mut node = EstimatorNode::new(&s, &[start]).unwrap();
+        assert_eq!(node.health(0).fix.state, SourceState::Absent);
+        let g = s.vehicle.gravity;
+        let noisy = |k: u64| {
+            let w = 1e-3 * ((k * 7919 % 13) as f64 - 6.0);
+            ([w, -w, 0.5 * w], [w, w, g + w])
+        };
+        let mut stuck_at = None;
+        let mut held = noisy(0);
+        for k in 1..=4000u64 {
+            let t_ns = k * 1_000_000;
+            let mut state = start;
+            state.header.sim_time_ns = t_ns;
+            // Stuck from 1 s for 0.1 s.
+            let (gyro, accel) = if (1000..1100).contains(&k) {
+                held
+            } else {
+                held = noisy(k);
+                held
+            };
+            let altitude = match k {
+                // Gated (100 sigma off) at 2 s, then silent 2.0-2.6 s.
+                2000 => Some(10.0),
+                2001..=2600 => None,
+                _ => (k % 20 == 0).then_some(0.0),
+            };
+            let r = Readings {
+                imu: Some(ImuReading {
+                    t_ns,
+                    gyro,
+                    accel,
+                    saturated: false,
+                }),
+                barometer: altitude
+                    .map(|a| shared_types::sensors::BarometerReading { t_ns, altitude: a }),
+                ..Readings::default()
+            };
+            node.step(&[r], &[state]);
+            if stuck_at.is_none() && node.imu_stuck(0) {
+                stuck_at = Some(k);
+                assert_eq!(node.rejected(0) & sensor::IMU, sensor::IMU);
+                assert_eq!(node.health(0).imu.state, SourceState::Lost);
+            }
+            let h = node.health(0);
+            match k {
+                1100 => assert_eq!(h.imu.state, SourceState::Ok),
+                2000 => assert_eq!(h.barometer.state, SourceState::Degraded),
+                2600 => assert_eq!(h.barometer.state, SourceState::Lost),
+                2620 => assert_eq!(h.barometer.state, SourceState::Degraded),
+                3700 => assert_eq!(h.barometer.state, SourceState::Ok),
+                _ => {}
+            }
+        }
+        // The reading of tick 999 repeated from 1000 on: the 5th repeat is tick 1004.
+        assert_eq!(stuck_at, Some(999 + u64::from(STUCK_REPEATS)));
+        let h = node.health(0);
+        assert_eq!(h.imu_stuck_samples, 100 - u64::from(STUCK_REPEATS) + 1);
+        assert_eq!((h.imu.to_lost, h.imu.to_ok), (1, 1));
+        assert_eq!(
+            (
+                h.barometer.to_degraded,
+                h.barometer.to_lost,
+                h.barometer.to_ok
+            ),
+            (2, 1, 1)
+        );
+        assert_eq!(h.fix.state, SourceState::Absent);
     }
 }

@@ -13,6 +13,11 @@
 //! bias random walks, s_g and s_a the turn-on biases, g_e = (0, 0, -g) (z up), R = R(alpha) of
 //! eq. (4) (body to earth), and sat() the clip at the full-scale range. The accelerometer
 //! measures the specific force: (0, 0, +g) level at rest, 0 in free fall.
+//!
+//! A fault, `stuck = [start, duration]`: over that window every sample repeats the last
+//! reading before it (gyroscope, accelerometer and the saturation flag frozen, the time
+//! stamp advancing: a hung driver handing on its last value). The biases go on walking
+//! underneath, so the readings after the window are those of a run without the fault.
 
 use super::{ImuReading, Kinematics, Stream};
 use nalgebra::{Matrix3, Vector3};
@@ -87,6 +92,10 @@ pub struct Imu {
     accel: Triad,
     stream: Stream,
     gravity: f64,
+    /// The stuck fault: ticks [from, until) repeat `last`.
+    stuck: (u64, u64),
+    /// The last reading given out.
+    last: Option<ImuReading>,
 }
 
 impl Imu {
@@ -112,7 +121,19 @@ impl Imu {
             ),
             stream,
             gravity,
+            stuck: (0, 0),
+            last: None,
         }
+    }
+
+    /// With the stuck fault of `cfg` on a plant of tick `dt`: the samples of ticks in its
+    /// window repeat the reading before it.
+    pub fn with_stuck(mut self, cfg: &ImuConfig, dt: f64) -> Self {
+        if cfg.stuck[1] > 0.0 {
+            let from = (cfg.stuck[0] / dt).round() as u64;
+            self.stuck = (from, from + (cfg.stuck[1] / dt).round() as u64);
+        }
+        self
     }
 
     /// The sample of tick `k`, `r` = R(alpha) of the tick.
@@ -127,12 +148,19 @@ impl Imu {
         let f = r.transpose() * a;
         let (gyro, gyro_saturated) = self.gyro.sample(&self.stream, k, truth.body_rates);
         let (accel, accel_saturated) = self.accel.sample(&self.stream, k, [f.x, f.y, f.z]);
-        ImuReading {
+        if let Some(last) = self.last {
+            if (self.stuck.0..self.stuck.1).contains(&k) {
+                return ImuReading { t_ns, ..last };
+            }
+        }
+        let reading = ImuReading {
             t_ns,
             gyro,
             accel,
             saturated: gyro_saturated || accel_saturated,
-        }
+        };
+        self.last = Some(reading);
+        reading
     }
 
     /// Gyroscope and accelerometer biases now.
@@ -264,6 +292,37 @@ mod tests {
         assert!(s.accel[2].abs() < 1e-12, "{:?}", s.accel);
         assert_eq!(s.gyro, [0.1, -0.2, 0.3]);
         assert!(!s.saturated);
+    }
+
+    #[test]
+    fn a_stuck_imu_repeats_its_last_reading_over_the_window_and_then_reads_on() {
+        let cfg = ImuConfig {
+            stuck: [0.010, 0.005],
+            ..ImuConfig::of(ImuPart::Icm42688)
+        };
+        let mut stuck = Imu::new(&cfg, Stream::new(3, 1), DT, 9.81).with_stuck(&cfg, DT);
+        let mut healthy = Imu::new(&cfg, Stream::new(3, 1), DT, 9.81);
+        let r = Matrix3::identity();
+        let truth = Kinematics::default();
+        let mut frozen = None;
+        for k in 0..30u64 {
+            let t_ns = k * 1_000_000;
+            let (a, b) = (
+                stuck.sample(k, t_ns, &r, &truth),
+                healthy.sample(k, t_ns, &r, &truth),
+            );
+            assert_eq!(a.t_ns, t_ns);
+            match k {
+                9 => frozen = Some(a),
+                10..=14 => {
+                    let f = frozen.unwrap();
+                    assert_eq!((a.gyro, a.accel), (f.gyro, f.accel), "tick {k}");
+                    assert_ne!(a.gyro, b.gyro);
+                }
+                // Outside the window: the readings of the IMU without the fault.
+                _ => assert_eq!(a, b, "tick {k}"),
+            }
+        }
     }
 
     #[test]

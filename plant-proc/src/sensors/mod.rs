@@ -133,7 +133,8 @@ impl Sensors {
                 Stream::new(seed, IMU),
                 periods[0] as f64 * dt,
                 gravity,
-            ),
+            )
+            .with_stuck(&cfg.imu, dt),
             barometer: barometer::Barometer::new(
                 &cfg.barometer,
                 Stream::new(seed, BAROMETER),
@@ -142,7 +143,8 @@ impl Sensors {
             magnetometer: magnetometer::Magnetometer::new(
                 &cfg.magnetometer,
                 Stream::new(seed, MAGNETOMETER),
-            ),
+            )
+            .with_disturbance(&cfg.magnetometer, dt),
             fix,
             periods,
             dt,

@@ -99,6 +99,9 @@ pub struct ImuConfig {
     pub accel_turn_on_bias: f64,
     /// Accelerometer full-scale range, m/s^2: readings beyond it saturate at it.
     pub accel_range: f64,
+    /// A fault: from `stuck[0]` for `stuck[1]` seconds the IMU repeats its last reading
+    /// (gyroscope and accelerometer frozen, as a hung driver does; 0: none).
+    pub stuck: [f64; 2],
 }
 
 impl ImuConfig {
@@ -120,6 +123,7 @@ impl ImuConfig {
                 accel_bias_random_walk: 6.0e-3,
                 accel_turn_on_bias: 0.196133, // 20 mg
                 accel_range: 156.9064,        // 16 g
+                stuck: [0.0, 0.0],
             },
             ImuPart::Ideal => Self {
                 part,
@@ -132,6 +136,7 @@ impl ImuConfig {
                 accel_bias_random_walk: 0.0,
                 accel_turn_on_bias: 0.0,
                 accel_range: f64::INFINITY,
+                stuck: [0.0, 0.0],
             },
         }
     }
@@ -160,7 +165,7 @@ impl ImuConfig {
                 ));
             }
         }
-        Ok(())
+        fault_window("sensors.imu.stuck", self.stuck)
     }
 }
 
@@ -257,6 +262,57 @@ pub struct MagnetometerConfig {
     pub noise: f64,
     /// Hard-iron offset in the body frame, uT.
     pub hard_iron: [f64; 3],
+    /// A fault: an extra field in the earth frame over a window (a power line, a steel
+    /// structure).
+    pub disturbance: MagneticDisturbance,
+}
+
+/// `sensors.magnetometer.disturbance = { start, duration, field }`: from `start` for
+/// `duration` seconds the magnetometer reads R^T (m_e + `field`) + b_hi + noise (`field` in
+/// the earth frame, uT; duration 0: none).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MagneticDisturbance {
+    /// Start, s.
+    pub start: f64,
+    /// Duration, s (0: no disturbance).
+    pub duration: f64,
+    /// The extra field, earth frame (x, y, z up), uT.
+    pub field: [f64; 3],
+}
+
+impl MagneticDisturbance {
+    pub fn validate(&self) -> Result<(), InvalidValue> {
+        fault_window(
+            "sensors.magnetometer.disturbance",
+            [self.start, self.duration],
+        )?;
+        finite_array("sensors.magnetometer.disturbance.field", &self.field)
+    }
+}
+
+/// A fault's window `[start, duration]` (s): both finite and >= 0; the error names the key
+/// (`name.start` / `name.duration`, or `name[0]` / `name[1]` for an array).
+fn fault_window(name: &str, window: [f64; 2]) -> Result<(), InvalidValue> {
+    let table = name.ends_with("disturbance");
+    for (i, (what, v)) in [("start", window[0]), ("duration", window[1])]
+        .into_iter()
+        .enumerate()
+    {
+        if !(v.is_finite() && v >= 0.0) {
+            let field = if table {
+                format!("{name}.{what}")
+            } else {
+                format!("{name}[{i}]")
+            };
+            return Err(invalid(
+                &field,
+                v,
+                &format!("the fault's {what} must be a finite number of seconds >= 0"),
+            ));
+        }
+    }
+    Ok(())
 }
 
 impl MagnetometerConfig {
@@ -273,6 +329,7 @@ impl MagnetometerConfig {
                 field,
                 noise: 0.3,
                 hard_iron: [0.5, -0.3, 0.2],
+                disturbance: MagneticDisturbance::default(),
             },
             MagnetometerPart::Ideal => Self {
                 part,
@@ -280,6 +337,7 @@ impl MagnetometerConfig {
                 field,
                 noise: 0.0,
                 hard_iron: [0.0; 3],
+                disturbance: MagneticDisturbance::default(),
             },
         }
     }
@@ -295,7 +353,8 @@ impl MagnetometerConfig {
                 "needs a horizontal component (it gives the heading)",
             ));
         }
-        non_negative("sensors.magnetometer.noise", self.noise)
+        non_negative("sensors.magnetometer.noise", self.noise)?;
+        self.disturbance.validate()
     }
 }
 
@@ -388,8 +447,7 @@ impl FixConfig {
         non_negative("sensors.fix.noise[0]", self.noise[0])?;
         non_negative("sensors.fix.noise[1]", self.noise[1])?;
         non_negative("sensors.fix.correlation_time", self.correlation_time)?;
-        non_negative("sensors.fix.outage[0]", self.outage[0])?;
-        non_negative("sensors.fix.outage[1]", self.outage[1])
+        fault_window("sensors.fix.outage", self.outage)
     }
 
     /// The latency in whole ticks of `dt`.
@@ -439,6 +497,7 @@ preset_table!(ImuConfig, ImuTable, part: ImuPart, {
     accel_bias_random_walk: f64,
     accel_turn_on_bias: f64,
     accel_range: f64,
+    stuck: [f64; 2],
 });
 preset_table!(BarometerConfig, BarometerTable, part: BarometerPart, {
     rate_hz: f64,
@@ -450,6 +509,7 @@ preset_table!(MagnetometerConfig, MagnetometerTable, part: MagnetometerPart, {
     field: [f64; 3],
     noise: f64,
     hard_iron: [f64; 3],
+    disturbance: MagneticDisturbance,
 });
 preset_table!(FixConfig, FixTable, source: FixSource, {
     rate_hz: f64,
@@ -506,6 +566,49 @@ mod tests {
         assert_eq!(parse(&text).unwrap(), s);
         let json = serde_json::to_string(&s).unwrap();
         assert_eq!(serde_json::from_str::<SensorsConfig>(&json).unwrap(), s);
+    }
+
+    #[test]
+    fn the_fault_keys_parse_and_a_bad_one_is_named() {
+        let s = parse(
+            "[imu]\nstuck = [15.0, 2.0]\n[magnetometer]\n\
+             disturbance = { start = 10.0, duration = 5.0, field = [20.0, 0.0, 0.0] }\n",
+        )
+        .unwrap();
+        assert_eq!(s.imu.stuck, [15.0, 2.0]);
+        assert_eq!(s.imu.gyro_range, ImuConfig::default().gyro_range);
+        let d = s.magnetometer.disturbance;
+        assert_eq!(
+            (d.start, d.duration, d.field),
+            (10.0, 5.0, [20.0, 0.0, 0.0])
+        );
+        assert!(s.validate(0.001).is_ok());
+        // The table form refuses an unknown key by name and lists the valid ones.
+        let e = parse("[magnetometer]\ndisturbance = { start = 1.0, strength = 3.0 }\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("strength") && e.contains("field"), "{e}");
+        let e = parse("[magnetometer.disturbance]\nfield = [1.0, 2.0]\n").unwrap_err();
+        assert!(e.to_string().contains("3"), "{e}");
+        let mut s = SensorsConfig::default();
+        s.imu.stuck = [-1.0, 2.0];
+        let e = s.validate(0.001).unwrap_err();
+        assert_eq!(e.field, "sensors.imu.stuck[0]");
+        assert!(e.allowed.contains("start"), "{e}");
+        s.imu.stuck = [0.0, 0.0];
+        s.magnetometer.disturbance.duration = f64::NAN;
+        let e = s.validate(0.001).unwrap_err();
+        assert_eq!(e.field, "sensors.magnetometer.disturbance.duration");
+        s.magnetometer.disturbance.duration = 1.0;
+        s.magnetometer.disturbance.field[2] = f64::INFINITY;
+        let e = s.validate(0.001).unwrap_err();
+        assert_eq!(e.field, "sensors.magnetometer.disturbance.field[2]");
+        s.magnetometer.disturbance.field[2] = 0.0;
+        s.fix.outage = [0.0, -5.0];
+        assert_eq!(
+            s.validate(0.001).unwrap_err().field,
+            "sensors.fix.outage[1]"
+        );
     }
 
     #[test]

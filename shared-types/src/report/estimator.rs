@@ -27,6 +27,47 @@ pub struct Fusions {
     pub magnetometer: Outcomes,
 }
 
+/// The health of one sensor as the estimator judges it (docs/SENSORS.md, "Faults").
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum SourceState {
+    /// Its readings are fused.
+    #[default]
+    Ok,
+    /// It reads, but a reading was gated (or, the IMU, clipped at its range) within the last
+    /// second.
+    Degraded,
+    /// No reading of it fused for the lost time (0.5 s), or (the IMU) its readings repeat
+    /// bit for bit: stuck, not trusted.
+    Lost,
+    /// The vehicle has no such sensor (`sensors.fix.source = "none"`).
+    Absent,
+}
+
+/// One sensor's health: its state now and how often it changed.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+pub struct SourceHealth {
+    pub state: SourceState,
+    /// Changes to `degraded`, to `lost`, and back to `ok`.
+    pub to_degraded: u64,
+    pub to_lost: u64,
+    pub to_ok: u64,
+    /// Simulation time of the last change, ns (0: none yet).
+    pub changed_ns: u64,
+}
+
+/// The health of one vehicle's sensors as its estimator judges them.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+pub struct SensorHealth {
+    pub imu: SourceHealth,
+    pub barometer: SourceHealth,
+    pub magnetometer: SourceHealth,
+    pub fix: SourceHealth,
+    /// IMU samples found stuck (each a repeat, bit for bit, of the one before it, once the
+    /// run of repeats reached the detection count) and predicted over without them.
+    pub imu_stuck_samples: u64,
+}
+
 /// The estimate against the truth, one vehicle, from `from_s` on.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Estimation {
