@@ -391,9 +391,17 @@ pub fn plan(
     if let Some(p) = table.planner.priority.filter(|_| rt) {
         planner_args.extend(fifo(p));
     }
+    // Lockstep through an estimator: three loops in a row on two CPUs, and only two may
+    // spin. The plant polls on its CPU, the estimator on the controller's, and the
+    // controller, woken by the estimate's event there, does not (measured: docs/SENSORS.md).
+    let controller_poll_us = if lockstep && a.runs_estimator && a.poll_us.is_none() {
+        0
+    } else {
+        poll_us
+    };
     let controller_args = [
         controller_rt,
-        vec!["--poll-us".into(), poll_us.to_string()],
+        vec!["--poll-us".into(), controller_poll_us.to_string()],
         core(controller_core),
         helper(controller_core),
     ]
@@ -624,9 +632,9 @@ pub fn plan(
             }
         }
     }
-    // The estimator sits between the plant and the controller: on the controller's CPU, just
-    // below it (it wakes first, on the sensors, and hands over the estimate); in lockstep
-    // unpinned and woken by events (both loops' CPUs spin).
+    // The estimator sits between the plant and the controller, on the controller's CPU (at
+    // its priority in real time: it wakes first, on the sensors, and hands over the
+    // estimate; in lockstep it polls there in the controller's place).
     if a.runs_estimator {
         let mut argv = [
             vec![m.bin_dir.join("estimator-proc").display().to_string()],
@@ -637,10 +645,8 @@ pub fn plan(
             argv.extend(fifo(priority(&table.controller, CONTROLLER_FIFO)));
             argv.extend(["--mlock".into(), a.mlock.as_arg().to_string()]);
         }
-        if !lockstep {
-            argv.extend(core(controller_core));
-            argv.extend(["--poll-us".into(), poll_us.to_string()]);
-        }
+        argv.extend(core(controller_core));
+        argv.extend(["--poll-us".into(), poll_us.to_string()]);
         steps.extend(Step::start(
             spec(Role::Estimator, "estimator-proc".into(), os(&argv), 0),
             ready,
@@ -846,10 +852,22 @@ mod tests {
     }
 
     #[test]
-    fn in_lockstep_the_estimator_is_unpinned_and_woken_by_events() {
+    fn in_lockstep_the_estimator_polls_on_the_controllers_cpu_in_its_place() {
         let p = planned_with_estimator(&["--lockstep", "--no-record"], 2).unwrap();
-        let e = argv(specs(&p)[1]);
-        assert_eq!(e, "/b/estimator-proc --prefix quadsim_ --out o --lockstep");
+        let s = specs(&p);
+        assert_eq!(
+            argv(s[1]),
+            "/b/estimator-proc --prefix quadsim_ --out o --lockstep --core 0 --poll-us 200"
+        );
+        assert!(
+            argv(s[2]).ends_with("--lockstep --poll-us 0 --core 0"),
+            "{}",
+            argv(s[2])
+        );
+        // --poll-us given: every loop polls as told.
+        let p = planned_with_estimator(&["--lockstep", "--no-record", "--poll-us", "50"], 2)
+            .unwrap();
+        assert!(argv(specs(&p)[2]).contains("--poll-us 50"));
     }
 
     #[test]
