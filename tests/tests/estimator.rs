@@ -173,3 +173,24 @@ fn real_time_with_the_estimator_accounts_for_every_deadline() {
     let text = std::fs::read_to_string(out.join("estimator_compute.hgrm")).unwrap();
     assert!(text.contains("Total count"));
 }
+
+#[test]
+fn the_gnss_slalom_through_four_processes_equals_the_in_process_run_and_holds_1_m() {
+    let cfg = root().join("scenarios/gnss.toml");
+    let out = fresh_dir("estimator-gnss");
+    let prefix = unique_prefix("eg");
+    let o = launch_into(
+        &out,
+        &prefix,
+        &["--lockstep", "--no-record", "--config", cfg.to_str().unwrap()],
+    );
+    assert!(o.status.success(), "{}", describe(&o));
+    assert!(
+        std::fs::read(out.join("trajectory.csv")).unwrap() == in_process(&cfg, &out),
+        "the GNSS run on the estimate differs from the in-process one"
+    );
+    let plant = report(&out, "plant");
+    assert_eq!(num(&plant, "/failsafe/trips"), 0, "{plant}");
+    let rms = plant["metrics"]["position_rms_tracking"].as_f64().unwrap();
+    assert!(rms <= 1.0, "GNSS: RMS tracking after 5 s {rms} m > 1 m");
+}
