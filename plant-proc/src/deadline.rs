@@ -396,6 +396,65 @@ mod tests {
         assert_eq!(b.counts().loop_misses, 1);
     }
 
+    /// Tick k's miss, with the estimator's evidence (took the sensors at `received`,
+    /// published at `published` after `cpu` ns on the CPU) and the controller's answer.
+    fn miss_through_an_estimator(stage: StageEvidence, controller: Evidence) -> Counts {
+        let mut b = DeadlineBook::new(THR);
+        b.state_published(5, 5 * MS, 5 * MS + 20_000);
+        assert_eq!(b.settle(5, false, 6 * MS, 6 * MS + 10_000), None);
+        b.stage_arrived(5, stage);
+        b.command_arrived(5, controller, 6);
+        assert_eq!(b.unresolved(), 0);
+        assert_eq!(b.counts().misses(), 1);
+        *b.counts()
+    }
+
+    fn stage(received: u64, published: u64, cpu: u64) -> StageEvidence {
+        StageEvidence {
+            received_ns: received,
+            publish_ns: published,
+            compute_cpu_ns: cpu,
+        }
+    }
+
+    #[test]
+    fn a_miss_through_an_estimator_is_told_apart_by_its_evidence() {
+        let t = 5 * MS + 20_000;
+        // It took the sensors 2 ms late.
+        let c = miss_through_an_estimator(
+            stage(t + 2 * MS, t + 2 * MS + 10_000, 9_000),
+            answer(t + 2 * MS + 20_000, t + 2 * MS + 30_000, 9_000),
+        );
+        assert_eq!(c.estimator_late_wakes, 1);
+        // It woke in time but spent 1.5 ms of wall time on 10 us of CPU.
+        let c = miss_through_an_estimator(
+            stage(t + 10_000, t + 1_510_000, 10_000),
+            answer(t + 1_520_000, t + 1_530_000, 9_000),
+        );
+        assert_eq!(c.estimator_descheduled, 1);
+        // Everyone in time and on the CPU, the estimator's 1.1 ms the longer compute.
+        let c = miss_through_an_estimator(
+            stage(t + 10_000, t + 1_110_000, 1_100_000),
+            answer(t + 1_120_000, t + 1_130_000, 9_000),
+        );
+        assert_eq!(c.estimator_loop_misses, 1);
+        assert_eq!(c.code_misses(), 1);
+        // The estimate left in time; the controller took it 1 ms later: its lateness is
+        // measured from the estimate, not the state.
+        let c = miss_through_an_estimator(
+            stage(t + 10_000, t + 30_000, 19_000),
+            answer(t + 1_030_000, t + 1_040_000, 9_000),
+        );
+        assert_eq!(c.controller_late_wakes, 1);
+        // The controller's compute was the long one: a loop miss.
+        let c = miss_through_an_estimator(
+            stage(t + 10_000, t + 30_000, 19_000),
+            answer(t + 40_000, t + 1_240_000, 1_190_000),
+        );
+        assert_eq!((c.loop_misses, c.estimator_loop_misses), (1, 0));
+        assert_eq!(c.not_our_code(), 0);
+    }
+
     fn answer(received: u64, published: u64, cpu: u64) -> Evidence {
         Evidence {
             state_received_ns: received,
