@@ -127,6 +127,11 @@ impl Stage {
         &self.counts
     }
 
+    /// The fleet's size.
+    pub fn vehicles(&self) -> usize {
+        self.vehicles as usize
+    }
+
     pub fn node(&self) -> &EstimatorNode {
         &self.node
     }

@@ -12,6 +12,12 @@
 //! A log made for a fleet ([`FlightLog::new_fleet`]) has, besides these, the fleet topics: one
 //! protobuf message per topic per tick carrying every vehicle ([`fleet`]), and a decimated 3D
 //! view of the fleet on `/scene/fleet`.
+//!
+//! A log made with [`Contents::sensors`] and [`Contents::estimator`] (a run with `[sensors]`
+//! and `[estimator]`) also has the estimation topics, JSON, one message per tick (a fleet's:
+//! vehicle 0's): the sensor readings on [`topics::SENSORS`], the estimated state on
+//! [`topics::ESTIMATE`] and its standard deviations, 3-sigma bounds and error against the true
+//! state on [`topics::ESTIMATE_STATUS`] (docs/SENSORS.md, "In the log").
 
 use mcap::records::MessageHeader;
 use mcap::{Compression, WriteOptions, Writer};
@@ -19,8 +25,8 @@ use planner::Planner;
 use serde::Serialize;
 use serde_json::json;
 use shared_types::{
-    saturation, ActuatorCommand, CycleReport, Finite, ReferenceSample, VehicleState, NO_DURATION,
-    OUTCOME_ON_TIME,
+    saturation, sensor, ActuatorCommand, CycleReport, EstimateStatus, Finite, ReferenceSample,
+    SensorSample, VehicleState, NO_DURATION, OUTCOME_ON_TIME,
 };
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -46,6 +52,8 @@ pub enum LogError {
     Json(#[from] serde_json::Error),
     #[error("flight log: {0} is written only in a log made for a fleet (FlightLog::new_fleet)")]
     NotAFleetLog(&'static str),
+    #[error("flight log: {0} is written only in a log made with it (flightlog::Contents)")]
+    NotInThisLog(&'static str),
     #[error("flight log: decoding a {message} message: {reason}")]
     Decode {
         message: &'static str,
@@ -74,6 +82,12 @@ pub mod topics {
     pub const FLEET_CYCLE: &str = "/quadsim/fleet/cycle";
     /// The fleet in 3D (Foxglove SceneUpdate, JSON), decimated by the caller.
     pub const SCENE_FLEET: &str = "/scene/fleet";
+    /// The vehicle's own sensor readings (`[sensors]`), one message per tick.
+    pub const SENSORS: &str = "/quadsim/sensors";
+    /// The estimator's estimated state (`[estimator]`), schema as [`STATE`].
+    pub const ESTIMATE: &str = "/quadsim/estimate";
+    /// The estimate's standard deviations, 3-sigma bounds and error against the true state.
+    pub const ESTIMATE_STATUS: &str = "/quadsim/estimate/status";
 }
 
 /// The schemas, embedded at build time.
@@ -87,6 +101,8 @@ mod schemas {
     pub const HEALTH: &str = include_str!("../schemas/quadsim/Health.json");
     pub const SCENE: &str = include_str!("../schemas/quadsim/Scene.json");
     pub const RUN: &str = include_str!("../schemas/quadsim/RunInfo.json");
+    pub const SENSORS: &str = include_str!("../schemas/quadsim/SensorSample.json");
+    pub const ESTIMATE_STATUS: &str = include_str!("../schemas/quadsim/EstimateStatus.json");
     pub const FRAME_TRANSFORM: &str = include_str!("../schemas/foxglove/FrameTransform.json");
     pub const SCENE_UPDATE: &str = include_str!("../schemas/foxglove/SceneUpdate.json");
 }
@@ -105,6 +121,38 @@ struct Channels {
     tf: u16,
     trees: u16,
     path: u16,
+}
+
+/// The channels of the estimation topics (None: the log has no such topic).
+#[derive(Debug, Clone, Copy, Default)]
+struct EstimationChannels {
+    sensors: Option<u16>,
+    estimate: Option<u16>,
+    status: Option<u16>,
+}
+
+/// What a log holds beyond the one-vehicle topics of [`FlightLog::new`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Contents {
+    /// The log of a fleet of this many vehicles ([`FlightLog::new_fleet`]).
+    pub fleet: Option<u32>,
+    /// The sensor readings' topic [`topics::SENSORS`] (a run with `[sensors]`).
+    pub sensors: bool,
+    /// The estimator's topics [`topics::ESTIMATE`] and [`topics::ESTIMATE_STATUS`] (a run with
+    /// `[estimator]`).
+    pub estimator: bool,
+}
+
+impl Contents {
+    /// The contents of a run of `scenario`'s fleet, sensors and estimator.
+    pub fn of(scenario: &shared_types::config::Scenario) -> Self {
+        let vehicles = scenario.fleet.vehicles;
+        Self {
+            fleet: (vehicles > 1).then_some(vehicles),
+            sensors: scenario.sensors.enabled,
+            estimator: scenario.estimator.enabled,
+        }
+    }
 }
 
 /// The channels of a fleet log, and its fleet size.
@@ -142,8 +190,34 @@ pub trait Tap: Send {
     fn message(&mut self, channel: u16, sequence: u64, log_time: u64, data: &[u8]);
 }
 
-/// Ring of recent states, to pair each command with its state for the tracking error.
+/// Ring of recent states, to pair each command with its state for the tracking error (and
+/// each estimator status with its state and estimate for the estimation error).
 const STATE_RING: usize = 4096;
+
+/// A state kept in a ring: its seq and what the errors need.
+#[derive(Debug, Clone, Copy)]
+struct Kept {
+    seq: u64,
+    position: [f64; 3],
+    velocity: [f64; 3],
+    euler: [f64; 3],
+}
+
+impl Kept {
+    fn of(s: &VehicleState) -> Self {
+        Self {
+            seq: s.header.seq,
+            position: s.position,
+            velocity: s.velocity,
+            euler: s.euler,
+        }
+    }
+}
+
+/// The entry of `ring` for `seq`, if it holds that one.
+fn kept(ring: &[Option<Kept>], seq: u64) -> Option<Kept> {
+    ring[(seq as usize) % STATE_RING].filter(|k| k.seq == seq)
+}
 
 /// Message counts per topic: the log's part of `recorder.json`. `states`, `commands` and
 /// `cycles` count a fleet's messages themselves (one per tick), `*_entries` their vehicle
@@ -157,8 +231,12 @@ pub struct FlightLog<W: Write + Seek> {
     writer: Writer<W>,
     ch: Channels,
     fleet: Option<FleetChannels>,
+    estimation: EstimationChannels,
+    contents: Contents,
     buf: Vec<u8>,
-    states: Vec<Option<(u64, [f64; 3], f64)>>,
+    /// Recent true states (tracking errors, estimation errors) and estimates, by seq.
+    states: Vec<Option<Kept>>,
+    estimates: Vec<Option<Kept>>,
     counts: Counts,
     infos: Vec<ChannelInfo>,
     tap: Option<Box<dyn Tap>>,
@@ -309,6 +387,88 @@ mod msg {
         pub y: f64,
         pub z: f64,
         pub psi: f64,
+    }
+
+    /// The names of the [`shared_types::sensor`] bits of a bit set, in bit order, written
+    /// straight into the message (no list built first).
+    pub struct Readings(pub u32);
+
+    impl Serialize for Readings {
+        fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+            serializer.collect_seq(super::reading_names(self.0))
+        }
+    }
+
+    #[derive(Serialize)]
+    pub struct Imu {
+        pub t: f64,
+        pub gyro: Xyz,
+        pub accel: Xyz,
+        pub saturated: bool,
+    }
+
+    #[derive(Serialize)]
+    pub struct Barometer {
+        pub t: f64,
+        pub altitude: f64,
+    }
+
+    #[derive(Serialize)]
+    pub struct Magnetometer {
+        pub t: f64,
+        pub field: Xyz,
+    }
+
+    #[derive(Serialize)]
+    pub struct Fix {
+        pub measured_t: f64,
+        pub available_t: f64,
+        pub position: Xyz,
+    }
+
+    #[derive(Serialize)]
+    pub struct Sensors<'a> {
+        pub seq: u64,
+        pub t: f64,
+        pub present: Readings,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        pub imu: Option<Imu>,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        pub barometer: Option<Barometer>,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        pub magnetometer: Option<Magnetometer>,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        pub fix: Option<Fix>,
+        pub rotor_speeds: &'a [f64; 4],
+    }
+
+    #[derive(Serialize)]
+    pub struct Status {
+        pub seq: u64,
+        pub t: f64,
+        pub position_sigma: Xyz,
+        pub position_3sigma: Xyz,
+        pub position_minus_3sigma: Xyz,
+        pub velocity_sigma: Xyz,
+        pub velocity_3sigma: Xyz,
+        pub velocity_minus_3sigma: Xyz,
+        pub attitude_sigma: Xyz,
+        pub attitude_3sigma: Xyz,
+        pub attitude_minus_3sigma: Xyz,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        pub position_error: Option<Xyz>,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        pub velocity_error: Option<Xyz>,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        pub attitude_error: Option<Xyz>,
+        pub accel_bias: Xyz,
+        pub gyro_bias: Xyz,
+        pub rejected: u32,
+        pub rejected_readings: Readings,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        pub compute_cpu_us: Option<f64>,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        pub sensors_to_publish_us: Option<f64>,
     }
 
     #[derive(Serialize)]
@@ -524,6 +684,44 @@ pub fn saturation_names(bits: u32) -> Vec<&'static str> {
     .collect()
 }
 
+/// Names of the readings' bits ([`shared_types::sensor`]), in bit order.
+pub fn reading_names(bits: u32) -> impl Iterator<Item = &'static str> {
+    [
+        (sensor::IMU, "imu"),
+        (sensor::BAROMETER, "barometer"),
+        (sensor::MAGNETOMETER, "magnetometer"),
+        (sensor::FIX, "fix"),
+    ]
+    .into_iter()
+    .filter(move |(b, _)| bits & b != 0)
+    .map(|(_, n)| n)
+}
+
+/// The rotation from the attitude `from` to the attitude `to` (ZYX Euler angles each) as a
+/// rotation vector in `from`'s body frame, rad: Log(q_from^-1 q_to), the angle in [0, pi].
+pub fn attitude_difference(from: &[f64; 3], to: &[f64; 3]) -> [f64; 3] {
+    let [ax, ay, az, aw] = quaternion(from);
+    let [bx, by, bz, bw] = quaternion(to);
+    // conj(a) * b
+    let w = aw * bw + ax * bx + ay * by + az * bz;
+    let x = aw * bx - ax * bw - ay * bz + az * by;
+    let y = aw * by + ax * bz - ay * bw - az * bx;
+    let z = aw * bz - ax * by + ay * bx - az * bw;
+    // The shorter way round: q and -q are the same rotation.
+    let (w, v) = if w < 0.0 {
+        (-w, [-x, -y, -z])
+    } else {
+        (w, [x, y, z])
+    };
+    let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    if n < 1e-12 {
+        // Small angle: Log(q) = 2 v / w to first order.
+        return v.map(|c| 2.0 * c / w.max(1e-300));
+    }
+    let angle = 2.0 * n.atan2(w);
+    v.map(|c| c * angle / n)
+}
+
 impl FlightLog<BufWriter<File>> {
     /// Creates `path` (truncating it).
     pub fn create(path: &Path, run: &serde_json::Value) -> Result<Self, LogError> {
@@ -564,6 +762,21 @@ impl FlightLog<BufWriter<File>> {
         let fleet = (vehicles > 1).then_some(vehicles);
         Self::new_tapped(BufWriter::with_capacity(1 << 16, file), run, fleet, tap)
     }
+
+    /// Creates `path` (truncating it) as the log of `contents`, with a [`Tap`] when given: see
+    /// [`FlightLog::with_contents`].
+    pub fn create_with(
+        path: &Path,
+        run: &serde_json::Value,
+        contents: Contents,
+        tap: Option<Box<dyn Tap>>,
+    ) -> Result<Self, LogError> {
+        let file = File::create(path).map_err(|source| LogError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::with_contents(BufWriter::with_capacity(1 << 16, file), run, contents, tap)
+    }
 }
 
 impl<W: Write + Seek> FlightLog<W> {
@@ -580,9 +793,26 @@ impl<W: Write + Seek> FlightLog<W> {
         Self::start(w, run, Some(vehicles))
     }
 
+    /// Starts the log of `contents`: the channels of [`FlightLog::new`], those of a fleet
+    /// ([`FlightLog::new_fleet`]), and the estimation topics asked for; every message, from the
+    /// first, is also handed to `tap` when given. The channels come in that order, so that a
+    /// log without the estimation topics has the ids it had before they existed.
+    pub fn with_contents(
+        w: W,
+        run: &serde_json::Value,
+        contents: Contents,
+        tap: Option<Box<dyn Tap>>,
+    ) -> Result<Self, LogError> {
+        Self::start_tapped(w, run, contents, tap)
+    }
+
     /// A log of one vehicle (`fleet` None) is written exactly as it was before fleets existed.
     fn start(w: W, run: &serde_json::Value, fleet: Option<u32>) -> Result<Self, LogError> {
-        Self::start_tapped(w, run, fleet, None)
+        let contents = Contents {
+            fleet,
+            ..Contents::default()
+        };
+        Self::start_tapped(w, run, contents, None)
     }
 
     /// [`FlightLog::start`] with a [`Tap`] that sees every message from the first (the run
@@ -590,9 +820,10 @@ impl<W: Write + Seek> FlightLog<W> {
     fn start_tapped(
         w: W,
         run: &serde_json::Value,
-        fleet: Option<u32>,
+        contents: Contents,
         mut tap: Option<Box<dyn Tap>>,
     ) -> Result<Self, LogError> {
+        let fleet = contents.fleet;
         let options = WriteOptions::new()
             .compression(Some(Compression::Zstd))
             .compression_threads(0)
@@ -680,12 +911,57 @@ impl<W: Write + Seek> FlightLog<W> {
                 })
             }
         };
+        let mut channel = |topic: &'static str,
+                           name: &'static str,
+                           schema: &'static str|
+         -> Result<u16, LogError> {
+            let id = writer.add_schema(name, "jsonschema", schema.as_bytes())?;
+            let id = writer.add_channel(id, topic, "json", &meta)?;
+            infos.push(ChannelInfo {
+                id,
+                topic,
+                message_encoding: "json",
+                schema_name: name,
+                schema_encoding: "jsonschema",
+                schema: schema.as_bytes(),
+            });
+            Ok(id)
+        };
+        let estimation = EstimationChannels {
+            sensors: contents
+                .sensors
+                .then(|| channel(topics::SENSORS, "quadsim.SensorSample", schemas::SENSORS))
+                .transpose()?,
+            estimate: contents
+                .estimator
+                .then(|| {
+                    channel(
+                        topics::ESTIMATE,
+                        "quadsim.VehicleState",
+                        schemas::VEHICLE_STATE,
+                    )
+                })
+                .transpose()?,
+            status: contents
+                .estimator
+                .then(|| {
+                    channel(
+                        topics::ESTIMATE_STATUS,
+                        "quadsim.EstimateStatus",
+                        schemas::ESTIMATE_STATUS,
+                    )
+                })
+                .transpose()?,
+        };
         let mut log = Self {
             writer,
             ch,
             fleet,
+            estimation,
+            contents,
             buf: Vec::with_capacity(4096),
             states: vec![None; STATE_RING],
+            estimates: vec![None; STATE_RING],
             counts: Counts::default(),
             infos,
             tap: None,
@@ -706,7 +982,11 @@ impl<W: Write + Seek> FlightLog<W> {
         fleet: Option<u32>,
         tap: Box<dyn Tap>,
     ) -> Result<Self, LogError> {
-        Self::start_tapped(w, run, fleet, Some(tap))
+        let contents = Contents {
+            fleet,
+            ..Contents::default()
+        };
+        Self::start_tapped(w, run, contents, Some(tap))
     }
 
     pub fn counts(&self) -> &Counts {
@@ -887,8 +1167,7 @@ impl<W: Write + Seek> FlightLog<W> {
             },
         };
         self.put(self.ch.tf, s.header.seq, t, &tf)?;
-        self.states[(s.header.seq as usize) % STATE_RING] =
-            Some((s.header.seq, s.position, s.euler[2]));
+        self.keep_truth(s);
         self.counts.states += 1;
         Ok(())
     }
@@ -961,19 +1240,23 @@ impl<W: Write + Seek> FlightLog<W> {
         self.put(self.ch.command, c.header.seq, t, &command)?;
         self.counts.commands += 1;
         self.write_health(c)?;
-        if let Some((seq, p, psi)) = self.states[(c.state_seq as usize) % STATE_RING] {
-            if seq == c.state_seq {
-                let e = msg::TrackingError {
-                    seq,
-                    t: secs(t),
-                    x: p[0] - c.reference[0],
-                    y: p[1] - c.reference[1],
-                    z: p[2] - c.reference[2],
-                    psi: psi - c.reference[3],
-                };
-                self.put(self.ch.error, seq, t, &e)?;
-                self.counts.tracking_errors += 1;
-            }
+        // A fleet log's ring holds vehicle 0's states ([`FlightLog::keep_truth`]): no tracking
+        // error is written for a fleet.
+        if self.fleet.is_some() {
+            return Ok(());
+        }
+        if let Some(s) = kept(&self.states, c.state_seq) {
+            let (seq, p, psi) = (s.seq, s.position, s.euler[2]);
+            let e = msg::TrackingError {
+                seq,
+                t: secs(t),
+                x: p[0] - c.reference[0],
+                y: p[1] - c.reference[1],
+                z: p[2] - c.reference[2],
+                psi: psi - c.reference[3],
+            };
+            self.put(self.ch.error, seq, t, &e)?;
+            self.counts.tracking_errors += 1;
         }
         Ok(())
     }
@@ -1028,6 +1311,160 @@ impl<W: Write + Seek> FlightLog<W> {
         };
         self.put(self.ch.cycle, c.header.seq, c.header.sim_time_ns, &cycle)?;
         self.counts.cycles += 1;
+        Ok(())
+    }
+
+    /// Keeps `s` as the true state of its tick, for the estimation error of its estimator
+    /// status and the tracking error of its command. [`FlightLog::write_state`] keeps every
+    /// state it writes; a fleet log's writer keeps vehicle 0's state of every tick here (its
+    /// fleet states may be decimated, its estimation topics are not).
+    pub fn keep_truth(&mut self, s: &VehicleState) {
+        if s.is_finite() {
+            self.states[(s.header.seq as usize) % STATE_RING] = Some(Kept::of(s));
+        }
+    }
+
+    /// The estimation channel `ch`, or the error naming `topic` for a log made without it.
+    fn estimation_channel(ch: Option<u16>, topic: &'static str) -> Result<u16, LogError> {
+        ch.ok_or(LogError::NotInThisLog(topic))
+    }
+
+    /// A sensor sample on [`topics::SENSORS`] (the log must have been made with
+    /// [`Contents::sensors`]): each reading the sample holds, as an object of its own, at the
+    /// sample's tick. A sample that holds a non-finite number is counted in
+    /// [`Counts::rejected`] and not written.
+    pub fn write_sensors(&mut self, s: &SensorSample) -> Result<(), LogError> {
+        let ch = Self::estimation_channel(self.estimation.sensors, topics::SENSORS)?;
+        if !s.is_finite() {
+            self.counts.rejected += 1;
+            return Ok(());
+        }
+        let has = |bit: u32| s.present & bit != 0;
+        let t = s.header.sim_time_ns;
+        let sample = msg::Sensors {
+            seq: s.header.seq,
+            t: secs(t),
+            present: msg::Readings(s.present),
+            imu: has(sensor::IMU).then(|| msg::Imu {
+                t: secs(s.imu_time_ns),
+                gyro: (&s.gyro).into(),
+                accel: (&s.accel).into(),
+                saturated: has(sensor::IMU_SATURATED),
+            }),
+            barometer: has(sensor::BAROMETER).then_some(msg::Barometer {
+                t: secs(s.barometer_time_ns),
+                altitude: s.altitude,
+            }),
+            magnetometer: has(sensor::MAGNETOMETER).then(|| msg::Magnetometer {
+                t: secs(s.magnetometer_time_ns),
+                field: (&s.field).into(),
+            }),
+            fix: has(sensor::FIX).then(|| msg::Fix {
+                measured_t: secs(s.fix_measured_ns),
+                available_t: secs(s.fix_available_ns),
+                position: (&s.fix_position).into(),
+            }),
+            rotor_speeds: &s.rotor_speeds,
+        };
+        self.put(ch, s.header.seq, t, &sample)?;
+        self.counts.sensors += 1;
+        for (bit, n) in [
+            (sensor::IMU, &mut self.counts.imu_readings),
+            (sensor::BAROMETER, &mut self.counts.barometer_readings),
+            (sensor::MAGNETOMETER, &mut self.counts.magnetometer_readings),
+            (sensor::FIX, &mut self.counts.fix_readings),
+        ] {
+            *n += u64::from(has(bit));
+        }
+        Ok(())
+    }
+
+    /// An estimated state on [`topics::ESTIMATE`] (schema as [`topics::STATE`]'s; the log must
+    /// have been made with [`Contents::estimator`]), kept for the error of its status.
+    pub fn write_estimate(&mut self, s: &VehicleState) -> Result<(), LogError> {
+        let ch = Self::estimation_channel(self.estimation.estimate, topics::ESTIMATE)?;
+        if !s.is_finite() {
+            self.counts.rejected += 1;
+            return Ok(());
+        }
+        let t = s.header.sim_time_ns;
+        let state = msg::State {
+            seq: s.header.seq,
+            t: secs(t),
+            position: (&s.position).into(),
+            velocity: (&s.velocity).into(),
+            euler: msg::Euler {
+                phi: s.euler[0],
+                theta: s.euler[1],
+                psi: s.euler[2],
+            },
+            body_rates: msg::Rates {
+                p: s.body_rates[0],
+                q: s.body_rates[1],
+                r: s.body_rates[2],
+            },
+            rotor_speeds: &s.rotor_speeds,
+        };
+        self.put(ch, s.header.seq, t, &state)?;
+        self.estimates[(s.header.seq as usize) % STATE_RING] = Some(Kept::of(s));
+        self.counts.estimates += 1;
+        Ok(())
+    }
+
+    /// An estimator status on [`topics::ESTIMATE_STATUS`]: the standard deviations and their
+    /// 3-sigma bounds, and, when the estimate and the true state of its tick were written (or
+    /// kept) before, the estimate's error against the truth (estimate minus truth; for the
+    /// attitude the rotation from the true attitude to the estimate, body frame). The timing
+    /// fields are written when measured (a process's; not in process).
+    pub fn write_estimate_status(&mut self, s: &EstimateStatus) -> Result<(), LogError> {
+        let ch = Self::estimation_channel(self.estimation.status, topics::ESTIMATE_STATUS)?;
+        if !s.is_finite() {
+            self.counts.rejected += 1;
+            return Ok(());
+        }
+        let seq = s.header.seq;
+        let t = s.header.sim_time_ns;
+        let scaled = |v: &[f64; 3], k: f64| msg::Xyz {
+            x: k * v[0],
+            y: k * v[1],
+            z: k * v[2],
+        };
+        let truth = kept(&self.states, seq);
+        let estimate = kept(&self.estimates, seq);
+        let pair = truth.zip(estimate);
+        let diff = |a: &[f64; 3], b: &[f64; 3]| msg::Xyz {
+            x: a[0] - b[0],
+            y: a[1] - b[1],
+            z: a[2] - b[2],
+        };
+        let publish = s.header.publish_time_ns;
+        let received = s.sensors_received_ns;
+        let status = msg::Status {
+            seq,
+            t: secs(t),
+            position_sigma: (&s.position_sigma).into(),
+            position_3sigma: scaled(&s.position_sigma, 3.0),
+            position_minus_3sigma: scaled(&s.position_sigma, -3.0),
+            velocity_sigma: (&s.velocity_sigma).into(),
+            velocity_3sigma: scaled(&s.velocity_sigma, 3.0),
+            velocity_minus_3sigma: scaled(&s.velocity_sigma, -3.0),
+            attitude_sigma: (&s.attitude_sigma).into(),
+            attitude_3sigma: scaled(&s.attitude_sigma, 3.0),
+            attitude_minus_3sigma: scaled(&s.attitude_sigma, -3.0),
+            position_error: pair.map(|(t, e)| diff(&e.position, &t.position)),
+            velocity_error: pair.map(|(t, e)| diff(&e.velocity, &t.velocity)),
+            attitude_error: pair.map(|(t, e)| (&attitude_difference(&t.euler, &e.euler)).into()),
+            accel_bias: (&s.accel_bias).into(),
+            gyro_bias: (&s.gyro_bias).into(),
+            rejected: s.rejected,
+            rejected_readings: msg::Readings(s.rejected),
+            compute_cpu_us: (s.compute_cpu_ns > 0).then_some(s.compute_cpu_ns as f64 * 1e-3),
+            sensors_to_publish_us: (received > 0 && publish >= received)
+                .then(|| (publish - received) as f64 * 1e-3),
+        };
+        self.put(ch, seq, t, &status)?;
+        self.counts.estimate_statuses += 1;
+        self.counts.estimation_errors += u64::from(pair.is_some());
         Ok(())
     }
 
@@ -1162,6 +1599,9 @@ impl<W: Write + Seek> FlightLog<W> {
             topics::COMMAND | topics::FLEET_COMMAND => self.counts.missing_commands += missing,
             topics::REFERENCE => self.counts.missing_references += missing,
             topics::CYCLE | topics::FLEET_CYCLE => self.counts.missing_cycles += missing,
+            topics::SENSORS => self.counts.missing_sensors += missing,
+            topics::ESTIMATE => self.counts.missing_estimates += missing,
+            topics::ESTIMATE_STATUS => self.counts.missing_estimate_statuses += missing,
             _ => {}
         }
         Ok(())
@@ -1189,8 +1629,9 @@ impl<W: Write + Seek> FlightLog<W> {
         run: &serde_json::Value,
     ) -> Result<(FlightLog<W2>, Unfinished<W>), LogError> {
         let tap = self.tap.take();
-        let mut next = FlightLog::start_tapped(w, run, self.fleet.map(|f| f.vehicles), tap)?;
+        let mut next = FlightLog::start_tapped(w, run, self.contents, tap)?;
         next.states = std::mem::take(&mut self.states);
+        next.estimates = std::mem::take(&mut self.estimates);
         next.counts = self.counts;
         Ok((next, Unfinished(self.writer)))
     }
@@ -1472,6 +1913,323 @@ mod tests {
             topics_seen,
             [topics::RUN, topics::RUN, topics::STATE, topics::TF],
             "each file's run description, then the state and its transform"
+        );
+    }
+
+    /// Checks `v` against the subset of JSON Schema the quadsim schemas use (types,
+    /// properties, required, additionalProperties, items and their counts, enums, minimum).
+    fn conforms(schema: &serde_json::Value, v: &serde_json::Value, at: &str) -> Result<(), String> {
+        use serde_json::Value;
+        let fail = |what: &str| Err(format!("{at}: {what} ({v})"));
+        match schema["type"].as_str() {
+            Some("object") => {
+                let Some(o) = v.as_object() else {
+                    return fail("not an object");
+                };
+                let props = schema["properties"]
+                    .as_object()
+                    .cloned()
+                    .unwrap_or_default();
+                for key in schema["required"].as_array().into_iter().flatten() {
+                    if !o.contains_key(key.as_str().unwrap()) {
+                        return fail(&format!("{key} missing"));
+                    }
+                }
+                for (key, value) in o {
+                    match props.get(key) {
+                        Some(p) => conforms(p, value, &format!("{at}.{key}"))?,
+                        None if schema["additionalProperties"] == Value::Bool(false) => {
+                            return fail(&format!("{key} not allowed"));
+                        }
+                        None => {}
+                    }
+                }
+            }
+            Some("array") => {
+                let Some(a) = v.as_array() else {
+                    return fail("not an array");
+                };
+                let n = a.len() as u64;
+                if schema["minItems"].as_u64().is_some_and(|m| n < m)
+                    || schema["maxItems"].as_u64().is_some_and(|m| n > m)
+                {
+                    return fail("item count");
+                }
+                if schema["uniqueItems"] == Value::Bool(true) {
+                    for (i, x) in a.iter().enumerate() {
+                        if a[..i].contains(x) {
+                            return fail("repeated item");
+                        }
+                    }
+                }
+                for (i, x) in a.iter().enumerate() {
+                    conforms(&schema["items"], x, &format!("{at}[{i}]"))?;
+                }
+            }
+            Some("number") if !v.is_number() => return fail("not a number"),
+            Some("integer") if !(v.is_u64() || v.is_i64()) => return fail("not an integer"),
+            Some("string") if !v.is_string() => return fail("not a string"),
+            Some("boolean") if !v.is_boolean() => return fail("not a boolean"),
+            _ => {}
+        }
+        if let Some(values) = schema["enum"].as_array() {
+            if !values.contains(v) {
+                return fail("not in the enum");
+            }
+        }
+        if let (Some(min), Some(x)) = (schema["minimum"].as_f64(), v.as_f64()) {
+            if x < min {
+                return fail("under the minimum");
+            }
+        }
+        Ok(())
+    }
+
+    /// Tick k's true state, sensor sample (IMU every tick, the barometer every 20, the
+    /// magnetometer every 10, a fix every 5, the IMU saturated at tick 7), estimate (the truth
+    /// moved by known errors) and status (one fix rejected at tick 10) of vehicle `v`.
+    fn estimation_tick(
+        k: u64,
+        v: u32,
+    ) -> (VehicleState, SensorSample, VehicleState, EstimateStatus) {
+        let mut header = shared_types::Header::new(k, k * 1_000_000);
+        header.vehicle = v;
+        let truth = VehicleState {
+            header,
+            position: [k as f64 * 0.01, 0.5, 1.0],
+            velocity: [0.5, 0.0, 0.1],
+            euler: [0.01, -0.02, 0.03],
+            rotor_speeds: [520.0; 4],
+            ..Default::default()
+        };
+        let mut present = sensor::IMU;
+        for (every, bit) in [
+            (20, sensor::BAROMETER),
+            (10, sensor::MAGNETOMETER),
+            (5, sensor::FIX),
+        ] {
+            if k.is_multiple_of(every) {
+                present |= bit;
+            }
+        }
+        if k == 7 {
+            present |= sensor::IMU_SATURATED;
+        }
+        let sample = SensorSample {
+            header,
+            present,
+            imu_time_ns: header.sim_time_ns,
+            gyro: [0.01, 0.02, 0.03],
+            accel: [0.0, 0.0, 9.81],
+            barometer_time_ns: header.sim_time_ns,
+            altitude: 1.0,
+            magnetometer_time_ns: header.sim_time_ns,
+            field: [21.0, 0.0, -43.0],
+            fix_measured_ns: header.sim_time_ns.saturating_sub(5_000_000),
+            fix_available_ns: header.sim_time_ns,
+            fix_position: truth.position,
+            rotor_speeds: truth.rotor_speeds,
+            ..Default::default()
+        };
+        let estimate = VehicleState {
+            position: [
+                truth.position[0] + 0.001,
+                truth.position[1] - 0.002,
+                truth.position[2],
+            ],
+            velocity: [
+                truth.velocity[0],
+                truth.velocity[1] + 0.01,
+                truth.velocity[2],
+            ],
+            euler: [truth.euler[0], truth.euler[1], truth.euler[2] + 0.004],
+            ..truth
+        };
+        let status = EstimateStatus {
+            header,
+            position_sigma: [0.001, 0.002, 0.003],
+            velocity_sigma: [0.01, 0.01, 0.02],
+            attitude_sigma: [0.005, 0.005, 0.01],
+            accel_bias: [0.1, 0.0, 0.0],
+            gyro_bias: [0.0, 0.001, 0.0],
+            rejected: if k == 10 { sensor::FIX } else { 0 },
+            sensors_received_ns: 1_000,
+            ..Default::default()
+        };
+        (truth, sample, estimate, status)
+    }
+
+    /// A log with every topic of `contents`, every message checked against its channel's
+    /// schema; returns the messages by topic.
+    fn fly_estimation(contents: Contents) -> BTreeMap<&'static str, Vec<serde_json::Value>> {
+        let scenario = shared_types::config::Scenario::paper();
+        let planner = Planner::from_scenario(&scenario).unwrap();
+        let run = json!({"mode": "test", "prefix": "t_", "scenario": {}, "contract_version": 5,
+                         "segment": 0, "segment_seconds": 0.0, "fleet_log_every": 1});
+        let mut log =
+            FlightLog::with_contents(std::io::Cursor::new(Vec::new()), &run, contents, None)
+                .unwrap();
+        let infos = log.channels().to_vec();
+        let vehicles = contents.fleet.unwrap_or(1);
+        fly(&mut log, &planner, contents.fleet.is_some());
+        for k in 0..30u64 {
+            let ticks: Vec<_> = (0..vehicles).map(|v| estimation_tick(k, v)).collect();
+            let (truth, sample, estimate, mut status) = ticks[0];
+            // The estimator's timing, as a process measures it, at tick 3.
+            if k == 3 {
+                status.header.publish_time_ns = 26_000;
+                status.compute_cpu_ns = 12_500;
+            }
+            log.keep_truth(&truth);
+            log.write_sensors(&sample).unwrap();
+            // Tick 20's estimate is lost: its status has no error.
+            if k != 20 {
+                log.write_estimate(&estimate).unwrap();
+            }
+            log.write_estimate_status(&status).unwrap();
+        }
+        let bytes = log.finish_into_inner().into_inner();
+        let mut by_topic: BTreeMap<&'static str, Vec<serde_json::Value>> = BTreeMap::new();
+        for m in mcap::MessageStream::new(&bytes).unwrap() {
+            let m = m.unwrap();
+            let info = infos.iter().find(|c| c.id == m.channel.id).unwrap();
+            if info.message_encoding != "json" {
+                continue;
+            }
+            let schema: serde_json::Value = serde_json::from_slice(info.schema).unwrap();
+            let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+            conforms(&schema, &v, info.topic).unwrap();
+            by_topic.entry(info.topic).or_default().push(v);
+        }
+        by_topic
+    }
+
+    #[test]
+    fn the_estimation_topics_hold_each_reading_its_bounds_and_its_error_and_match_their_schemas() {
+        for fleet in [None, Some(3)] {
+            let contents = Contents {
+                fleet,
+                sensors: true,
+                estimator: true,
+            };
+            let m = fly_estimation(contents);
+            let sensors = &m[topics::SENSORS];
+            assert_eq!(sensors.len(), 30);
+            let n = |key: &str| sensors.iter().filter(|s| s.get(key).is_some()).count();
+            assert_eq!(
+                (n("imu"), n("barometer"), n("magnetometer"), n("fix")),
+                (30, 2, 3, 6)
+            );
+            assert_eq!(
+                sensors[0]["present"],
+                json!(["imu", "barometer", "magnetometer", "fix"])
+            );
+            assert_eq!(sensors[1]["present"], json!(["imu"]));
+            assert_eq!(sensors[7]["imu"]["saturated"], true);
+            assert_eq!(sensors[5]["fix"]["measured_t"], 0.0);
+            assert_eq!(sensors[5]["fix"]["available_t"], 0.005);
+            assert_eq!(m[topics::ESTIMATE].len(), 29);
+            let status = &m[topics::ESTIMATE_STATUS];
+            assert_eq!(status.len(), 30);
+            let s = &status[12];
+            let three = 3.0 * 0.003;
+            assert_eq!(
+                s["position_3sigma"],
+                json!({"x": 0.003, "y": 0.006, "z": three})
+            );
+            assert_eq!(
+                s["position_minus_3sigma"],
+                json!({"x": -0.003, "y": -0.006, "z": -three})
+            );
+            // Estimate minus truth.
+            let e = &s["position_error"];
+            assert!((e["x"].as_f64().unwrap() - 0.001).abs() < 1e-12, "{e}");
+            assert!((e["y"].as_f64().unwrap() + 0.002).abs() < 1e-12, "{e}");
+            assert!((s["velocity_error"]["y"].as_f64().unwrap() - 0.01).abs() < 1e-12);
+            // A yaw error of 4 mrad, nearly level: about 4 mrad about the body z axis.
+            let a = &s["attitude_error"];
+            assert!((a["z"].as_f64().unwrap() - 0.004).abs() < 1e-4, "{a}");
+            assert!(a["x"].as_f64().unwrap().abs() < 1e-4, "{a}");
+            assert_eq!(status[10]["rejected_readings"], json!(["fix"]));
+            assert_eq!(status[10]["rejected"], 8);
+            // The lost estimate's status has no error; timing only when measured.
+            assert!(status[20].get("position_error").is_none());
+            assert!(status[21].get("position_error").is_some());
+            assert_eq!(status[3]["compute_cpu_us"], 12.5);
+            assert_eq!(status[3]["sensors_to_publish_us"], 25.0);
+            assert!(status[4].get("compute_cpu_us").is_none());
+            assert!(status[4].get("sensors_to_publish_us").is_none());
+        }
+    }
+
+    #[test]
+    fn a_log_has_the_estimation_topics_it_was_made_with_and_no_others() {
+        let run = json!({"mode": "test"});
+        let (_, sample, estimate, status) = estimation_tick(0, 0);
+        let sensors_only = Contents {
+            sensors: true,
+            ..Contents::default()
+        };
+        let mut log =
+            FlightLog::with_contents(std::io::Cursor::new(Vec::new()), &run, sensors_only, None)
+                .unwrap();
+        let topics_of = |log: &FlightLog<_>| -> Vec<&str> {
+            log.channels().iter().map(|c| c.topic).collect::<Vec<_>>()
+        };
+        assert_eq!(topics_of(&log).len(), 13);
+        assert_eq!(topics_of(&log)[12], topics::SENSORS);
+        log.write_sensors(&sample).unwrap();
+        assert!(matches!(
+            log.write_estimate(&estimate),
+            Err(LogError::NotInThisLog(topics::ESTIMATE))
+        ));
+        assert!(log.write_estimate_status(&status).is_err());
+        // The channels of a log without them are those it had before they existed.
+        let plain = FlightLog::new(std::io::Cursor::new(Vec::new()), &run).unwrap();
+        assert_eq!(topics_of(&plain).len(), 12);
+        assert!(plain
+            .channels()
+            .iter()
+            .all(|c| !c.topic.contains("estimate")));
+        let mut plain = plain;
+        assert!(plain.write_sensors(&sample).is_err());
+        // A non-finite reading is not written, and counted.
+        let mut bad = sample;
+        bad.gyro[1] = f64::NAN;
+        log.write_sensors(&bad).unwrap();
+        assert_eq!((log.counts().sensors, log.counts().rejected), (1, 1));
+        assert_eq!(log.counts().imu_readings, 1);
+        assert_eq!(log.counts().fix_readings, 1);
+    }
+
+    #[test]
+    fn the_attitude_difference_is_the_body_frame_rotation_vector() {
+        let e = [0.3, -0.5, 2.0];
+        assert_eq!(attitude_difference(&e, &e), [0.0; 3]);
+        // Level: a yaw difference is a rotation about body z.
+        let d = attitude_difference(&[0.0, 0.0, 0.1], &[0.0, 0.0, 0.35]);
+        assert!((d[2] - 0.25).abs() < 1e-12 && d[0].abs() < 1e-12 && d[1].abs() < 1e-12);
+        // Across +-pi: the short way round.
+        let d = attitude_difference(&[0.0, 0.0, 3.1], &[0.0, 0.0, -3.1]);
+        assert!(
+            (d[2] - (2.0 * std::f64::consts::PI - 6.2)).abs() < 1e-9,
+            "{d:?}"
+        );
+        // From attitude a, rolling by 0.2 about the body x axis gives b: R_b = R_a R_x(0.2).
+        let a = [0.0, 0.3, 0.7];
+        let ra = plant::dynamics::rotation(&a);
+        let rx = plant::dynamics::rotation(&[0.2, 0.0, 0.0]);
+        let rb = ra * rx;
+        // ZYX angles of R_b.
+        let b = [
+            rb[(2, 1)].atan2(rb[(2, 2)]),
+            (-rb[(2, 0)]).asin(),
+            rb[(1, 0)].atan2(rb[(0, 0)]),
+        ];
+        let d = attitude_difference(&a, &b);
+        assert!(
+            (d[0] - 0.2).abs() < 1e-12 && d[1].abs() < 1e-12 && d[2].abs() < 1e-12,
+            "{d:?}"
         );
     }
 

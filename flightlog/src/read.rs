@@ -52,6 +52,12 @@ pub struct Flight {
     pub wake_jitter_us: Vec<f64>,
     pub deadline_slack_us: Vec<f64>,
     pub gaps: Vec<Gap>,
+    /// The readings the sensor samples of [`topics::SENSORS`] held, by kind (`imu`,
+    /// `barometer`, `magnetometer`, `fix`).
+    pub sensor_readings: BTreeMap<String, u64>,
+    /// Statuses of [`topics::ESTIMATE_STATUS`] that carry the estimate's error against the
+    /// true state.
+    pub estimation_errors: u64,
     /// The run description of `/quadsim/run`.
     pub run: Value,
     /// The file had no summary (its writer was killed); `read_error` says where it stopped.
@@ -222,6 +228,15 @@ fn read_message(
                     points.iter().map(|p| [f(p, "/x"), f(p, "/y")]).collect(),
                 );
             }
+        }
+        topics::SENSORS => {
+            for name in v["present"].as_array().into_iter().flatten() {
+                let name = name.as_str().unwrap_or("?").to_string();
+                *flight.sensor_readings.entry(name).or_insert(0) += 1;
+            }
+        }
+        topics::ESTIMATE_STATUS => {
+            flight.estimation_errors += u64::from(v.get("position_error").is_some());
         }
         // The first segment's run description (later ones add their index).
         topics::RUN if flight.run.is_null() => flight.run = v,

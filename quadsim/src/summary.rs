@@ -258,13 +258,32 @@ pub struct LogLoss {
     pub csv_dropped: u64,
     pub torn: u64,
     pub mcap: out::McapMissing,
+    /// The estimation topics' samples missing from flight.mcap (in `total`; `summary.json`'s
+    /// `mcap_missing` has no field for them: the recorder's report has them by topic).
+    pub estimation: EstimationMissing,
     /// A recorder that wrote no report left a log whose loss nobody counted.
     pub recorder_silent: bool,
 }
 
+/// Samples of the estimation topics missing from flight.mcap (gaps in their sequence numbers,
+/// the recorder's `missing_sensors`, `missing_estimates`, `missing_estimate_statuses`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct EstimationMissing {
+    pub sensors: u64,
+    pub estimates: u64,
+    pub statuses: u64,
+}
+
+impl EstimationMissing {
+    pub fn total(&self) -> u64 {
+        self.sensors + self.estimates + self.statuses
+    }
+}
+
 /// What the logs lost. CSV: rows the plant dropped (real time, a full ring), and a torn last
 /// row. MCAP: samples missing per topic (gaps in the sequence numbers), less the states the
-/// plant did not publish on purpose (fault injection). `trajectory`: from
+/// plant did not publish on purpose (fault injection); the estimation topics' samples
+/// (sensors, estimates, estimator statuses). `trajectory`: from
 /// [`check_trajectory`]; `flight_log_exists`: the run has a `flight.mcap`.
 pub fn log_loss(
     r: &Reports,
@@ -288,8 +307,18 @@ pub fn log_loss(
         references: m.missing_references,
         cycles: m.missing_cycles,
     };
+    let estimation = EstimationMissing {
+        sensors: m.missing_sensors,
+        estimates: m.missing_estimates,
+        statuses: m.missing_estimate_statuses,
+    };
     let recorder_silent = recorder.is_none() && flight_log_exists;
-    let total = csv_dropped + torn + file_missing + mcap.total() + u64::from(recorder_silent);
+    let total = csv_dropped
+        + torn
+        + file_missing
+        + mcap.total()
+        + estimation.total()
+        + u64::from(recorder_silent);
     let summary = out::LogLoss {
         total,
         trajectory_file: trajectory.map(|c| c.name.to_string()),
@@ -308,6 +337,7 @@ pub fn log_loss(
         csv_dropped: csv_dropped + file_missing,
         torn,
         mcap,
+        estimation,
         recorder_silent,
     }
 }
@@ -435,6 +465,8 @@ pub fn summary_of(
             controller_input: controller.and_then(|c| c.input.clone()),
             counts: e.counts,
             fusions: e.fusions,
+            health: e.health,
+            vehicles_with_a_source_lost: e.vehicles_with_a_source_lost,
         }),
     }
 }
@@ -546,6 +578,39 @@ fn text(
             }
         );
     }
+    if let Some(e) = &summary.estimator {
+        let f = &e.fusions;
+        let h = &e.health;
+        let state = |s: report::estimator::SourceState| {
+            serde_json::to_value(s)
+                .ok()
+                .and_then(|v| v.as_str().map(str::to_string))
+                .unwrap_or_default()
+        };
+        let _ = writeln!(
+            out,
+            "  estimator ({} input): {} estimates, {} sensor gaps; fused/gated fixes {}/{}, barometer {}/{}, magnetometer {}/{}; IMU samples clipped {}, stuck {}; vehicle 0's sources at the end: IMU {}, barometer {}, magnetometer {}, fix {}{}",
+            e.controller_input.as_deref().unwrap_or("?"),
+            e.counts.estimates_published,
+            e.counts.sensor_gaps,
+            f.position.fused,
+            f.position.gated,
+            f.altitude.fused,
+            f.altitude.gated,
+            f.magnetometer.fused,
+            f.magnetometer.gated,
+            f.imu_saturated,
+            h.imu_stuck_samples,
+            state(h.imu.state),
+            state(h.barometer.state),
+            state(h.magnetometer.state),
+            state(h.fix.state),
+            match e.vehicles_with_a_source_lost {
+                0 => String::new(),
+                n => format!("; {n} vehicles with a source lost"),
+            }
+        );
+    }
     if let Some(p) = plant.filter(|p| p.mode == "real-time") {
         let _ = writeln!(
             out,
@@ -571,13 +636,20 @@ fn text(
     } else {
         let _ = writeln!(
             out,
-            "  LOG LOSS: {logged} {} rows dropped{}; flight.mcap missing states {}, commands {}, references {}, cycle reports {}{}",
+            "  LOG LOSS: {logged} {} rows dropped{}; flight.mcap missing states {}, commands {}, references {}, cycle reports {}{}{}",
             loss.csv_dropped,
             if loss.torn > 0 { ", 1 torn row removed" } else { "" },
             loss.mcap.states,
             loss.mcap.commands,
             loss.mcap.references,
             loss.mcap.cycles,
+            match loss.estimation {
+                e if e.total() > 0 => format!(
+                    ", sensor samples {}, estimates {}, estimator statuses {}",
+                    e.sensors, e.estimates, e.statuses
+                ),
+                _ => String::new(),
+            },
             if allow_log_loss { " (allowed)" } else { " (exit status 3; --allow-log-loss accepts it)" }
         );
         if loss.recorder_silent {
@@ -772,6 +844,32 @@ mod tests {
         // The larger of the two views of the commands' loss.
         assert_eq!(l.mcap.commands, 3);
         assert_eq!(l.total, 2 + 1 + 3);
+    }
+
+    #[test]
+    fn the_estimation_topics_losses_are_a_log_loss() {
+        let messages = Messages {
+            sensors: 100,
+            estimates: 98,
+            estimate_statuses: 97,
+            missing_sensors: 1,
+            missing_estimates: 3,
+            missing_estimate_statuses: 4,
+            ..Messages::default()
+        };
+        let r = reports(plant(0, 0), Some(recorder(messages, 0)));
+        let l = log_loss(&r, Some(csv(10, false)), true, false);
+        assert_eq!(
+            l.estimation,
+            EstimationMissing {
+                sensors: 1,
+                estimates: 3,
+                statuses: 4
+            }
+        );
+        assert_eq!(l.total, 8);
+        assert_eq!(l.summary.total, 8);
+        assert_eq!(l.mcap.total(), 0);
     }
 
     #[test]

@@ -47,8 +47,9 @@ pub struct Cli {
     #[arg(long, value_name = "ADDR")]
     pub live: Option<String>,
     /// The live view sends the per-tick topics (state, /tf, command, tracking error, cycle,
-    /// the fleet topics) and the references every this many ticks (10: 100 Hz of a 1 kHz run;
-    /// 1: every sample). The file keeps every message.
+    /// the sensors, the estimate and its status, the fleet topics) and the references every
+    /// this many ticks (10: 100 Hz of a 1 kHz run; 1: every sample). The file keeps every
+    /// message.
     #[arg(long, value_name = "TICKS", default_value_t = 10)]
     pub live_every: u64,
 }

@@ -72,7 +72,10 @@ pub fn rate(topic: &str) -> Rate {
         | topics::REFERENCE
         | topics::FLEET_STATE
         | topics::FLEET_COMMAND
-        | topics::FLEET_CYCLE => Rate::Decimated,
+        | topics::FLEET_CYCLE
+        | topics::SENSORS
+        | topics::ESTIMATE
+        | topics::ESTIMATE_STATUS => Rate::Decimated,
         _ => Rate::Every,
     }
 }
@@ -105,7 +108,8 @@ impl Decimation {
     }
 }
 
-/// Most channel ids of a log (the single-vehicle log has 11 channels, a fleet log 15).
+/// Most channel ids of a log (the single-vehicle log has 12 channels, a fleet log 16, and the
+/// estimation topics 3 more).
 const MAX_CHANNELS: usize = 32;
 
 /// What the live view did, per topic: messages queued for the clients, and messages dropped
@@ -428,6 +432,9 @@ mod tests {
             topics::TF,
             topics::COMMAND,
             topics::FLEET_STATE,
+            topics::SENSORS,
+            topics::ESTIMATE,
+            topics::ESTIMATE_STATUS,
         ] {
             assert!(d.passes(topic, 0));
             assert!(!d.passes(topic, 1));

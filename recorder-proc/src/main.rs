@@ -1,5 +1,6 @@
-//! `quadsim-recorder`: writes every state, command, reference and cycle report of a run to one
-//! MCAP file, in its own process, off the 1 kHz path.
+//! `quadsim-recorder`: writes every state, command, reference and cycle report of a run (and,
+//! with `[sensors]` and `[estimator]`, every sensor sample, estimate and estimator status) to
+//! one MCAP file, in its own process, off the 1 kHz path.
 //!
 //! It subscribes with buffers large enough for a stall of the host (1 s of states and cycle
 //! reports, 2048 references, 256 commands), drains them every `--poll-ms`, checks every topic's
@@ -44,7 +45,8 @@ fn run() -> Result<()> {
     let cfg = ipc::config(&cli.common.prefix, cli.common.delivery())?;
     let node = ipc::node(&cfg, "recorder")?;
     let vehicles = scenario.fleet.vehicles;
-    let ports = wire::open(&node, vehicles)?;
+    let contents = flightlog::Contents::of(&scenario);
+    let ports = wire::open(&node, vehicles, contents)?;
 
     let path = cli.common.out.join(&cli.mcap);
     let fleet_every = args::fleet_log_every(cli.fleet_log_every, vehicles, cli.common.lockstep);
@@ -67,7 +69,7 @@ fn run() -> Result<()> {
     let mut live = live_address
         .map(|addr| wire::start_live(addr, decimation, cli.common.core))
         .transpose()?;
-    let log = segments.create(vehicles, live.as_mut().and_then(|l| l.tap()))?;
+    let log = segments.create(contents, live.as_mut().and_then(|l| l.tap()))?;
     process::go_live("quadsim-recorder", &cli.common)?;
     let buffers = ipc::Buffers::for_fleet(vehicles);
     let options = run_loop::Options {
@@ -99,8 +101,16 @@ fn run() -> Result<()> {
         live.clone(),
     );
     process::write_report(&cli.common.out, "recorder", fields, &[])?;
+    let estimation = if contents.sensors || contents.estimator {
+        format!(
+            ", {} sensor samples, {} estimates, {} estimator statuses",
+            counts.sensors, counts.estimates, counts.estimate_statuses
+        )
+    } else {
+        String::new()
+    };
     eprintln!(
-        "quadsim-recorder: {outcome}: {} states, {} commands, {} references, {} gaps ({} samples missing) in {}",
+        "quadsim-recorder: {outcome}: {} states, {} commands, {} references{estimation}, {} gaps ({} samples missing) in {}",
         counts.states, counts.commands, counts.references, counts.gaps, counts.missing,
         path.display()
     );

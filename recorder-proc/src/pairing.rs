@@ -1,5 +1,6 @@
 //! The recorder's node: each command is logged with what the plant did with it, and a command
-//! that never reached the log is counted. No IPC, no clock, no I/O: the caller writes what
+//! that never reached the log is counted; each estimator status waits for the state and the
+//! estimate of its tick ([`StatusPairing`]). No IPC, no clock, no I/O: the caller writes what
 //! [`Pairing::ready`] and [`Pairing::finish`] hand out.
 //!
 //! The plant's cycle report of state k says whether the command answering k was applied on time
@@ -8,7 +9,8 @@
 //! logged is a lost command even when the commands' own numbers show no gap (a controller that
 //! failed and was restarted numbers from 0 again).
 
-use shared_types::{ActuatorCommand, CycleReport, OUTCOME_ON_TIME};
+use shared_types::{ActuatorCommand, CycleReport, EstimateStatus, OUTCOME_ON_TIME};
+use std::collections::VecDeque;
 
 /// Outcomes of this many recent cycles are kept.
 pub const OUTCOMES: usize = 4096;
@@ -128,6 +130,86 @@ impl Pairing {
     }
 }
 
+/// Estimator statuses waiting for the true state and the estimate of their tick, so that each
+/// is logged with the estimate's error against the truth whatever order the three services
+/// are drained in (the estimator publishes the estimate, then the status, of a tick while the
+/// plant publishes its state). A status is handed out once the state and the estimate of its
+/// tick, or later ones (the tick's own were lost: no error), have arrived, or after
+/// [`PENDING_TICKS`] newer statuses.
+pub struct StatusPairing {
+    pending: VecDeque<EstimateStatus>,
+    newest_state: Option<u64>,
+    newest_estimate: Option<u64>,
+    newest_status: Option<u64>,
+}
+
+impl Default for StatusPairing {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+fn newer(newest: &mut Option<u64>, seq: u64) {
+    *newest = Some(newest.map_or(seq, |n| n.max(seq)));
+}
+
+impl StatusPairing {
+    pub fn new() -> Self {
+        Self {
+            pending: VecDeque::with_capacity(256),
+            newest_state: None,
+            newest_estimate: None,
+            newest_status: None,
+        }
+    }
+
+    /// The true state of tick `seq` arrived (and was kept by the log).
+    pub fn on_state(&mut self, seq: u64) {
+        newer(&mut self.newest_state, seq);
+    }
+
+    /// The estimate of tick `seq` arrived (and was logged).
+    pub fn on_estimate(&mut self, seq: u64) {
+        newer(&mut self.newest_estimate, seq);
+    }
+
+    /// A status arrived: it waits for its tick's state and estimate.
+    pub fn on_status(&mut self, s: &EstimateStatus) {
+        newer(&mut self.newest_status, s.header.seq);
+        self.pending.push_back(*s);
+    }
+
+    /// Hands `write` every status, in order, whose state and estimate are in (or known lost),
+    /// or that waited too long.
+    pub fn ready<E>(
+        &mut self,
+        mut write: impl FnMut(&EstimateStatus) -> Result<(), E>,
+    ) -> Result<(), E> {
+        while let Some(s) = self.pending.front() {
+            let k = s.header.seq;
+            let arrived = |n: Option<u64>| n.is_some_and(|n| n >= k);
+            let waited = self.newest_status.is_some_and(|n| n > k + PENDING_TICKS);
+            if !(arrived(self.newest_state) && arrived(self.newest_estimate) || waited) {
+                break;
+            }
+            write(s)?;
+            self.pending.pop_front();
+        }
+        Ok(())
+    }
+
+    /// At the end: every status still waiting, in order.
+    pub fn finish<E>(
+        &mut self,
+        mut write: impl FnMut(&EstimateStatus) -> Result<(), E>,
+    ) -> Result<(), E> {
+        for s in self.pending.drain(..) {
+            write(&s)?;
+        }
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -209,6 +291,64 @@ mod tests {
         p.on_cycle(&cycle(7, true));
         p.on_cycle(&cycle(7 + OUTCOMES as u64, true));
         assert_eq!(p.unlogged_commands(), 1);
+    }
+
+    fn status(k: u64) -> EstimateStatus {
+        EstimateStatus {
+            header: Header::new(k, 0),
+            ..Default::default()
+        }
+    }
+
+    fn ready_statuses(p: &mut StatusPairing) -> Vec<u64> {
+        let mut out = Vec::new();
+        p.ready(|s| {
+            out.push(s.header.seq);
+            Ok::<(), ()>(())
+        })
+        .unwrap();
+        out
+    }
+
+    #[test]
+    fn a_status_waits_for_the_state_and_the_estimate_of_its_tick() {
+        let mut p = StatusPairing::new();
+        p.on_estimate(0);
+        p.on_status(&status(0));
+        assert!(ready_statuses(&mut p).is_empty(), "no state yet");
+        p.on_state(0);
+        assert_eq!(ready_statuses(&mut p), vec![0]);
+        // The state first, then the status, then its estimate.
+        p.on_state(1);
+        p.on_status(&status(1));
+        assert!(ready_statuses(&mut p).is_empty(), "no estimate yet");
+        p.on_estimate(1);
+        assert_eq!(ready_statuses(&mut p), vec![1]);
+    }
+
+    #[test]
+    fn a_lost_state_or_estimate_does_not_hold_the_status_back() {
+        let mut p = StatusPairing::new();
+        // State 3 was lost (or dropped by fault injection): state 4 says it will not come.
+        p.on_estimate(3);
+        p.on_status(&status(3));
+        p.on_state(4);
+        assert_eq!(ready_statuses(&mut p), vec![3]);
+        // Neither comes: the status is written after PENDING_TICKS newer statuses.
+        p.on_status(&status(5));
+        for k in 6..=5 + PENDING_TICKS {
+            p.on_status(&status(k));
+        }
+        assert!(ready_statuses(&mut p).is_empty());
+        p.on_status(&status(6 + PENDING_TICKS));
+        assert_eq!(ready_statuses(&mut p), vec![5]);
+        let mut rest = 0;
+        p.finish(|_| {
+            rest += 1;
+            Ok::<(), ()>(())
+        })
+        .unwrap();
+        assert_eq!(rest, PENDING_TICKS + 1, "finish hands out what still waits");
     }
 
     #[test]

@@ -1,15 +1,21 @@
 //! The recorder's loop: drains the run's subscriptions every poll period into the flight log,
 //! checks every topic's sequence numbers (a gap is logged as `/quadsim/gap`), pairs commands with
-//! the plant's cycle reports ([`Pairing`]), rolls the log over into segments, and flushes.
+//! the plant's cycle reports ([`Pairing`]) and each estimator status with the state and the
+//! estimate of its tick ([`StatusPairing`]), rolls the log over into segments, and flushes.
 
 use anyhow::{Context, Result};
-use flightlog::{segment_path, topics, FlightLog, SeqCheck, Tap, Unfinished, FLEET_SCENE_EVERY};
+use flightlog::{
+    segment_path, topics, Contents, FlightLog, SeqCheck, Tap, Unfinished, FLEET_SCENE_EVERY,
+};
 use planner::Planner;
-use recorder::pairing::Pairing;
+use recorder::pairing::{Pairing, StatusPairing};
 use runtime::clock::{monotonic_ns, sleep_until};
 use runtime::ipc::{self, Svc};
 use shared_types::report::recorder::RunInfo;
-use shared_types::{ActuatorCommand, CycleReport, ReferenceSample, VehicleState, FLAG_END_OF_RUN};
+use shared_types::{
+    ActuatorCommand, CycleReport, EstimateStatus, ReferenceSample, SensorSample, Stamped,
+    VehicleState, FLAG_END_OF_RUN,
+};
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::PathBuf;
@@ -24,6 +30,11 @@ pub struct Ports {
     pub commands: Subscriber<ActuatorCommand>,
     pub references: Subscriber<ReferenceSample>,
     pub cycles: Subscriber<CycleReport>,
+    /// The sensor samples (a run with `[sensors]`), the estimates and the estimator's statuses
+    /// (with `[estimator]`): vehicle 0's entries are logged.
+    pub sensors: Option<Subscriber<SensorSample>>,
+    pub estimates: Option<Subscriber<VehicleState>>,
+    pub statuses: Option<Subscriber<EstimateStatus>>,
     /// Fleet size N: one vehicle's samples are logged as JSON, one message per sample; a
     /// fleet's as one protobuf message per sample with every vehicle.
     pub vehicles: u32,
@@ -106,13 +117,9 @@ impl<'a> Segments<'a> {
 
     /// The first segment's file, with its scene window; `tap` (the live view) sees every
     /// message of every segment. The next segment's file is created ahead, in the background.
-    pub fn create(&mut self, vehicles: u32, tap: Option<Box<dyn Tap>>) -> Result<Log> {
+    pub fn create(&mut self, contents: Contents, tap: Option<Box<dyn Tap>>) -> Result<Log> {
         let info = serde_json::to_value(&self.run_info)?;
-        let mut log = match tap {
-            Some(tap) => FlightLog::create_tapped(&self.path, &info, vehicles, tap)?,
-            None if vehicles > 1 => FlightLog::create_fleet(&self.path, &info, vehicles)?,
-            None => FlightLog::create(&self.path, &info)?,
-        };
+        let mut log = FlightLog::create_with(&self.path, &info, contents, tap)?;
         log.write_scene_window(self.planner, self.duration, self.window(0))?;
         log.flush()?;
         self.prepare(None)?;
@@ -232,6 +239,88 @@ pub struct Run {
     pub log: Log,
 }
 
+/// Vehicle 0's entry of a batch (the first, in vehicle order).
+fn vehicle0<T: Stamped>(batch: &[T]) -> Option<&T> {
+    batch
+        .iter()
+        .find(|e| e.header().vehicle == 0)
+        .or(batch.first())
+}
+
+/// The sequence checks of the estimation topics, and the statuses waiting for their tick.
+#[derive(Default)]
+struct Estimation {
+    sensors: SeqCheck,
+    estimates: SeqCheck,
+    statuses: SeqCheck,
+    pairing: StatusPairing,
+}
+
+/// Whether a sample numbered `seq` is new on its topic (not a repeat, e.g. an end-of-run
+/// sample sent again): a repeat is neither logged nor counted.
+fn is_new(check: &SeqCheck, seq: u64) -> bool {
+    check.last().is_none_or(|last| seq > last)
+}
+
+impl Estimation {
+    /// Drains the estimation services into `log`: sensor samples, estimates, then statuses,
+    /// each status once its tick's state and estimate are in. Returns whether any came.
+    fn drain(&mut self, ports: &Ports, log: &mut Log) -> Result<bool> {
+        let mut any = false;
+        if let Some(sub) = ports.sensors.as_ref() {
+            while let Some(sample) = sub.receive().context("receiving sensor samples")? {
+                let Some(s) = vehicle0(sample.payload()) else {
+                    continue;
+                };
+                any = true;
+                let (seq, t) = (s.header.seq, s.header.sim_time_ns);
+                if !is_new(&self.sensors, seq) {
+                    continue;
+                }
+                if let Some(expected) = self.sensors.check(seq) {
+                    log.write_gap(topics::SENSORS, t, expected, seq)?;
+                }
+                log.write_sensors(s)?;
+            }
+        }
+        if let Some(sub) = ports.estimates.as_ref() {
+            while let Some(sample) = sub.receive().context("receiving estimates")? {
+                let Some(e) = vehicle0(sample.payload()) else {
+                    continue;
+                };
+                any = true;
+                let (seq, t) = (e.header.seq, e.header.sim_time_ns);
+                if !is_new(&self.estimates, seq) {
+                    continue;
+                }
+                if let Some(expected) = self.estimates.check(seq) {
+                    log.write_gap(topics::ESTIMATE, t, expected, seq)?;
+                }
+                log.write_estimate(e)?;
+                self.pairing.on_estimate(seq);
+            }
+        }
+        if let Some(sub) = ports.statuses.as_ref() {
+            while let Some(sample) = sub.receive().context("receiving estimator statuses")? {
+                let Some(s) = vehicle0(sample.payload()) else {
+                    continue;
+                };
+                any = true;
+                let (seq, t) = (s.header.seq, s.header.sim_time_ns);
+                if !is_new(&self.statuses, seq) {
+                    continue;
+                }
+                if let Some(expected) = self.statuses.check(seq) {
+                    log.write_gap(topics::ESTIMATE_STATUS, t, expected, seq)?;
+                }
+                self.pairing.on_status(s);
+            }
+        }
+        self.pairing.ready(|s| log.write_estimate_status(s))?;
+        Ok(any)
+    }
+}
+
 /// Records until the end of the run, the plant's silence, or a termination request.
 pub fn run(
     ports: &Ports,
@@ -244,6 +333,7 @@ pub fn run(
     let mut seq_reference = SeqCheck::default();
     let mut seq_cycle = SeqCheck::default();
     let mut pairing = Pairing::new();
+    let mut estimation = Estimation::default();
     let mut last_t = 0u64;
     let mut end = false;
     let mut last_flush = monotonic_ns();
@@ -306,6 +396,11 @@ pub fn run(
             if let Some(expected) = seq_state.check(s.header.seq) {
                 log.write_gap(topics::STATE, last_t, expected, s.header.seq)?;
             }
+            if let Some(v0) = vehicle0(batch) {
+                // The true state of the estimation errors (a fleet's vehicle 0, every tick).
+                log.keep_truth(v0);
+                estimation.pairing.on_state(v0.header.seq);
+            }
             if fleet {
                 if options.keeps(s.header.seq) || s.header.flags & FLAG_END_OF_RUN != 0 {
                     log.write_fleet_states(batch)?;
@@ -322,6 +417,9 @@ pub fn run(
                 end = true;
             }
         }
+        // The sensors, estimates and statuses after the states, whose truth the statuses'
+        // errors need.
+        any |= estimation.drain(ports, &mut log)?;
         // A command is logged once the plant's report says whether it was applied (the report
         // of state k comes at the next tick); after a while without one, as unknown.
         pairing.ready(|c, applied| log.write_command(c, applied))?;
@@ -385,6 +483,11 @@ pub fn run(
         }
     }
     pairing.finish(|c, applied| log.write_command(c, applied))?;
+    // The estimator answers the last sensor sample after the plant's last state.
+    estimation.drain(ports, &mut log)?;
+    estimation
+        .pairing
+        .finish(|s| log.write_estimate_status(s))?;
     Ok(Run {
         outcome,
         last_sim_time_ns: last_t,

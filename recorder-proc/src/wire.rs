@@ -2,6 +2,7 @@
 
 use crate::run_loop::Ports;
 use anyhow::Result;
+use flightlog::Contents;
 use iceoryx2::node::Node;
 use recorder::live::{Decimation, LiveServer};
 use runtime::ipc::{self, Svc};
@@ -9,10 +10,33 @@ use shared_types::services;
 use std::net::SocketAddr;
 
 /// Subscribes to the run's states, commands, references and cycle reports of a fleet of
-/// `vehicles`, with the buffers of [`ipc::Buffers::for_fleet`].
-pub fn open(node: &Node<Svc>, vehicles: u32) -> Result<Ports> {
+/// `vehicles`, with the buffers of [`ipc::Buffers::for_fleet`]; and to the sensor samples of a
+/// log with [`Contents::sensors`], the estimates and the estimator's statuses of one with
+/// [`Contents::estimator`] (the scenario's `[sensors]` and `[estimator]`: the services of a run
+/// without them are not opened).
+pub fn open(node: &Node<Svc>, vehicles: u32, contents: Contents) -> Result<Ports> {
     let b = ipc::Buffers::for_fleet(vehicles);
     Ok(Ports {
+        sensors: contents
+            .sensors
+            .then(|| ipc::subscriber(node, services::SENSORS, b.sensors, b.sensors, vehicles))
+            .transpose()?,
+        estimates: contents
+            .estimator
+            .then(|| ipc::subscriber(node, services::ESTIMATE, b.estimate, b.estimate, vehicles))
+            .transpose()?,
+        statuses: contents
+            .estimator
+            .then(|| {
+                ipc::subscriber(
+                    node,
+                    services::ESTIMATE_STATUS,
+                    b.status,
+                    b.status,
+                    vehicles,
+                )
+            })
+            .transpose()?,
         states: ipc::subscriber(node, services::STATE, b.state, b.state, vehicles)?,
         commands: ipc::subscriber(node, services::COMMAND, b.command, b.command, vehicles)?,
         references: ipc::subscriber(

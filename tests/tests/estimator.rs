@@ -182,7 +182,12 @@ fn the_gnss_slalom_through_four_processes_equals_the_in_process_run_and_holds_1_
     let o = launch_into(
         &out,
         &prefix,
-        &["--lockstep", "--no-record", "--config", cfg.to_str().unwrap()],
+        &[
+            "--lockstep",
+            "--no-record",
+            "--config",
+            cfg.to_str().unwrap(),
+        ],
     );
     assert!(o.status.success(), "{}", describe(&o));
     assert!(

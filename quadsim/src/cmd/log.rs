@@ -214,13 +214,20 @@ fn run(cli: Cli) -> Result<()> {
             }
             // Completeness of the per-cycle topics, from their consecutive sequence numbers:
             // expected = highest - lowest + 1, present = messages in the file.
+            // The estimation topics, one message per tick, only in a log that has them.
+            let estimation = [topics::SENSORS, topics::ESTIMATE, topics::ESTIMATE_STATUS]
+                .into_iter()
+                .filter(|t| flight.sequences.contains_key(*t));
             for topic in [
                 topics::STATE,
                 topics::TF,
                 topics::COMMAND,
                 topics::REFERENCE,
                 topics::CYCLE,
-            ] {
+            ]
+            .into_iter()
+            .chain(estimation)
+            {
                 let present = flight.counts.get(topic).copied().unwrap_or(0);
                 match flight.sequences.get(topic) {
                     Some(&(lo, hi)) => {
@@ -232,6 +239,26 @@ fn run(cli: Cli) -> Result<()> {
                     }
                     None => println!("completeness {topic}: no messages"),
                 }
+            }
+            // What the sensor samples held, each reading at its own rate; the statuses that
+            // carry the estimate's error against the true state.
+            if flight.counts.contains_key(topics::SENSORS) {
+                let n = |k: &str| flight.sensor_readings.get(k).copied().unwrap_or(0);
+                println!(
+                    "readings {}: imu {}, barometer {}, magnetometer {}, fix {}",
+                    topics::SENSORS,
+                    n("imu"),
+                    n("barometer"),
+                    n("magnetometer"),
+                    n("fix")
+                );
+            }
+            if let Some(statuses) = flight.counts.get(topics::ESTIMATE_STATUS) {
+                println!(
+                    "errors {}: {} of {statuses} statuses with the error against the true state",
+                    topics::ESTIMATE_STATUS,
+                    flight.estimation_errors
+                );
             }
             // A fleet log's topics, one message per logged tick, numbered by tick: every tick,
             // or one in `fleet_log_every` of a decimated real-time log (and its last state).

@@ -1,13 +1,15 @@
 //! `quadsim sim`: the paper's scenario in one process, no IPC, deterministic.
 
 use anyhow::{Context, Result};
-use flightlog::FlightLog;
-use shared_types::config::Scenario;
+use flightlog::{Contents, FlightLog};
+use shared_types::config::{FaultsConfig, Scenario};
 use shared_types::report::recorder::RunInfo;
 use shared_types::report::sim::Sim;
-use shared_types::trajectory::TrajectoryFormat;
-use sim::run_recorded;
+use shared_types::trajectory::{TrajectoryFormat, TrajectorySink};
+use shared_types::{CycleReport, SensorSample, CONTRACT_VERSION, NO_DURATION, OUTCOME_ON_TIME};
+use sim::{run_recorded, ClosedLoop, Flown, SimError};
 use std::fs;
+use std::io::{Seek, Write};
 use std::path::PathBuf;
 
 /// Runs a scenario in process (plant, controller and planner in one thread) and writes
@@ -67,13 +69,14 @@ fn run(cli: Cli) -> Result<()> {
         segment_seconds: 0.0,
         fleet_log_every: 1,
     })?;
-    let mut log = if vehicles > 1 {
-        FlightLog::create_fleet(&mcap_path, &run_info, vehicles)?
-    } else {
-        FlightLog::create(&mcap_path, &run_info)?
-    };
+    let contents = Contents::of(&scenario);
+    let mut log = FlightLog::create_with(&mcap_path, &run_info, contents, None)?;
     let started = std::time::Instant::now();
-    let flown = run_recorded(&scenario, out.as_mut(), Some(&mut log))?;
+    let flown = if contents.sensors || contents.estimator {
+        run_with_estimation(&scenario, out.as_mut(), &mut log)?
+    } else {
+        run_recorded(&scenario, out.as_mut(), Some(&mut log))?
+    };
     let metrics = flown.metrics[0];
     let specs = scenario.vehicle_specs()?;
     let fleet = plant::outcomes::fleet_report(
@@ -128,6 +131,126 @@ fn run(cli: Cli) -> Result<()> {
     }
     written.push(summary_path.display().to_string());
     println!("wrote {}", written.join(", "));
+    Ok(())
+}
+
+/// [`sim::run_recorded`] with the estimation topics in the log (`[sensors]`, `[estimator]`):
+/// vehicle 0's sensor sample, estimate and estimator status of every tick, as the recorder
+/// logs them from the processes of a lockstep run (`/quadsim/sensors`, `/quadsim/estimate`,
+/// `/quadsim/estimate/status`, ticks 0..ticks-1 as `/quadsim/state`); every other message
+/// as `run_recorded` writes it.
+fn run_with_estimation<L: Write + Seek>(
+    scenario: &Scenario,
+    trajectory: &mut dyn TrajectorySink,
+    log: &mut FlightLog<L>,
+) -> Result<Flown> {
+    let mut sim = ClosedLoop::new(scenario)?;
+    log.write_scene(sim.planner(), scenario.run.duration)?;
+    // The sensor sample of tick k is taken inside the tick, and the plant has prepared tick
+    // k + 1's by the time the tick is observed: each observation keeps the next tick's sample,
+    // and tick 0's comes from a plant of the same scenario prepared once (the readings are a
+    // function of the scenario and the states so far).
+    let mut next_sample = if scenario.sensors.enabled {
+        first_sensor_sample(scenario)?
+    } else {
+        None
+    };
+    let mut failure: Option<anyhow::Error> = None;
+    let mut estimation = Vec::new();
+    let metrics = sim.run_fleet(|sim| {
+        if failure.is_some() {
+            return;
+        }
+        if let Some(row) = sim.estimation_row(0) {
+            estimation.push(row);
+        }
+        let mut tick = || -> Result<()> {
+            for (i, row) in sim.rows().iter().enumerate() {
+                trajectory.row(i as u32, row)?;
+            }
+            log_tick(log, sim)?;
+            let truth = &sim.states()[0];
+            log.keep_truth(truth);
+            if let Some(sample) = next_sample.take() {
+                if sample.header.seq == truth.header.seq {
+                    log.write_sensors(&sample)?;
+                }
+            }
+            if scenario.sensors.enabled {
+                let plant = sim.plant_node();
+                next_sample = plant
+                    .readings()
+                    .first()
+                    .zip(plant.states().first())
+                    .map(|(r, s)| r.to_sample(s.header, s.rotor_speeds));
+            }
+            if let Some(e) = sim.estimator() {
+                log.write_estimate(&e.estimates()[0])?;
+                log.write_estimate_status(&e.status(0))?;
+            }
+            Ok(())
+        };
+        if let Err(e) = tick() {
+            failure = Some(e);
+        }
+    })?;
+    match failure {
+        Some(e) => Err(e),
+        None => Ok(Flown {
+            metrics,
+            sim,
+            estimation,
+        }),
+    }
+}
+
+/// Vehicle 0's sensor sample of tick 0: a plant of `scenario` (without fault injection, as
+/// the in-process loop's) prepares its first states.
+fn first_sensor_sample(scenario: &Scenario) -> Result<Option<SensorSample>> {
+    let scenario = Scenario {
+        faults: FaultsConfig::default(),
+        ..scenario.clone()
+    };
+    let settings = plant::node::Settings {
+        lockstep: true,
+        ..Default::default()
+    };
+    let mut plant = plant::node::PlantNode::new(&scenario, settings).map_err(SimError::from)?;
+    plant.start(0);
+    plant.prepare_states(CONTRACT_VERSION);
+    Ok(plant.sensor_samples(0).first().copied())
+}
+
+/// One tick of the loop into the log as [`sim::run_recorded`] writes it: for one vehicle its
+/// state, reference, command and cycle as JSON; for a fleet the shared reference and one
+/// message per topic with every vehicle.
+fn log_tick<L: Write + Seek>(log: &mut FlightLog<L>, sim: &ClosedLoop) -> Result<()> {
+    if sim.vehicles() > 1 {
+        let states = sim.states();
+        let k = states[0].header.seq;
+        log.write_fleet_states(states)?;
+        if k.is_multiple_of(flightlog::FLEET_SCENE_EVERY) {
+            log.write_fleet_scene(states)?;
+        }
+        log.write_reference(sim.planner_reference())?;
+        log.write_fleet_commands(sim.commands(), Some(true))?;
+        log.write_fleet_cycles(sim.cycles())?;
+        return Ok(());
+    }
+    let v = sim.step_of(0);
+    let cycle = CycleReport {
+        header: v.state.header,
+        round_trip_ns: NO_DURATION,
+        wake_jitter_ns: NO_DURATION,
+        deadline_slack_ns: NO_DURATION,
+        outcome: OUTCOME_ON_TIME,
+        applied_u: v.command.u,
+        ..CycleReport::default()
+    };
+    log.write_state(&v.state)?;
+    log.write_reference(&v.reference)?;
+    log.write_command(&v.command, Some(true))?;
+    log.write_cycle(&cycle)?;
     Ok(())
 }
 

@@ -865,8 +865,8 @@ mod tests {
             argv(s[2])
         );
         // --poll-us given: every loop polls as told.
-        let p = planned_with_estimator(&["--lockstep", "--no-record", "--poll-us", "50"], 2)
-            .unwrap();
+        let p =
+            planned_with_estimator(&["--lockstep", "--no-record", "--poll-us", "50"], 2).unwrap();
         assert!(argv(specs(&p)[2]).contains("--poll-us 50"));
     }
 

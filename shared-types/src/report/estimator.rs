@@ -99,6 +99,10 @@ pub struct Estimator {
     pub counts: Counts,
     /// What became of the sensors' readings.
     pub fusions: Fusions,
+    /// Vehicle 0's sensors as its estimator judged them at the end.
+    pub health: SensorHealth,
+    /// Vehicles with a source lost at the end (any of IMU, barometer, magnetometer, fix).
+    pub vehicles_with_a_source_lost: u64,
     /// `end of run`, `interrupted`, `the plant is gone` or `failed`.
     pub outcome: String,
     /// Why the run failed (null unless `outcome` is `failed`).

@@ -64,6 +64,34 @@ pub struct Messages {
     /// nor in the file. Not written when zero, so absent means 0.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub decimated: u64,
+    /// The estimation topics (a run with `[sensors]` and `[estimator]`; a fleet's: vehicle
+    /// 0's): sensor samples, and the readings they held by kind; estimates; estimator
+    /// statuses, and those written with their error against the true state. Not written when
+    /// zero (a run without them reads as before), so absent means 0.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub sensors: u64,
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub imu_readings: u64,
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub barometer_readings: u64,
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub magnetometer_readings: u64,
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub fix_readings: u64,
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub estimates: u64,
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub estimate_statuses: u64,
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub estimation_errors: u64,
+    /// `missing` of the estimation topics: sensor samples, estimates, estimator statuses. Not
+    /// written when zero, so absent means 0.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub missing_sensors: u64,
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub missing_estimates: u64,
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub missing_estimate_statuses: u64,
 }
 
 fn is_zero(n: &u64) -> bool {

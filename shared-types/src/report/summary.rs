@@ -93,6 +93,10 @@ pub struct EstimatorRun {
     pub counts: super::estimator::Counts,
     /// What became of the sensors' readings.
     pub fusions: super::estimator::Fusions,
+    /// Vehicle 0's sensors as its estimator judged them at the end.
+    pub health: super::estimator::SensorHealth,
+    /// Vehicles with a source lost at the end.
+    pub vehicles_with_a_source_lost: u64,
 }
 
 /// How a process ended.
