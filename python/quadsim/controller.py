@@ -19,6 +19,19 @@ runtime refills them in place every tick; copy what you keep). It returns the co
 u4 = c (F1 - F2 + F3 - F4) [N m]; the torques are (l u3, l u2, u4)) as any sequence of 4
 numbers, or ``(u, saturation)`` with a bit set of ``contract.SATURATION_*``.
 
+The fleet form, one call per tick for every vehicle (numpy over the fleet axis):
+
+    class HoverFleet(quadsim.FleetController):
+        def __init__(self, vehicles, scenario):
+            self.mg = np.array([v.mass * v.gravity for v in vehicles])
+        def compute_fleet(self, states, reference, out):
+            out.u[:, 0] = self.mg          # out.u: (N, 4), the loaned command sample itself
+            out.u[:, 1:] = 0.0
+
+``states`` (:class:`FleetState`) holds read-only (N, 3) views of the received sample itself
+(zero copy), ``reference`` (:class:`FleetReference`) (N, 3) views, ``out``
+(:class:`FleetCommand`) writable views of the loaned command sample.
+
 What the runtime does (controller-proc's run_loop.rs and node.rs, over the same services):
 the start-up handshake (planner present, the first window of references, readiness line),
 one command per state sample (the newest; older ones are counted as skipped), the contract
@@ -128,6 +141,139 @@ class Reference:
         for f in ("position", "velocity", "acceleration", "jerk", "snap", "psi"):
             setattr(self, f, row[f])
         self.held = False
+
+
+class FleetController:
+    """Base class of a vectorised control law: one instance for the whole fleet, built with the
+    list of the vehicles' :class:`quadsim.scenario.Vehicle` parameters and the :class:`Scenario`.
+    ``compute_fleet(states, reference, out)`` is called once per tick for every vehicle at once
+    (see :class:`FleetState`, :class:`FleetReference`, :class:`FleetCommand`)."""
+
+    #: The runtime builds one instance for the fleet (``factory(vehicles, scenario)``), not one per vehicle.
+    FLEET = True
+
+    def __init__(self, vehicles, scenario):
+        self.vehicles = vehicles
+        self.scenario = scenario
+
+    def compute_fleet(self, states, reference, out):
+        """Writes the fleet's commands into ``out.u`` (N, 4) (and ``out.saturation`` (N,), zeroed
+        before the call) and returns None; or returns ``u`` ((N, 4)) or ``(u, saturation)``."""
+        raise NotImplementedError("a fleet controller defines compute_fleet(states, reference, out)")
+
+
+class FleetState:
+    """The fleet's states of the tick, as read-only numpy views of the received iceoryx2
+    sample itself (zero copy; valid during the call only: copy what you keep): ``position``,
+    ``velocity``, ``euler``, ``body_rates`` (N, 3 each), ``rotor_speeds`` (N, 4), ``array`` (the
+    whole (N,) structured array, headers included); ``seq`` (tick k), ``t`` (s), ``index``
+    (0..N-1); ``valid`` (N,) bool: the vehicle's state is finite (the runtime replaces the
+    commands of the others by NaN, which the plant refuses for that vehicle alone) and
+    ``all_valid``."""
+
+    __slots__ = ("array", "position", "velocity", "euler", "body_rates", "rotor_speeds", "seq", "t",
+                 "index", "valid", "all_valid")
+
+    def __init__(self, array, index, valid):
+        self.array = array
+        self.position = array["position"]
+        self.velocity = array["velocity"]
+        self.euler = array["euler"]
+        self.body_rates = array["body_rates"]
+        self.rotor_speeds = array["rotor_speeds"]
+        self.seq = 0
+        self.t = 0.0
+        self.index = index
+        self.valid = valid
+        self.all_valid = True
+
+
+class FleetReference:
+    """The references of the tick for the fleet, each vehicle's lane offset added: ``position``,
+    ``velocity``, ``acceleration``, ``jerk``, ``snap`` (N, 3), ``psi`` (N, 3: psi, psi_dot,
+    psi_ddot), numpy views the runtime refills in place; ``held`` as :class:`Reference`'s."""
+
+    __slots__ = ("position", "velocity", "acceleration", "jerk", "snap", "psi", "held")
+
+    def __init__(self, array):
+        for f in ("position", "velocity", "acceleration", "jerk", "snap", "psi"):
+            setattr(self, f, array[f])
+        self.held = False
+
+
+class FleetCommand:
+    """Where ``compute_fleet`` writes: ``u`` (N, 4) float64 (u1..u4 of eq. (3) per vehicle) and
+    ``saturation`` (N,) uint32 (``contract.SATURATION_*`` bits, zeroed before the call), views
+    of the loaned command sample itself, published as written (zero copy)."""
+
+    __slots__ = ("u", "saturation")
+
+    def __init__(self, array):
+        self.u = array["u"]
+        self.saturation = array["saturation"]
+
+
+def is_fleet_factory(factory):
+    """True when ``factory`` builds one law for the fleet (``factory(vehicles, scenario)``): a
+    :class:`FleetController` subclass, or any callable whose ``FLEET`` attribute is true."""
+    return bool(getattr(factory, "FLEET", False))
+
+
+def _array_at(address, dtype, n, writeable):
+    """An (n,) numpy array of ``dtype`` over the memory at ``address`` (no copy, no ownership)."""
+    raw = (ctypes.c_char * (n * dtype.itemsize)).from_address(address)
+    a = np.frombuffer(raw, dtype=dtype, count=n)
+    if not writeable:
+        a.flags.writeable = False
+    return a
+
+
+class _StateViews:
+    """Views of one state sample's memory (the runtime's buffer, or a received sample's chunk
+    in shared memory, mapped read-only), made once per address."""
+
+    __slots__ = ("array", "hdr0", "seq", "version", "vehicle", "vehicles", "floats", "position", "euler", "fleet")
+
+    def __init__(self, array, address, index, valid):
+        n = len(array)
+        self.array = array
+        self.hdr0 = c.Header.from_address(address)  # vehicle 0's header, read as Python ints
+        h = array["header"]
+        self.seq, self.version, self.vehicle, self.vehicles = h["seq"], h["version"], h["vehicle"], h["vehicles"]
+        self.floats = array.view(np.uint8).reshape(n, STATE_DT.itemsize)[:, 40:].view(np.float64)
+        self.position, self.euler = array["position"], array["euler"]
+        self.fleet = FleetState(array, index, valid)
+
+
+class _CommandViews:
+    """Views of one command chunk (the runtime's buffer, or a loaned sample's memory)."""
+
+    __slots__ = ("array", "seq", "sim_time_ns", "publish_time_ns", "flags", "state_seq", "received_ns",
+                 "cpu_ns", "u", "saturation", "ref_position", "ref_psi", "out")
+
+    def __init__(self, array, version):
+        n = len(array)
+        # Every field, once: the per-tick ones are rewritten every tick, the others never change
+        # (nobody else writes into this publisher's chunks).
+        array.view(np.uint8).fill(0)
+        h = array["header"]
+        h["version"] = version
+        h["vehicle"] = np.arange(n, dtype=np.uint32)
+        h["vehicles"] = n
+        self.array = array
+        self.seq, self.sim_time_ns, self.publish_time_ns, self.flags = (
+            h["seq"], h["sim_time_ns"], h["publish_time_ns"], h["flags"])
+        self.state_seq, self.received_ns, self.cpu_ns = (
+            array["state_seq"], array["state_received_ns"], array["compute_cpu_ns"])
+        self.u, self.saturation = array["u"], array["saturation"]
+        ref = array["reference"]
+        self.ref_position, self.ref_psi = ref[:, 0:3], ref[:, 3]
+        self.out = FleetCommand(array)
+
+
+#: Views cached for at most this many chunk addresses per service (the publishers' pools are
+#: far smaller; more means remapped segments: the cache starts over).
+VIEW_CACHE = 256
 
 
 def parse_args(argv=None, prog=None):
@@ -324,8 +470,13 @@ class Ports:
 
     def send(self, publisher, notifier, buf, n, size):
         """Publishes n entries of buf (a numpy array) as one sample, then wakes the subscribers."""
+        self.send_bytes(publisher, notifier, buf.ctypes.data, n, n * size)
+
+    def send_bytes(self, publisher, notifier, address, n, nbytes):
+        """Publishes the n entries (nbytes) at ``address`` as one sample (one memmove into the
+        loan), then wakes the subscribers."""
         sample = publisher.loan_slice_uninit(n)
-        ctypes.memmove(sample.payload_ptr, buf.ctypes.data, n * size)
+        ctypes.memmove(sample.payload_ptr, address, nbytes)
         sample.assume_init().send()
         self.loans += 1
         notifier.notify()
@@ -386,26 +537,37 @@ class Runtime:
         self.lead = self.scenario.lead_ticks
         self.version = c.CONTRACT_VERSION if args.contract_version is None else args.contract_version
         self.vehicles = [self.scenario.vehicle_params(i) for i in range(n)]
-        self.laws = [factory(v, self.scenario) for v in self.vehicles]
-        for i, law in enumerate(self.laws):
-            if not callable(getattr(law, "compute", None)):
-                raise RunError(f"the controller of vehicle {i} ({type(law).__name__}) has no compute(state, reference) method")
+        # The form the factory provides: one law per vehicle, or one for the fleet.
+        self.fleet_form = is_fleet_factory(factory)
+        if self.fleet_form:
+            law = factory(self.vehicles, self.scenario)
+            if not callable(getattr(law, "compute_fleet", None)):
+                raise RunError(f"the fleet controller ({type(law).__name__}) has no compute_fleet(states, reference, out) method")
+            self.laws = [law]
+        else:
+            self.laws = [factory(v, self.scenario) for v in self.vehicles]
+            for i, law in enumerate(self.laws):
+                if not callable(getattr(law, "compute", None)):
+                    raise RunError(f"the controller of vehicle {i} ({type(law).__name__}) has no compute(state, reference) method")
         self.offsets = np.array(self.scenario.offsets, dtype=np.float64).reshape(n, 3)
         self.has_offsets = bool(np.any(self.offsets != 0.0))
         # Buffers, allocated once: the fleet's state, its commands, the reference ring.
+        # The per-vehicle form copies each state sample into state_buf (one memmove) and its
+        # commands from cmd_buf into the loan (one memmove); the fleet form reads the received
+        # sample and writes the loaned one in place (views made once per chunk address).
+        self.index = np.arange(n, dtype=np.uint32)
+        self.finite = np.zeros((n, 16), dtype=bool)
+        self.finite_rows = np.ones(n, dtype=bool)
+        self.invalid_rows = np.zeros((n, 1), dtype=bool)
+        self.mismatch = np.zeros(n, dtype=bool)
+        self.mismatch2 = np.zeros(n, dtype=bool)
         self.state_buf = np.zeros(n, dtype=STATE_DT)
-        self.state_hdr = self.state_buf["header"]
-        self.state_floats = self.state_buf.view(np.uint8).reshape(n, STATE_DT.itemsize)[:, 40:].view(np.float64)
-        self.finite = np.zeros(self.state_floats.shape, dtype=bool)
-        self.finite_rows = np.zeros(n, dtype=bool)
+        self.state_views = _StateViews(self.state_buf, self.state_buf.ctypes.data, self.index, self.finite_rows)
         self.states = [State(self.state_buf[i], i) for i in range(n)]
         self.cmd_buf = np.zeros(n, dtype=COMMAND_DT)
-        self.cmd_hdr = self.cmd_buf["header"]
-        self.cmd_u = self.cmd_buf["u"]
-        self.cmd_ref = self.cmd_buf["reference"]
-        self.cmd_hdr["vehicle"] = np.arange(n, dtype=np.uint32)
-        self.cmd_hdr["vehicles"] = n
-        self.cmd_hdr["version"] = self.version
+        self.cmd_views = _CommandViews(self.cmd_buf, self.version)
+        self.state_cache = {}
+        self.command_cache = {}
         self.ring = np.zeros(RING, dtype=REFERENCE_DT)
         self.ring_seq = self.ring["header"]["seq"]
         self.ring_time = self.ring["header"]["sim_time_ns"]
@@ -413,6 +575,7 @@ class Runtime:
         self.ring_addr = self.ring.ctypes.data
         self.ref_buf = np.zeros(n, dtype=REFERENCE_DT)
         self.refs = [Reference(self.ref_buf[i]) for i in range(n)]
+        self.fleet_ref = FleetReference(self.ref_buf)
         self.last_ref = np.zeros(1, dtype=REFERENCE_DT)
         self.req_buf = np.zeros(1, dtype=REQUEST_DT)
         self.req_hdr = self.req_buf["header"]
@@ -432,6 +595,7 @@ class Runtime:
         self.compute_h = Latency("controller_compute")
         self.compute_cpu = Latency("controller_compute_cpu")
         self.steady = None
+        self.held_sample = None
         self.warnings = []
         self.planner_gone_reported = False
         self.planner_checked_ns = 0
@@ -557,31 +721,100 @@ class Runtime:
     def tracking_ready(self):
         return bool(np.any(self.ring_seq != np.iinfo(np.uint64).max))
 
+    def _state_views_at(self, address):
+        """The views of the state chunk at ``address`` (a received sample, read-only)."""
+        cache = self.state_cache
+        if len(cache) >= VIEW_CACHE:
+            cache.clear()
+        v = _StateViews(_array_at(address, STATE_DT, self.n, False), address, self.index, self.finite_rows)
+        cache[address] = v
+        return v
+
+    def _command_views_at(self, address):
+        """The views of the loaned command chunk at ``address``, its constant fields written."""
+        cache = self.command_cache
+        if len(cache) >= VIEW_CACHE:
+            cache.clear()
+        v = _CommandViews(_array_at(address, COMMAND_DT, self.n, True), self.version)
+        cache[address] = v
+        return v
+
+    def state_accepted(self, v):
+        """Checks a state sample of N entries (views ``v``): another contract or fleet raises;
+        False when its entries are not vehicles 0..N-1 of one tick (refused, counted)."""
+        n = self.n
+        h = v.hdr0
+        if n == 1:
+            self.check_contract(h.version, h.vehicles, "the plant")
+            return True
+        bad, bad2 = self.mismatch, self.mismatch2
+        np.not_equal(v.version, c.CONTRACT_VERSION, out=bad)
+        np.not_equal(v.vehicles, n, out=bad2)
+        np.logical_or(bad, bad2, out=bad)
+        if bad.any():
+            j = int(np.flatnonzero(bad)[0])
+            self.check_contract(int(v.version[j]), int(v.vehicles[j]), "the plant")
+        np.not_equal(v.vehicle, self.index, out=bad)
+        np.not_equal(v.seq, h.seq, out=bad2)
+        np.logical_or(bad, bad2, out=bad)
+        return not bad.any()
+
     # -- the tick ----------------------------------------------------------------------------
 
     def loop(self):
         """Answers states until the end of the run: 'end of run', 'interrupted' or 'the plant is gone'."""
+        try:
+            return self._loop()
+        finally:
+            # A state sample held over the compute goes back (the fleet form's zero copy).
+            if self.held_sample is not None:
+                self.held_sample.delete()
+                self.held_sample = None
+
+    def _loop(self):
         args = self.args
         ports = self.ports
         sub = ports.states
         listener = ports.state_event
+        publisher, notifier = ports.commands, ports.command_event
         timeout = iox2.Duration.from_secs_f64(STATE_TIMEOUT_S)
         poll_ns = args.poll_us * 1000
         n = self.n
-        size = STATE_DT.itemsize
+        fleet_form = self.fleet_form
+        state_bytes = n * STATE_DT.itemsize
+        cmd_bytes = n * COMMAND_DT.itemsize
+        ref_size = REFERENCE_DT.itemsize
         buf_addr = self.state_buf.ctypes.data
-        hdr = self.state_hdr
+        cmd_addr = self.cmd_buf.ctypes.data
+        buf_views = self.state_views
+        state_cache, command_cache = self.state_cache, self.command_cache
         counts = self.counts
-        states, refs, laws = self.states, self.refs, self.laws
-        cmd_u, cmd_ref, cmd_hdr, cmd_buf = self.cmd_u, self.cmd_ref, self.cmd_hdr, self.cmd_buf
-        cmd_sat = cmd_buf["saturation"]
-        ring, ring_seq, ring_time = self.ring, self.ring_seq, self.ring_time
-        ref_buf, offsets = self.ref_buf, self.offsets
+        states, refs = self.states, self.refs
+        computes = [law.compute for law in self.laws] if not fleet_form else None
+        compute_fleet = self.laws[0].compute_fleet if fleet_form else None
+        fleet_ref = self.fleet_ref
+        cv = self.cmd_views
+        finite, finite_rows, invalid_rows = self.finite, self.finite_rows, self.invalid_rows
+        rows_all_valid = True
+        ring_seq, ring_time = self.ring_seq, self.ring_time
+        ring_addr = self.ring_addr
+        offsets, has_offsets = self.offsets, self.has_offsets
+        # The reference views, made once.
+        ref_buf = self.ref_buf
+        ref_addr = ref_buf.ctypes.data
+        ref_all = ref_buf.view(np.uint8)
+        ref_pos, ref_psi0 = ref_buf["position"], ref_buf["psi"][:, 0]
+        ref_rows = ref_all.reshape(n, ref_size)
+        ref_row0, ref_rest = ref_rows[0:1], ref_rows[1:]  # vehicle 0's row, broadcast to the others
+        last_ref = self.last_ref
+        last_ref_addr = last_ref.ctypes.data
+        last_pos, last_psi = last_ref["position"], last_ref["psi"]
+        memmove = ctypes.memmove
         monotonic_ns, thread_ns = time.monotonic_ns, time.thread_time_ns
+        nan = math.nan
         last_state_ns = monotonic_ns()
         die_at = args.die_at_tick
         first_seen = None
-        vehicle_idx = np.arange(n, dtype=np.uint32)
         while True:
             # Busy-poll first (no syscall) when asked, then block on the event.
             polled = False
@@ -599,40 +832,49 @@ class Runtime:
                 return "interrupted"
             if not polled:
                 listener.try_wait()
-            # Every state sample received: checked, the newest kept in the buffer.
+            # Every state sample received: checked; the newest answered (the per-vehicle form:
+            # copied into the buffer; the fleet form: held, read where it arrived).
             got = 0
+            v = None
             while True:
                 sample = sub.receive()
                 if sample is None:
                     break
                 entries = sample.header.number_of_elements
-                first = c.Header.from_address(sample.payload_ptr)
                 if entries != n:
                     # Check what the entries say first: another contract or fleet is an error.
+                    first = c.Header.from_address(sample.payload_ptr)
                     self.check_contract(first.version, first.vehicles, "the plant")
                     counts["states_received"] += 1
                     counts["states_rejected"] += 1
                     sample.delete()
+                    self.release_held()
                     got = 0  # the newest sample is not this fleet's: nothing to answer
                     continue
-                ctypes.memmove(buf_addr, sample.payload_ptr, n * size)
-                sample.delete()
-                counts["states_received"] += 1
-                if n == 1:
-                    self.check_contract(int(hdr["version"][0]), int(hdr["vehicles"][0]), "the plant")
+                if fleet_form:
+                    address = sample.payload_ptr
+                    v = state_cache.get(address)
+                    if v is None:
+                        v = self._state_views_at(address)
                 else:
-                    bad = np.flatnonzero((hdr["version"] != c.CONTRACT_VERSION) | (hdr["vehicles"] != n))
-                    if bad.size:
-                        j = bad[0]
-                        self.check_contract(int(hdr["version"][j]), int(hdr["vehicles"][j]), "the plant")
-                    if (hdr["vehicle"] != vehicle_idx).any() or (hdr["seq"] != hdr["seq"][0]).any():
-                        counts["states_rejected"] += 1
-                        got = 0  # the buffer holds the refused sample: nothing to answer
-                        continue
+                    memmove(buf_addr, sample.payload_ptr, state_bytes)
+                    sample.delete()
+                    v = buf_views
+                counts["states_received"] += 1
+                if not self.state_accepted(v):
+                    counts["states_rejected"] += 1
+                    if fleet_form:
+                        sample.delete()
+                        self.release_held()
+                    got = 0  # the buffer holds the refused sample: nothing to answer
+                    continue
                 if got:
                     counts["states_skipped"] += 1
+                if fleet_form:
+                    self.release_held()
+                    self.held_sample = sample
                 got += 1
-                seq = int(hdr["seq"][0])
+                seq = v.hdr0.seq
                 if self.expected is not None and seq > self.expected:
                     counts["state_gaps"] += seq - self.expected
                 self.expected = seq + 1
@@ -651,11 +893,11 @@ class Runtime:
                                            f"running with --prefix {args.prefix}?")
                 continue
             last_state_ns = t_wake
-            h0 = hdr[0]
-            k = int(h0["seq"])
-            flags = int(h0["flags"])
-            sim_time_ns = int(h0["sim_time_ns"])
-            self.wake.record(t_wake - int(h0["publish_time_ns"]))
+            h0 = v.hdr0
+            k = h0.seq
+            flags = h0.flags
+            sim_time_ns = h0.sim_time_ns
+            self.wake.record(t_wake - h0.publish_time_ns)
             if flags & c.FLAG_END_OF_RUN:
                 return "end of run"
             lockstep = flags & c.FLAG_LOCKSTEP
@@ -678,63 +920,105 @@ class Runtime:
                                        f"{PLANNER_TIMEOUT_S:g} s)")
             held = not (ring_seq[slot] == k and ring_time[slot] == sim_time_ns)
             if held:
+                # Hover, no extrapolation: at the last reference position, or in place.
                 counts["held_references"] += 1
+                ref_all.fill(0)
+                if self.tracking:
+                    np.add(last_pos, offsets, out=ref_pos)
+                    ref_psi0.fill(last_psi[0, 0])
+                else:
+                    np.copyto(ref_pos, v.position)
+                    np.copyto(ref_psi0, v.euler[:, 2])
             else:
                 self.tracking = True
-                ref_buf[:] = ring[slot]
-                self.last_ref[0] = ring[slot]
-                if self.has_offsets:
-                    ref_buf["position"] += offsets
-            if held:
-                # Hover, no extrapolation: at the last reference position, or in place.
-                ref_buf[:] = 0
-                if self.tracking:
-                    ref_buf["position"] = self.last_ref["position"] + offsets
-                    ref_buf["psi"][:, 0] = self.last_ref["psi"][0, 0]
-                else:
-                    ref_buf["position"] = self.state_buf["position"]
-                    ref_buf["psi"][:, 0] = self.state_buf["euler"][:, 2]
-            # Every vehicle's command.
-            if n > 1 or not np.isfinite(self.state_floats).all():
-                np.isfinite(self.state_floats, out=self.finite)
-                np.all(self.finite, axis=1, out=self.finite_rows)
-                all_finite = bool(self.finite_rows.all())
-            else:
-                all_finite = True
+                src = ring_addr + slot * ref_size
+                memmove(ref_addr, src, ref_size)
+                memmove(last_ref_addr, src, ref_size)
+                if n > 1:
+                    np.copyto(ref_rest, ref_row0)
+                if has_offsets:
+                    np.add(ref_pos, offsets, out=ref_pos)
+            # Vehicles whose state is not finite get a NaN command (refused by the plant for
+            # that vehicle alone); the others are computed.
+            np.isfinite(v.floats, out=finite)
+            all_finite = bool(finite.all())
+            if not all_finite:
+                np.all(finite, axis=1, out=finite_rows)
+                rows_all_valid = False
+            elif not rows_all_valid:
+                finite_rows.fill(True)
+                rows_all_valid = True
             t_sim = sim_time_ns * 1e-9
-            for i in range(n):
-                s = states[i]
-                s.seq = k
-                s.t = t_sim
-                r = refs[i]
-                r.held = held
-                if all_finite or self.finite_rows[i]:
-                    out = laws[i].compute(s, r)
-                    if type(out) is tuple and len(out) == 2:
-                        u, sat = out
-                        cmd_sat[i] = sat
-                        if sat:
-                            counts["saturated_commands"] += 1
+            if fleet_form:
+                # One call for the fleet, into the loaned sample itself.
+                loan = publisher.loan_slice_uninit(n)
+                address = loan.payload_ptr
+                cv = command_cache.get(address)
+                if cv is None:
+                    cv = self._command_views_at(address)
+                cv.saturation.fill(0)
+                fs = v.fleet
+                fs.seq = k
+                fs.t = t_sim
+                fs.all_valid = all_finite
+                fleet_ref.held = held
+                ret = compute_fleet(fs, fleet_ref, cv.out)
+                if ret is not None:
+                    if type(ret) is tuple and len(ret) == 2:
+                        np.copyto(cv.u, ret[0])
+                        np.copyto(cv.saturation, ret[1])
                     else:
-                        u = out
+                        np.copyto(cv.u, ret)
+                if not all_finite:
+                    np.logical_not(finite_rows, out=invalid_rows[:, 0])
+                    np.copyto(cv.u, nan, where=invalid_rows)
+                    cv.saturation[invalid_rows[:, 0]] = 0
+                    counts["vehicle_states_rejected"] += n - int(np.count_nonzero(finite_rows))
+                saturated = int(np.count_nonzero(cv.saturation))
+                if saturated:
+                    counts["saturated_commands"] += saturated
+            else:
+                cmd_u, cmd_sat = cv.u, cv.saturation
+                for i in range(n):
+                    s = states[i]
+                    s.seq = k
+                    s.t = t_sim
+                    r = refs[i]
+                    r.held = held
+                    if all_finite or finite_rows[i]:
+                        out = computes[i](s, r)
+                        if type(out) is tuple and len(out) == 2:
+                            u, sat = out
+                            cmd_sat[i] = sat
+                            if sat:
+                                counts["saturated_commands"] += 1
+                        else:
+                            u = out
+                            cmd_sat[i] = 0
+                        cmd_u[i] = u
+                    else:
+                        counts["vehicle_states_rejected"] += 1
+                        cmd_u[i] = nan
                         cmd_sat[i] = 0
-                    cmd_u[i] = u
-                else:
-                    counts["vehicle_states_rejected"] += 1
-                    cmd_u[i] = math.nan
-            cmd_ref[:, 0:3] = ref_buf["position"]
-            cmd_ref[:, 3] = ref_buf["psi"][:, 0]
-            seq_out = counts["commands_computed"]
-            cmd_hdr["seq"] = seq_out
-            cmd_hdr["sim_time_ns"] = sim_time_ns
-            cmd_hdr["flags"] = flags & c.FLAG_LOCKSTEP
-            cmd_buf["state_seq"] = k
-            cmd_buf["state_received_ns"] = t_wake
+            np.copyto(cv.ref_position, ref_pos)
+            np.copyto(cv.ref_psi, ref_psi0)
+            cv.seq.fill(counts["commands_computed"])
+            cv.sim_time_ns.fill(sim_time_ns)
+            cv.flags.fill(flags & c.FLAG_LOCKSTEP)
+            cv.state_seq.fill(k)
+            cv.received_ns.fill(t_wake)
             cpu = 0 if lockstep else thread_ns() - cpu_wake
-            cmd_buf["compute_cpu_ns"] = cpu
+            cv.cpu_ns.fill(cpu)
             t_pub = monotonic_ns()
-            cmd_hdr["publish_time_ns"] = t_pub
-            ports.send(ports.commands, ports.command_event, cmd_buf, n, COMMAND_DT.itemsize)
+            cv.publish_time_ns.fill(t_pub)
+            if fleet_form:
+                loan.assume_init().send()
+                ports.loans += 1
+                notifier.notify()
+                # The state sample goes back to the plant as soon as the command is out.
+                self.release_held()
+            else:
+                ports.send_bytes(publisher, notifier, cmd_addr, n, cmd_bytes)
             counts["commands_computed"] += 1
             counts["commands_sent"] += 1
             self.compute_h.record(t_pub - t_wake)
@@ -757,6 +1041,13 @@ class Runtime:
                 self.steady = dict(loans=ports.loans, cycles=counts["commands_computed"],
                                    rss=_rss_bytes(), faults=resource.getrusage(resource.RUSAGE_SELF))
 
+    def release_held(self):
+        """Returns the state sample the fleet form holds, if any."""
+        s = self.held_sample
+        if s is not None:
+            self.held_sample = None
+            s.delete()
+
     def end_of_run(self):
         self.request(0, 0, c.FLAG_END_OF_RUN)
 
@@ -772,6 +1063,7 @@ class Runtime:
             "iceoryx2": getattr(iox2, "__version__", None),
             "numpy": np.__version__,
             "controller_class": type(self.laws[0]).__name__,
+            "form": "fleet" if self.fleet_form else "per-vehicle",
             "steady_allocations": None,
             "steady_loans": None if steady is None else self.ports.loans - steady["loans"],
             "steady_cycles": None if steady is None else self.counts["commands_computed"] - steady["cycles"],
@@ -821,8 +1113,10 @@ def _rss_bytes():
 
 def run(factory, argv=None, prog=None):
     """Runs a controller process: ``factory(vehicle, scenario)`` builds each vehicle's law (a
-    :class:`Controller` subclass is such a factory). Exits with 0 at the end of the run, 1 on
-    an error (one line naming it on stderr), 2 for a bad option (argparse)."""
+    :class:`Controller` subclass is such a factory), or, when the factory is a fleet one (a
+    :class:`FleetController` subclass, or any callable with a true ``FLEET`` attribute),
+    ``factory(vehicles, scenario)`` builds one law for the fleet. Exits with 0 at the end of the
+    run, 1 on an error (one line naming it on stderr), 2 for a bad option (argparse)."""
     iox2.set_log_level_from_env_or(iox2.LogLevel.Error)
     args = parse_args(argv, prog)
     Terminate.install()
