@@ -91,7 +91,8 @@ async def handshake(ws, topics, wait_s):
 
 
 class ProtobufCheck:
-    """Decodes a protobuf payload; a fleet message must hold vehicle 0 (as every entry's index)."""
+    """Decodes a protobuf payload (a one-vehicle message, `/tf`, or a fleet message); a fleet
+    message must hold vehicle 0 (as every entry's index)."""
 
     def __init__(self, cls):
         self.cls = cls
@@ -219,8 +220,11 @@ def report(info, channels, subs, frames, times, window_s, handshake_s, closed):
             errors = v.iter_errors(payload)
             msg = None
             if not errors:
-                msg = {"seq": v.last.seq}
-                t.setdefault("entries", set()).update(e.vehicle for e in v.last.entries)
+                # The one-vehicle messages carry `seq` (not `/tf`'s foxglove.FrameTransform);
+                # the fleet messages carry `seq` and an entry per vehicle.
+                msg = {"seq": getattr(v.last, "seq", None)}
+                if hasattr(v.last, "entries"):
+                    t.setdefault("entries", set()).update(e.vehicle for e in v.last.entries)
         else:
             try:
                 msg = json.loads(payload)
@@ -271,6 +275,7 @@ async def stall(args):
         return out
     # Then read again until the server closes (or --seconds in all): the states that reach it.
     state = [sid for sid, cid in subs.items() if channels[cid]["topic"] == "/quadsim/state"]
+    checks = validators(channels)
     seqs = []
     end = time.monotonic() + max(0.0, args.seconds - args.resume_after)
     while True:
@@ -284,7 +289,12 @@ async def stall(args):
         if isinstance(frame, bytes) and frame[0] == OP_MESSAGE_DATA:
             (sid,) = struct.unpack_from("<I", frame, 1)
             if sid in state:
-                seqs.append(json.loads(frame[13:])["seq"])
+                # The state is protobuf (quadsim.VehicleState) or, from an older recorder, JSON.
+                check = checks[subs[sid]]
+                if isinstance(check, ProtobufCheck):
+                    seqs.append(check.cls.FromString(frame[13:]).seq)
+                else:
+                    seqs.append(json.loads(frame[13:])["seq"])
     out["states"] = len(seqs)
     out["distinct_states"] = len(set(seqs))
     out["first_seq"] = seqs[0] if seqs else None

@@ -8,12 +8,15 @@ Usage:
 What it checks, using the PyPI `mcap` package (reader) and `jsonschema`:
 
 * the file starts with the MCAP magic and a Header record;
-* every channel has message_encoding "json" and a schema whose encoding is "jsonschema";
+* every channel has message_encoding "json" and a schema whose encoding is "jsonschema", or
+  message_encoding "protobuf" and a schema whose encoding is "protobuf" (a serialized
+  FileDescriptorSet that defines the schema's name);
 * every schema is valid JSON Schema (the draft named by its "$schema", draft 2020-12 when absent,
   which is what Foxglove's own schemas rely on);
 * every message is strict UTF-8 JSON (no NaN/Infinity tokens, no duplicate keys) whose root is an
   object, and validates against its channel's embedded schema (one compiled validator per schema
-  id);
+  id); a protobuf message decodes (PyPI `protobuf`, from the embedded descriptor set) and
+  re-encodes to the same bytes (every byte a declared field, in the canonical form);
 * chunk CRCs (when the writer set them) and the data-section CRC;
 * a complete file (footer and closing magic present) must also be readable through its summary:
   mcap's seeking reader (`make_reader(...).iter_messages()`, the path that uses the chunk indexes,
@@ -54,6 +57,7 @@ try:
     from mcap.reader import make_reader
     from mcap.records import Channel, Footer, Header, Message, Schema
     from mcap.stream_reader import CRCValidationError, StreamReader
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 except ImportError as exc:  # pragma: no cover - depends on the environment
     sys.stderr.write(
         f"validate_mcap.py: missing dependency ({exc}); "
@@ -315,6 +319,23 @@ def foxglove_lint(schema: Any) -> List[str]:
 # Validation
 
 
+class ProtobufCheck:
+    """A protobuf message class from an embedded descriptor set."""
+
+    def __init__(self, cls: Any) -> None:
+        self.cls = cls
+
+    def check(self, data: bytes) -> Optional[str]:
+        try:
+            msg = self.cls.FromString(data)
+        except Exception as exc:  # the library's DecodeError and friends
+            return f"not a {self.cls.DESCRIPTOR.full_name}: {exc}"
+        msg.DiscardUnknownFields()
+        if msg.SerializeToString() != data:
+            return "does not re-encode to the same bytes (undeclared fields, or not canonical)"
+        return None
+
+
 class TopicStats:
     def __init__(self, topic: str, schema_name: str) -> None:
         self.topic = topic
@@ -353,9 +374,22 @@ class Validator:
                 self.fail(f"schema id {s.id} redefined with different content ({s.name!r})")
             return
         self.schemas[s.id] = s
+        if s.encoding == "protobuf":
+            try:
+                fds = descriptor_pb2.FileDescriptorSet.FromString(bytes(s.data))
+                pool = descriptor_pool.DescriptorPool()
+                for f in fds.file:
+                    pool.Add(f)
+                cls = message_factory.GetMessageClass(pool.FindMessageTypeByName(s.name))
+                self.compiled[s.id] = ProtobufCheck(cls)
+            except Exception as exc:  # the library's DecodeError, KeyError, TypeError...
+                self.fail(f"schema {s.id} {s.name!r}: not a FileDescriptorSet defining it: {exc}")
+                self.compiled[s.id] = None
+            return
         if s.encoding != "jsonschema":
             self.fail(
-                f"schema {s.id} {s.name!r}: encoding is {s.encoding!r}, expected 'jsonschema'"
+                f"schema {s.id} {s.name!r}: encoding is {s.encoding!r}, expected 'jsonschema' "
+                f"or 'protobuf'"
             )
             self.compiled[s.id] = None
             return
@@ -397,8 +431,11 @@ class Validator:
             return
         self.channels[c.id] = c
         problem = None
-        if c.message_encoding != "json":
-            problem = f"message_encoding is {c.message_encoding!r}, expected 'json'"
+        schema = self.schemas.get(c.schema_id)
+        if c.message_encoding not in ("json", "protobuf"):
+            problem = f"message_encoding is {c.message_encoding!r}, expected 'json' or 'protobuf'"
+        elif c.message_encoding == "protobuf" and (schema is None or schema.encoding != "protobuf"):
+            problem = "a protobuf channel needs a protobuf schema"
         elif c.schema_id == 0:
             problem = "has no schema (schema_id 0); every quadsim channel needs a jsonschema"
         if problem:
@@ -432,6 +469,16 @@ class Validator:
             stats.invalid += 1
             return  # the schema itself was reported
         where = f"{ch.topic} log_time {m.log_time} (sequence {m.sequence})"
+        if isinstance(validator, ProtobufCheck):
+            problem = validator.check(bytes(m.data))
+            if problem:
+                stats.invalid += 1
+                self.fail(f"{where}: {problem}")
+            return
+        if ch.message_encoding != "json":
+            stats.invalid += 1
+            self.fail(f"{where}: a {ch.message_encoding} message with a jsonschema schema")
+            return
         try:
             doc = strict_json(bytes(m.data))
         except (UnicodeDecodeError, ValueError) as exc:
@@ -536,7 +583,8 @@ def parse_expect(values: List[str]) -> List[Tuple[str, int]]:
 def main(argv: Optional[List[str]] = None) -> int:
     ap = argparse.ArgumentParser(
         prog="validate_mcap.py",
-        description="Validate a quadsim MCAP log: json messages against their embedded jsonschema.",
+        description="Validate a quadsim MCAP log: json messages against their embedded jsonschema, "
+        "protobuf messages against their embedded FileDescriptorSet.",
     )
     ap.add_argument("file", metavar="FILE")
     ap.add_argument(

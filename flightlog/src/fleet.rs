@@ -156,7 +156,7 @@ enum Kind {
 }
 
 /// lowerCamelCase of a snake_case field name, as protoc writes `json_name`.
-fn json_name(name: &str) -> String {
+pub(crate) fn json_name(name: &str) -> String {
     let mut out = String::with_capacity(name.len());
     let mut upper = false;
     for c in name.chars() {
@@ -1217,7 +1217,10 @@ mod tests {
             assert_eq!(schema.data.as_ref(), descriptor_bytes());
         }
         assert_eq!(by_topic(topics::SCENE_FLEET).message_encoding, "json");
-        assert_eq!(by_topic(topics::STATE).message_encoding, "json");
+        // The one-vehicle topics are protobuf too (vehicle 0's, `crate::proto`); the run
+        // description is JSON.
+        assert_eq!(by_topic(topics::STATE).message_encoding, "protobuf");
+        assert_eq!(by_topic(topics::RUN).message_encoding, "json");
 
         // A one-vehicle log has none of them, and refuses fleet samples.
         let path = temp("single");
@@ -1234,7 +1237,7 @@ mod tests {
         assert!(summary
             .channels
             .values()
-            .all(|c| c.message_encoding == "json" && !c.topic.contains("fleet")));
+            .all(|c| !c.topic.contains("fleet")));
         // The counts of a one-vehicle run report as before.
         let reported = serde_json::to_value(counts).unwrap();
         assert!(reported.get("state_entries").is_none());

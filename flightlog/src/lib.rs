@@ -1,20 +1,29 @@
 //! The flight log: one MCAP file per run that Foxglove opens with no plugin.
 //!
-//! Every message is JSON with an embedded `jsonschema` schema (the quadsim schemas in
-//! `flightlog/schemas/quadsim/`, Foxglove's well-known `FrameTransform` and `SceneUpdate` in
-//! `flightlog/schemas/foxglove/`, vendored, MIT). Log time is the simulation time. The same
-//! writer serves the in-process run and the recorder process, so every run leaves the same kind
-//! of file. Chunks are zstd-compressed; [`FlightLog::flush`] closes the open chunk so that a
-//! writer killed afterwards leaves a file whose flushed part a streaming reader still reads.
+//! The per-tick topics are protobuf with the schema embedded (a serialized FileDescriptorSet):
+//! the one-vehicle topics one message per sample ([`proto`]: `/quadsim/state`,
+//! `/quadsim/reference`, `/quadsim/command`, `/quadsim/tracking_error`, `/quadsim/cycle`, the
+//! estimation topics, and `/tf` as Foxglove's well-known `foxglove.FrameTransform`), the fleet
+//! topics one message per tick for every vehicle ([`fleet`]). The low-rate topics a user reads
+//! as text are JSON with an embedded `jsonschema` schema (the run description, the scene, gaps,
+//! health events: the quadsim schemas in `flightlog/schemas/quadsim/`; the 3D scene as
+//! Foxglove's well-known `SceneUpdate` in `flightlog/schemas/foxglove/`, vendored, MIT). Log
+//! time is the simulation time. The same writer serves the in-process run and the recorder
+//! process, so every run leaves the same kind of file. Chunks are zstd-compressed;
+//! [`FlightLog::flush`] closes the open chunk so that a writer killed afterwards leaves a file
+//! whose flushed part a streaming reader still reads.
 //!
-//! Nothing here is on a 1 kHz path: the recorder process drains iceoryx2 buffers into it.
+//! The messages are encoded on the caller's thread; the MCAP writer (its indexes and the zstd
+//! compression of its chunks) runs on a thread of its own once [`FlightLog::in_background`] is
+//! asked for, fed by a bounded channel of encoded records: a full channel makes the caller wait
+//! (nothing is dropped), so the log stays lossless.
 //!
 //! A log made for a fleet ([`FlightLog::new_fleet`]) has, besides these, the fleet topics: one
 //! protobuf message per topic per tick carrying every vehicle ([`fleet`]), and a decimated 3D
 //! view of the fleet on `/scene/fleet`.
 //!
 //! A log made with [`Contents::sensors`] and [`Contents::estimator`] (a run with `[sensors]`
-//! and `[estimator]`) also has the estimation topics, JSON, one message per tick (a fleet's:
+//! and `[estimator]`) also has the estimation topics, protobuf, one message per tick (a fleet's:
 //! vehicle 0's): the sensor readings on [`topics::SENSORS`], the estimated state on
 //! [`topics::ESTIMATE`] and its standard deviations, 3-sigma bounds and error against the true
 //! state on [`topics::ESTIMATE_STATUS`] (docs/SENSORS.md, "In the log").
@@ -26,15 +35,20 @@ use serde::Serialize;
 use serde_json::json;
 use shared_types::{
     saturation, sensor, ActuatorCommand, CycleReport, EstimateStatus, Finite, ReferenceSample,
-    SensorSample, VehicleState, NO_DURATION, OUTCOME_ON_TIME,
+    SensorSample, VehicleState,
 };
+#[cfg(test)]
+use shared_types::{NO_DURATION, OUTCOME_ON_TIME};
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufWriter, Seek, Write};
 use std::path::Path;
+use std::sync::mpsc::{Receiver, SyncSender};
+use std::thread::JoinHandle;
 
 pub mod fleet;
 pub mod messages;
+pub mod proto;
 pub mod read;
 pub mod trajectory;
 
@@ -90,20 +104,27 @@ pub mod topics {
     pub const ESTIMATE_STATUS: &str = "/quadsim/estimate/status";
 }
 
-/// The schemas, embedded at build time.
+/// The JSON schemas, embedded at build time. Those of the per-tick topics describe the JSON
+/// form the protobuf messages decode to ([`proto::decode`]; the tests check it against them).
 mod schemas {
+    #[cfg(test)]
     pub const VEHICLE_STATE: &str = include_str!("../schemas/quadsim/VehicleState.json");
+    #[cfg(test)]
     pub const REFERENCE: &str = include_str!("../schemas/quadsim/ReferenceSample.json");
+    #[cfg(test)]
     pub const COMMAND: &str = include_str!("../schemas/quadsim/ActuatorCommand.json");
+    #[cfg(test)]
     pub const TRACKING_ERROR: &str = include_str!("../schemas/quadsim/TrackingError.json");
+    #[cfg(test)]
     pub const CYCLE: &str = include_str!("../schemas/quadsim/Cycle.json");
     pub const GAP: &str = include_str!("../schemas/quadsim/Gap.json");
     pub const HEALTH: &str = include_str!("../schemas/quadsim/Health.json");
     pub const SCENE: &str = include_str!("../schemas/quadsim/Scene.json");
     pub const RUN: &str = include_str!("../schemas/quadsim/RunInfo.json");
+    #[cfg(test)]
     pub const SENSORS: &str = include_str!("../schemas/quadsim/SensorSample.json");
+    #[cfg(test)]
     pub const ESTIMATE_STATUS: &str = include_str!("../schemas/quadsim/EstimateStatus.json");
-    pub const FRAME_TRANSFORM: &str = include_str!("../schemas/foxglove/FrameTransform.json");
     pub const SCENE_UPDATE: &str = include_str!("../schemas/foxglove/SceneUpdate.json");
 }
 
@@ -228,7 +249,10 @@ pub use shared_types::report::recorder::Messages as Counts;
 
 /// The MCAP writer of a run.
 pub struct FlightLog<W: Write + Seek> {
-    writer: Writer<W>,
+    writer: Sink<W>,
+    /// The writer runs on a thread of its own (this function called first on it), and so will
+    /// the next segment's.
+    background: Option<fn()>,
     ch: Channels,
     fleet: Option<FleetChannels>,
     estimation: EstimationChannels,
@@ -258,8 +282,10 @@ pub const PATH_POINTS_PER_S: f64 = 20.0;
 /// Most points in one `/scene/path` message (one minute of the path).
 pub const PATH_SEGMENT: usize = 1200;
 
-/// The per-cycle messages, serialized straight from borrowed fields (no `serde_json::Value`
-/// tree per message: the recorder writes six of them per tick, and in lockstep it sets the pace).
+/// The JSON messages, serialized straight from borrowed fields (no `serde_json::Value` tree per
+/// message). The per-tick ones (state, transform, reference, command, tracking error, cycle,
+/// estimation) are protobuf now ([`proto`]); their JSON forms stay for the tests, which check
+/// that the protobuf messages decode to exactly these.
 mod msg {
     use serde::Serialize;
 
@@ -280,6 +306,7 @@ mod msg {
         }
     }
 
+    #[cfg(test)]
     #[derive(Serialize)]
     pub struct Euler {
         pub phi: f64,
@@ -287,6 +314,7 @@ mod msg {
         pub psi: f64,
     }
 
+    #[cfg(test)]
     #[derive(Serialize)]
     pub struct Rates {
         pub p: f64,
@@ -294,6 +322,7 @@ mod msg {
         pub r: f64,
     }
 
+    #[cfg(test)]
     #[derive(Serialize)]
     pub struct State<'a> {
         pub seq: u64,
@@ -319,15 +348,7 @@ mod msg {
         pub w: f64,
     }
 
-    #[derive(Serialize)]
-    pub struct FrameTransform {
-        pub timestamp: Stamp,
-        pub parent_frame_id: &'static str,
-        pub child_frame_id: &'static str,
-        pub translation: Xyz,
-        pub rotation: Quaternion,
-    }
-
+    #[cfg(test)]
     #[derive(Serialize)]
     pub struct Reference {
         pub seq: u64,
@@ -352,6 +373,7 @@ mod msg {
         pub psi: f64,
     }
 
+    #[cfg(test)]
     #[derive(Serialize)]
     pub struct Command {
         pub seq: u64,
@@ -379,6 +401,7 @@ mod msg {
         pub lyapunov: XyzPsi,
     }
 
+    #[cfg(test)]
     #[derive(Serialize)]
     pub struct TrackingError {
         pub seq: u64,
@@ -391,14 +414,17 @@ mod msg {
 
     /// The names of the [`shared_types::sensor`] bits of a bit set, in bit order, written
     /// straight into the message (no list built first).
+    #[cfg(test)]
     pub struct Readings(pub u32);
 
+    #[cfg(test)]
     impl Serialize for Readings {
         fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
             serializer.collect_seq(super::reading_names(self.0))
         }
     }
 
+    #[cfg(test)]
     #[derive(Serialize)]
     pub struct Imu {
         pub t: f64,
@@ -407,18 +433,21 @@ mod msg {
         pub saturated: bool,
     }
 
+    #[cfg(test)]
     #[derive(Serialize)]
     pub struct Barometer {
         pub t: f64,
         pub altitude: f64,
     }
 
+    #[cfg(test)]
     #[derive(Serialize)]
     pub struct Magnetometer {
         pub t: f64,
         pub field: Xyz,
     }
 
+    #[cfg(test)]
     #[derive(Serialize)]
     pub struct Fix {
         pub measured_t: f64,
@@ -426,6 +455,7 @@ mod msg {
         pub position: Xyz,
     }
 
+    #[cfg(test)]
     #[derive(Serialize)]
     pub struct Sensors<'a> {
         pub seq: u64,
@@ -442,6 +472,7 @@ mod msg {
         pub rotor_speeds: &'a [f64; 4],
     }
 
+    #[cfg(test)]
     #[derive(Serialize)]
     pub struct Status {
         pub seq: u64,
@@ -471,6 +502,7 @@ mod msg {
         pub sensors_to_publish_us: Option<f64>,
     }
 
+    #[cfg(test)]
     #[derive(Serialize)]
     pub struct Cycle {
         pub seq: u64,
@@ -635,6 +667,7 @@ mod scene {
 
 /// Microseconds of a duration in ns, None for [`NO_DURATION`] (absent values are omitted:
 /// Foxglove's schema parser takes no nullable types).
+#[cfg(test)]
 fn opt_us(ns: u64) -> Option<f64> {
     (ns != NO_DURATION).then_some(ns as f64 * 1e-3)
 }
@@ -836,125 +869,91 @@ impl<W: Write + Seek> FlightLog<W> {
         let mut infos = Vec::new();
         let mut channel = |topic: &'static str,
                            name: &'static str,
-                           schema: &'static str|
+                           (encoding, schema): (&'static str, &'static [u8])|
          -> Result<u16, LogError> {
-            let id = writer.add_schema(name, "jsonschema", schema.as_bytes())?;
-            let id = writer.add_channel(id, topic, "json", &meta)?;
+            let schema_encoding = if encoding == "json" {
+                "jsonschema"
+            } else {
+                "protobuf"
+            };
+            let id = writer.add_schema(name, schema_encoding, schema)?;
+            let id = writer.add_channel(id, topic, encoding, &meta)?;
             infos.push(ChannelInfo {
                 id,
                 topic,
-                message_encoding: "json",
+                message_encoding: encoding,
                 schema_name: name,
-                schema_encoding: "jsonschema",
-                schema: schema.as_bytes(),
+                schema_encoding,
+                schema,
             });
             Ok(id)
         };
+        let json = |schema: &'static str| ("json", schema.as_bytes());
+        let pb = ("protobuf", proto::descriptor_bytes());
         let ch = Channels {
-            state: channel(
-                topics::STATE,
-                "quadsim.VehicleState",
-                schemas::VEHICLE_STATE,
-            )?,
-            reference: channel(
-                topics::REFERENCE,
-                "quadsim.ReferenceSample",
-                schemas::REFERENCE,
-            )?,
-            command: channel(topics::COMMAND, "quadsim.ActuatorCommand", schemas::COMMAND)?,
-            error: channel(
-                topics::TRACKING_ERROR,
-                "quadsim.TrackingError",
-                schemas::TRACKING_ERROR,
-            )?,
-            cycle: channel(topics::CYCLE, "quadsim.Cycle", schemas::CYCLE)?,
-            gap: channel(topics::GAP, "quadsim.Gap", schemas::GAP)?,
-            health: channel(topics::HEALTH, "quadsim.Health", schemas::HEALTH)?,
-            scene: channel(topics::SCENE, "quadsim.Scene", schemas::SCENE)?,
-            run: channel(topics::RUN, "quadsim.RunInfo", schemas::RUN)?,
+            state: channel(topics::STATE, proto::VEHICLE_STATE.full_name, pb)?,
+            reference: channel(topics::REFERENCE, proto::REFERENCE_SAMPLE.full_name, pb)?,
+            command: channel(topics::COMMAND, proto::ACTUATOR_COMMAND.full_name, pb)?,
+            error: channel(topics::TRACKING_ERROR, proto::TRACKING_ERROR.full_name, pb)?,
+            cycle: channel(topics::CYCLE, proto::CYCLE.full_name, pb)?,
+            gap: channel(topics::GAP, "quadsim.Gap", json(schemas::GAP))?,
+            health: channel(topics::HEALTH, "quadsim.Health", json(schemas::HEALTH))?,
+            scene: channel(topics::SCENE, "quadsim.Scene", json(schemas::SCENE))?,
+            run: channel(topics::RUN, "quadsim.RunInfo", json(schemas::RUN))?,
             tf: channel(
                 topics::TF,
-                "foxglove.FrameTransform",
-                schemas::FRAME_TRANSFORM,
+                proto::FRAME_TRANSFORM.full_name,
+                ("protobuf", proto::FRAME_TRANSFORM_DESCRIPTOR),
             )?,
-            trees: channel(topics::TREES, "foxglove.SceneUpdate", schemas::SCENE_UPDATE)?,
-            path: channel(topics::PATH, "foxglove.SceneUpdate", schemas::SCENE_UPDATE)?,
+            trees: channel(
+                topics::TREES,
+                "foxglove.SceneUpdate",
+                json(schemas::SCENE_UPDATE),
+            )?,
+            path: channel(
+                topics::PATH,
+                "foxglove.SceneUpdate",
+                json(schemas::SCENE_UPDATE),
+            )?,
         };
+        let fleet_pb = ("protobuf", fleet::descriptor_bytes());
         let fleet = match fleet {
             None => None,
-            Some(vehicles) => {
-                let scene = channel(
+            Some(vehicles) => Some(FleetChannels {
+                vehicles,
+                scene: channel(
                     topics::SCENE_FLEET,
                     "foxglove.SceneUpdate",
-                    schemas::SCENE_UPDATE,
-                )?;
-                let mut channel =
-                    |topic: &'static str, name: &'static str| -> Result<u16, LogError> {
-                        let id = writer.add_schema(name, "protobuf", fleet::descriptor_bytes())?;
-                        let id = writer.add_channel(id, topic, "protobuf", &meta)?;
-                        infos.push(ChannelInfo {
-                            id,
-                            topic,
-                            message_encoding: "protobuf",
-                            schema_name: name,
-                            schema_encoding: "protobuf",
-                            schema: fleet::descriptor_bytes(),
-                        });
-                        Ok(id)
-                    };
-                Some(FleetChannels {
-                    vehicles,
-                    state: channel(topics::FLEET_STATE, fleet::names::FLEET_STATE)?,
-                    command: channel(topics::FLEET_COMMAND, fleet::names::FLEET_COMMAND)?,
-                    cycle: channel(topics::FLEET_CYCLE, fleet::names::FLEET_CYCLE)?,
-                    scene,
-                })
-            }
-        };
-        let mut channel = |topic: &'static str,
-                           name: &'static str,
-                           schema: &'static str|
-         -> Result<u16, LogError> {
-            let id = writer.add_schema(name, "jsonschema", schema.as_bytes())?;
-            let id = writer.add_channel(id, topic, "json", &meta)?;
-            infos.push(ChannelInfo {
-                id,
-                topic,
-                message_encoding: "json",
-                schema_name: name,
-                schema_encoding: "jsonschema",
-                schema: schema.as_bytes(),
-            });
-            Ok(id)
+                    json(schemas::SCENE_UPDATE),
+                )?,
+                state: channel(topics::FLEET_STATE, fleet::names::FLEET_STATE, fleet_pb)?,
+                command: channel(topics::FLEET_COMMAND, fleet::names::FLEET_COMMAND, fleet_pb)?,
+                cycle: channel(topics::FLEET_CYCLE, fleet::names::FLEET_CYCLE, fleet_pb)?,
+            }),
         };
         let estimation = EstimationChannels {
             sensors: contents
                 .sensors
-                .then(|| channel(topics::SENSORS, "quadsim.SensorSample", schemas::SENSORS))
+                .then(|| channel(topics::SENSORS, proto::SENSOR_SAMPLE.full_name, pb))
                 .transpose()?,
             estimate: contents
                 .estimator
-                .then(|| {
-                    channel(
-                        topics::ESTIMATE,
-                        "quadsim.VehicleState",
-                        schemas::VEHICLE_STATE,
-                    )
-                })
+                .then(|| channel(topics::ESTIMATE, proto::VEHICLE_STATE.full_name, pb))
                 .transpose()?,
             status: contents
                 .estimator
                 .then(|| {
                     channel(
                         topics::ESTIMATE_STATUS,
-                        "quadsim.EstimateStatus",
-                        schemas::ESTIMATE_STATUS,
+                        proto::ESTIMATE_STATUS.full_name,
+                        pb,
                     )
                 })
                 .transpose()?,
         };
         let mut log = Self {
-            writer,
+            writer: Sink::Here(Box::new(writer)),
+            background: None,
             ch,
             fleet,
             estimation,
@@ -1007,13 +1006,18 @@ impl<W: Write + Seek> FlightLog<W> {
     ) -> Result<(), LogError> {
         self.buf.clear();
         serde_json::to_writer(&mut self.buf, msg)?;
+        self.put_buf(channel, seq, log_time)
+    }
+
+    /// Writes the message encoded in `buf` on `channel`.
+    fn put_buf(&mut self, channel: u16, seq: u64, log_time: u64) -> Result<(), LogError> {
         let header = MessageHeader {
             channel_id: channel,
             sequence: seq as u32,
             log_time,
             publish_time: log_time,
         };
-        self.writer.write_to_known_channel(&header, &self.buf)?;
+        self.writer.write(&header, &self.buf)?;
         if let Some(tap) = self.tap.as_mut() {
             tap.message(channel, seq, log_time, &self.buf);
         }
@@ -1132,41 +1136,10 @@ impl<W: Write + Seek> FlightLog<W> {
             return Ok(());
         }
         let t = s.header.sim_time_ns;
-        let state = msg::State {
-            seq: s.header.seq,
-            t: secs(t),
-            position: (&s.position).into(),
-            velocity: (&s.velocity).into(),
-            euler: msg::Euler {
-                phi: s.euler[0],
-                theta: s.euler[1],
-                psi: s.euler[2],
-            },
-            body_rates: msg::Rates {
-                p: s.body_rates[0],
-                q: s.body_rates[1],
-                r: s.body_rates[2],
-            },
-            rotor_speeds: &s.rotor_speeds,
-        };
-        self.put(self.ch.state, s.header.seq, t, &state)?;
-        let q = quaternion(&s.euler);
-        let tf = msg::FrameTransform {
-            timestamp: msg::Stamp {
-                sec: t / 1_000_000_000,
-                nsec: t % 1_000_000_000,
-            },
-            parent_frame_id: "world",
-            child_frame_id: "body",
-            translation: (&s.position).into(),
-            rotation: msg::Quaternion {
-                x: q[0],
-                y: q[1],
-                z: q[2],
-                w: q[3],
-            },
-        };
-        self.put(self.ch.tf, s.header.seq, t, &tf)?;
+        proto::encode_state(&mut self.buf, s);
+        self.put_buf(self.ch.state, s.header.seq, t)?;
+        proto::encode_frame_transform(&mut self.buf, s);
+        self.put_buf(self.ch.tf, s.header.seq, t)?;
         self.keep_truth(s);
         self.counts.states += 1;
         Ok(())
@@ -1178,24 +1151,8 @@ impl<W: Write + Seek> FlightLog<W> {
             self.counts.rejected += 1;
             return Ok(());
         }
-        let reference = msg::Reference {
-            seq: r.header.seq,
-            t: secs(r.header.sim_time_ns),
-            position: (&r.position).into(),
-            velocity: (&r.velocity).into(),
-            acceleration: (&r.acceleration).into(),
-            jerk: (&r.jerk).into(),
-            snap: (&r.snap).into(),
-            psi: r.psi[0],
-            psi_dot: r.psi[1],
-            psi_ddot: r.psi[2],
-        };
-        self.put(
-            self.ch.reference,
-            r.header.seq,
-            r.header.sim_time_ns,
-            &reference,
-        )?;
+        proto::encode_reference(&mut self.buf, r);
+        self.put_buf(self.ch.reference, r.header.seq, r.header.sim_time_ns)?;
         self.counts.references += 1;
         Ok(())
     }
@@ -1212,32 +1169,10 @@ impl<W: Write + Seek> FlightLog<W> {
             return Ok(());
         }
         let t = c.header.sim_time_ns;
-        let command = msg::Command {
-            seq: c.state_seq,
-            t: secs(t),
-            u1: c.u[0],
-            u2: c.u[1],
-            u3: c.u[2],
-            u4: c.u[3],
-            saturation: c.saturation,
-            saturation_flags: saturation_names(c.saturation),
-            lyapunov: msg::XyzPsi {
-                z: c.lyapunov[0],
-                x: c.lyapunov[1],
-                y: c.lyapunov[2],
-                psi: c.lyapunov[3],
-            },
-            reference: msg::XyzPsi {
-                x: c.reference[0],
-                y: c.reference[1],
-                z: c.reference[2],
-                psi: c.reference[3],
-            },
-            applied,
-        };
+        proto::encode_command(&mut self.buf, c, applied);
         // The MCAP sequence is the command's own (consecutive) number, so that a reader finds a
         // lost command from the file alone; the message's `seq` is the state it answers.
-        self.put(self.ch.command, c.header.seq, t, &command)?;
+        self.put_buf(self.ch.command, c.header.seq, t)?;
         self.counts.commands += 1;
         self.write_health(c)?;
         // A fleet log's ring holds vehicle 0's states ([`FlightLog::keep_truth`]): no tracking
@@ -1247,15 +1182,10 @@ impl<W: Write + Seek> FlightLog<W> {
         }
         if let Some(s) = kept(&self.states, c.state_seq) {
             let (seq, p, psi) = (s.seq, s.position, s.euler[2]);
-            let e = msg::TrackingError {
-                seq,
-                t: secs(t),
-                x: p[0] - c.reference[0],
-                y: p[1] - c.reference[1],
-                z: p[2] - c.reference[2],
-                psi: psi - c.reference[3],
-            };
-            self.put(self.ch.error, seq, t, &e)?;
+            let r = c.reference;
+            let e = [p[0] - r[0], p[1] - r[1], p[2] - r[2], psi - r[3]];
+            proto::encode_tracking_error(&mut self.buf, seq, t, e);
+            self.put_buf(self.ch.error, seq, t)?;
             self.counts.tracking_errors += 1;
         }
         Ok(())
@@ -1294,22 +1224,8 @@ impl<W: Write + Seek> FlightLog<W> {
             self.counts.rejected += 1;
             return Ok(());
         }
-        let cycle = msg::Cycle {
-            seq: c.header.seq,
-            t: secs(c.header.sim_time_ns),
-            outcome: if c.outcome == OUTCOME_ON_TIME {
-                "on_time"
-            } else {
-                "held"
-            },
-            host_stalls: c.host_stalls,
-            loop_misses: c.loop_misses,
-            slips: c.slips,
-            round_trip_us: opt_us(c.round_trip_ns),
-            wake_jitter_us: opt_us(c.wake_jitter_ns),
-            deadline_slack_us: opt_us(c.deadline_slack_ns),
-        };
-        self.put(self.ch.cycle, c.header.seq, c.header.sim_time_ns, &cycle)?;
+        proto::encode_cycle(&mut self.buf, c);
+        self.put_buf(self.ch.cycle, c.header.seq, c.header.sim_time_ns)?;
         self.counts.cycles += 1;
         Ok(())
     }
@@ -1340,33 +1256,8 @@ impl<W: Write + Seek> FlightLog<W> {
             return Ok(());
         }
         let has = |bit: u32| s.present & bit != 0;
-        let t = s.header.sim_time_ns;
-        let sample = msg::Sensors {
-            seq: s.header.seq,
-            t: secs(t),
-            present: msg::Readings(s.present),
-            imu: has(sensor::IMU).then(|| msg::Imu {
-                t: secs(s.imu_time_ns),
-                gyro: (&s.gyro).into(),
-                accel: (&s.accel).into(),
-                saturated: has(sensor::IMU_SATURATED),
-            }),
-            barometer: has(sensor::BAROMETER).then_some(msg::Barometer {
-                t: secs(s.barometer_time_ns),
-                altitude: s.altitude,
-            }),
-            magnetometer: has(sensor::MAGNETOMETER).then(|| msg::Magnetometer {
-                t: secs(s.magnetometer_time_ns),
-                field: (&s.field).into(),
-            }),
-            fix: has(sensor::FIX).then(|| msg::Fix {
-                measured_t: secs(s.fix_measured_ns),
-                available_t: secs(s.fix_available_ns),
-                position: (&s.fix_position).into(),
-            }),
-            rotor_speeds: &s.rotor_speeds,
-        };
-        self.put(ch, s.header.seq, t, &sample)?;
+        proto::encode_sensors(&mut self.buf, s);
+        self.put_buf(ch, s.header.seq, s.header.sim_time_ns)?;
         self.counts.sensors += 1;
         for (bit, n) in [
             (sensor::IMU, &mut self.counts.imu_readings),
@@ -1387,25 +1278,8 @@ impl<W: Write + Seek> FlightLog<W> {
             self.counts.rejected += 1;
             return Ok(());
         }
-        let t = s.header.sim_time_ns;
-        let state = msg::State {
-            seq: s.header.seq,
-            t: secs(t),
-            position: (&s.position).into(),
-            velocity: (&s.velocity).into(),
-            euler: msg::Euler {
-                phi: s.euler[0],
-                theta: s.euler[1],
-                psi: s.euler[2],
-            },
-            body_rates: msg::Rates {
-                p: s.body_rates[0],
-                q: s.body_rates[1],
-                r: s.body_rates[2],
-            },
-            rotor_speeds: &s.rotor_speeds,
-        };
-        self.put(ch, s.header.seq, t, &state)?;
+        proto::encode_state(&mut self.buf, s);
+        self.put_buf(ch, s.header.seq, s.header.sim_time_ns)?;
         self.estimates[(s.header.seq as usize) % STATE_RING] = Some(Kept::of(s));
         self.counts.estimates += 1;
         Ok(())
@@ -1424,45 +1298,30 @@ impl<W: Write + Seek> FlightLog<W> {
         }
         let seq = s.header.seq;
         let t = s.header.sim_time_ns;
-        let scaled = |v: &[f64; 3], k: f64| msg::Xyz {
-            x: k * v[0],
-            y: k * v[1],
-            z: k * v[2],
-        };
         let truth = kept(&self.states, seq);
         let estimate = kept(&self.estimates, seq);
         let pair = truth.zip(estimate);
-        let diff = |a: &[f64; 3], b: &[f64; 3]| msg::Xyz {
-            x: a[0] - b[0],
-            y: a[1] - b[1],
-            z: a[2] - b[2],
-        };
+        let diff = |a: &[f64; 3], b: &[f64; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
         let publish = s.header.publish_time_ns;
         let received = s.sensors_received_ns;
-        let status = msg::Status {
+        let status = proto::Status {
             seq,
-            t: secs(t),
-            position_sigma: (&s.position_sigma).into(),
-            position_3sigma: scaled(&s.position_sigma, 3.0),
-            position_minus_3sigma: scaled(&s.position_sigma, -3.0),
-            velocity_sigma: (&s.velocity_sigma).into(),
-            velocity_3sigma: scaled(&s.velocity_sigma, 3.0),
-            velocity_minus_3sigma: scaled(&s.velocity_sigma, -3.0),
-            attitude_sigma: (&s.attitude_sigma).into(),
-            attitude_3sigma: scaled(&s.attitude_sigma, 3.0),
-            attitude_minus_3sigma: scaled(&s.attitude_sigma, -3.0),
+            t_ns: t,
+            position_sigma: s.position_sigma,
+            velocity_sigma: s.velocity_sigma,
+            attitude_sigma: s.attitude_sigma,
             position_error: pair.map(|(t, e)| diff(&e.position, &t.position)),
             velocity_error: pair.map(|(t, e)| diff(&e.velocity, &t.velocity)),
-            attitude_error: pair.map(|(t, e)| (&attitude_difference(&t.euler, &e.euler)).into()),
-            accel_bias: (&s.accel_bias).into(),
-            gyro_bias: (&s.gyro_bias).into(),
+            attitude_error: pair.map(|(t, e)| attitude_difference(&t.euler, &e.euler)),
+            accel_bias: s.accel_bias,
+            gyro_bias: s.gyro_bias,
             rejected: s.rejected,
-            rejected_readings: msg::Readings(s.rejected),
             compute_cpu_us: (s.compute_cpu_ns > 0).then_some(s.compute_cpu_ns as f64 * 1e-3),
             sensors_to_publish_us: (received > 0 && publish >= received)
                 .then(|| (publish - received) as f64 * 1e-3),
         };
-        self.put(ch, seq, t, &status)?;
+        proto::encode_estimate_status(&mut self.buf, &status);
+        self.put_buf(ch, seq, t)?;
         self.counts.estimate_statuses += 1;
         self.counts.estimation_errors += u64::from(pair.is_some());
         Ok(())
@@ -1480,7 +1339,7 @@ impl<W: Write + Seek> FlightLog<W> {
             log_time: header.sim_time_ns,
             publish_time: header.sim_time_ns,
         };
-        self.writer.write_to_known_channel(&header, &self.buf)?;
+        self.writer.write(&header, &self.buf)?;
         if let Some(tap) = self.tap.as_mut() {
             tap.message(
                 channel,
@@ -1610,7 +1469,7 @@ impl<W: Write + Seek> FlightLog<W> {
     /// Ends this file (summary and footer) and goes on in `w`, a new complete MCAP with the same
     /// channels and the run description `run`: one segment of a long run. The counts go on, and
     /// so does the ring of states that pairs commands with their tracking error.
-    pub fn next_segment<W2: Write + Seek>(
+    pub fn next_segment<W2: Write + Seek + Send + 'static>(
         self,
         w: W2,
         run: &serde_json::Value,
@@ -1623,13 +1482,19 @@ impl<W: Write + Seek> FlightLog<W> {
     /// [`FlightLog::next_segment`] in two steps: goes on in `w` at once, and returns this file,
     /// whose summary and footer are still to write ([`Unfinished::finish`]), for a thread that
     /// does not hold up the one that logs (the summary of a large segment takes milliseconds).
-    pub fn split_segment<W2: Write + Seek>(
+    ///
+    /// A log whose writer runs in the background ([`FlightLog::in_background`]) goes on in a
+    /// new background writer.
+    pub fn split_segment<W2: Write + Seek + Send + 'static>(
         mut self,
         w: W2,
         run: &serde_json::Value,
     ) -> Result<(FlightLog<W2>, Unfinished<W>), LogError> {
         let tap = self.tap.take();
         let mut next = FlightLog::start_tapped(w, run, self.contents, tap)?;
+        if let Some(init) = self.background {
+            next = next.in_background(init)?;
+        }
         next.states = std::mem::take(&mut self.states);
         next.estimates = std::mem::take(&mut self.estimates);
         next.counts = self.counts;
@@ -1637,34 +1502,238 @@ impl<W: Write + Seek> FlightLog<W> {
     }
 
     /// Closes the open chunk and flushes it to the file: what is written so far survives a kill.
+    /// A background writer does it after the records sent before, without making the caller
+    /// wait.
     pub fn flush(&mut self) -> Result<(), LogError> {
-        self.writer.flush()?;
-        Ok(())
+        self.writer.flush()
     }
 
     /// Finishes the file and gives back the writer it was written into.
     #[cfg(test)]
-    fn finish_into_inner(mut self) -> W {
-        self.writer.finish().unwrap();
-        self.writer.into_inner()
+    fn finish_into_inner(self) -> W {
+        let mut writer = self.writer.into_writer().unwrap();
+        writer.finish().unwrap();
+        writer.into_inner()
     }
 
-    /// Writes the summary and footer.
-    pub fn finish(mut self) -> Result<Counts, LogError> {
-        self.writer.finish()?;
+    /// Writes the summary and footer (after every record sent to a background writer).
+    pub fn finish(self) -> Result<Counts, LogError> {
+        let mut writer = self.writer.into_writer()?;
+        writer.finish()?;
         Ok(self.counts)
+    }
+
+    /// Moves the MCAP writer (its indexes and the compression of its chunks) to a thread of its
+    /// own, which calls `init` first (e.g. to leave a real-time priority it would inherit). The
+    /// messages are still encoded, counted and handed to the tap on the caller's thread; they
+    /// reach the writer in batches through a bounded channel (at most [`BATCHES_IN_FLIGHT`]
+    /// batches of about [`BATCH_BYTES`]): when it is full the caller waits, so nothing is lost.
+    /// The next segments' writers ([`FlightLog::split_segment`]) run in the background too.
+    pub fn in_background(mut self, init: fn()) -> Result<Self, LogError>
+    where
+        W: Send + 'static,
+    {
+        self.background = Some(init);
+        let Sink::Here(writer) = self.writer else {
+            return Ok(self);
+        };
+        self.writer = Sink::Thread(Background::start(*writer, init)?);
+        Ok(self)
     }
 }
 
 /// A segment whose summary and footer are still to write ([`FlightLog::split_segment`]).
-pub struct Unfinished<W: Write + Seek>(Writer<W>);
+pub struct Unfinished<W: Write + Seek>(Sink<W>);
 
 impl<W: Write + Seek> Unfinished<W> {
-    /// Writes the summary and footer.
-    pub fn finish(mut self) -> Result<(), LogError> {
-        self.0.finish()?;
+    /// Writes the summary and footer (after every record sent to a background writer).
+    pub fn finish(self) -> Result<(), LogError> {
+        self.0.into_writer()?.finish()?;
         Ok(())
     }
+}
+
+/// A background writer's batch: this many bytes of records, about, before it is sent.
+pub const BATCH_BYTES: usize = 64 * 1024;
+/// Batches on their way to a background writer, at most, before the caller waits.
+pub const BATCHES_IN_FLIGHT: usize = 32;
+
+/// Where a log's records go: the MCAP writer itself, or the thread that owns it.
+enum Sink<W: Write + Seek> {
+    Here(Box<Writer<W>>),
+    Thread(Background<W>),
+}
+
+impl<W: Write + Seek> Sink<W> {
+    fn write(&mut self, header: &MessageHeader, data: &[u8]) -> Result<(), LogError> {
+        match self {
+            Sink::Here(w) => Ok(w.write_to_known_channel(header, data)?),
+            Sink::Thread(b) => b.write(header, data),
+        }
+    }
+
+    fn flush(&mut self) -> Result<(), LogError> {
+        match self {
+            Sink::Here(w) => Ok(w.flush()?),
+            Sink::Thread(b) => b.send(Job::Flush),
+        }
+    }
+
+    /// The MCAP writer, once every record sent to it is written.
+    fn into_writer(self) -> Result<Writer<W>, LogError> {
+        match self {
+            Sink::Here(w) => Ok(*w),
+            Sink::Thread(b) => b.stop(),
+        }
+    }
+}
+
+/// What a background writer is sent.
+enum Job {
+    /// Records, each `channel: u16, sequence: u32, log_time: u64, length: u32` (little endian)
+    /// and its bytes.
+    Records(Vec<u8>),
+    Flush,
+}
+
+/// The size of a record's head in a batch.
+const RECORD_HEAD: usize = 2 + 4 + 8 + 4;
+
+/// The handle of a background writer.
+struct Background<W: Write + Seek> {
+    batch: Vec<u8>,
+    jobs: Option<SyncSender<Job>>,
+    /// Emptied batches coming back, for reuse (no allocation per batch once warm).
+    free: Receiver<Vec<u8>>,
+    thread: Option<JoinHandle<Result<Writer<W>, LogError>>>,
+}
+
+impl<W: Write + Seek> Background<W> {
+    fn start(mut writer: Writer<W>, init: fn()) -> Result<Self, LogError>
+    where
+        W: Send + 'static,
+    {
+        let (jobs, inbox) = std::sync::mpsc::sync_channel::<Job>(BATCHES_IN_FLIGHT);
+        let (give_back, free) = std::sync::mpsc::sync_channel::<Vec<u8>>(BATCHES_IN_FLIGHT + 2);
+        let thread = std::thread::Builder::new()
+            .name("flight-log".into())
+            .spawn(move || -> Result<Writer<W>, LogError> {
+                init();
+                for job in inbox {
+                    match job {
+                        Job::Records(mut batch) => {
+                            write_batch(&mut writer, &batch)?;
+                            batch.clear();
+                            let _ = give_back.try_send(batch);
+                        }
+                        Job::Flush => writer.flush()?,
+                    }
+                }
+                Ok(writer)
+            })
+            .map_err(|source| LogError::Io {
+                path: "(the flight log's writer thread)".into(),
+                source,
+            })?;
+        Ok(Self {
+            batch: Vec::with_capacity(BATCH_BYTES + 4096),
+            jobs: Some(jobs),
+            free,
+            thread: Some(thread),
+        })
+    }
+
+    fn write(&mut self, header: &MessageHeader, data: &[u8]) -> Result<(), LogError> {
+        let b = &mut self.batch;
+        b.extend_from_slice(&header.channel_id.to_le_bytes());
+        b.extend_from_slice(&header.sequence.to_le_bytes());
+        b.extend_from_slice(&header.log_time.to_le_bytes());
+        b.extend_from_slice(&(data.len() as u32).to_le_bytes());
+        b.extend_from_slice(data);
+        if b.len() >= BATCH_BYTES {
+            self.ship()?;
+        }
+        Ok(())
+    }
+
+    /// Sends the batch being filled, if any.
+    fn ship(&mut self) -> Result<(), LogError> {
+        if self.batch.is_empty() {
+            return Ok(());
+        }
+        let next = self
+            .free
+            .try_recv()
+            .unwrap_or_else(|_| Vec::with_capacity(BATCH_BYTES + 4096));
+        let batch = std::mem::replace(&mut self.batch, next);
+        self.send_job(Job::Records(batch))
+    }
+
+    /// Sends the batch being filled, then `job`.
+    fn send(&mut self, job: Job) -> Result<(), LogError> {
+        self.ship()?;
+        self.send_job(job)
+    }
+
+    fn send_job(&mut self, job: Job) -> Result<(), LogError> {
+        let sent = self.jobs.as_ref().map(|j| j.send(job).is_ok());
+        if sent == Some(true) {
+            return Ok(());
+        }
+        // The thread stopped: it says why.
+        match self.join() {
+            Err(e) => Err(e),
+            Ok(_) => Err(LogError::Io {
+                path: "(the flight log's writer thread)".into(),
+                source: std::io::Error::other("the writer stopped"),
+            }),
+        }
+    }
+
+    /// Sends what is left, waits for the thread to write it, and takes its writer back.
+    fn stop(mut self) -> Result<Writer<W>, LogError> {
+        if self.jobs.is_some() {
+            self.ship()?;
+        }
+        self.join()
+    }
+
+    fn join(&mut self) -> Result<Writer<W>, LogError> {
+        drop(self.jobs.take());
+        match self.thread.take() {
+            Some(t) => t.join().unwrap_or_else(|_| {
+                Err(LogError::Io {
+                    path: "(the flight log's writer thread)".into(),
+                    source: std::io::Error::other("the thread panicked"),
+                })
+            }),
+            None => Err(LogError::Io {
+                path: "(the flight log's writer thread)".into(),
+                source: std::io::Error::other("the writer stopped after an error"),
+            }),
+        }
+    }
+}
+
+/// Writes the records of a batch.
+fn write_batch<W: Write + Seek>(writer: &mut Writer<W>, mut batch: &[u8]) -> Result<(), LogError> {
+    while batch.len() >= RECORD_HEAD {
+        let (head, rest) = batch.split_at(RECORD_HEAD);
+        let channel_id = u16::from_le_bytes([head[0], head[1]]);
+        let sequence = u32::from_le_bytes(head[2..6].try_into().unwrap());
+        let log_time = u64::from_le_bytes(head[6..14].try_into().unwrap());
+        let len = u32::from_le_bytes(head[14..18].try_into().unwrap()) as usize;
+        let (data, rest) = rest.split_at(len);
+        let header = MessageHeader {
+            channel_id,
+            sequence,
+            log_time,
+            publish_time: log_time,
+        };
+        writer.write_to_known_channel(&header, data)?;
+        batch = rest;
+    }
+    Ok(())
 }
 
 /// File of segment `index` of the log `first` (`flight.mcap`): the first segment is `first`
@@ -1916,6 +1985,20 @@ mod tests {
         );
     }
 
+    /// The JSON schema of the JSON form of a protobuf one-vehicle topic (not `/tf`).
+    fn json_schema_of(topic: &str) -> Option<&'static str> {
+        Some(match topic {
+            topics::STATE | topics::ESTIMATE => schemas::VEHICLE_STATE,
+            topics::REFERENCE => schemas::REFERENCE,
+            topics::COMMAND => schemas::COMMAND,
+            topics::TRACKING_ERROR => schemas::TRACKING_ERROR,
+            topics::CYCLE => schemas::CYCLE,
+            topics::SENSORS => schemas::SENSORS,
+            topics::ESTIMATE_STATUS => schemas::ESTIMATE_STATUS,
+            _ => return None,
+        })
+    }
+
     /// Checks `v` against the subset of JSON Schema the quadsim schemas use (types,
     /// properties, required, additionalProperties, items and their counts, enums, minimum).
     fn conforms(schema: &serde_json::Value, v: &serde_json::Value, at: &str) -> Result<(), String> {
@@ -2093,11 +2176,22 @@ mod tests {
         for m in mcap::MessageStream::new(&bytes).unwrap() {
             let m = m.unwrap();
             let info = infos.iter().find(|c| c.id == m.channel.id).unwrap();
-            if info.message_encoding != "json" {
-                continue;
-            }
-            let schema: serde_json::Value = serde_json::from_slice(info.schema).unwrap();
-            let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+            // A protobuf one-vehicle message decodes to a JSON form that matches the JSON
+            // schema of the topic's JSON form (`/tf`'s is Foxglove's protobuf form, with
+            // `seconds` and `nanos`, not checked here; the fleet topics have their own tests).
+            let (schema, v) = match info.message_encoding {
+                "json" => (
+                    serde_json::from_slice(info.schema).unwrap(),
+                    serde_json::from_slice(&m.data).unwrap(),
+                ),
+                _ => match json_schema_of(info.topic) {
+                    Some(schema) => (
+                        serde_json::from_str(schema).unwrap(),
+                        proto::decode_topic(info.topic, &m.data).unwrap().unwrap(),
+                    ),
+                    None => continue,
+                },
+            };
             conforms(&schema, &v, info.topic).unwrap();
             by_topic.entry(info.topic).or_default().push(v);
         }
@@ -2231,6 +2325,422 @@ mod tests {
             (d[0] - 0.2).abs() < 1e-12 && d[1].abs() < 1e-12 && d[2].abs() < 1e-12,
             "{d:?}"
         );
+    }
+
+    // -----------------------------------------------------------------------------------------
+    // The protobuf one-vehicle messages against their JSON forms
+
+    fn xyz(v: &[f64; 3]) -> msg::Xyz {
+        v.into()
+    }
+
+    fn json_state(s: &VehicleState) -> serde_json::Value {
+        serde_json::to_value(msg::State {
+            seq: s.header.seq,
+            t: secs(s.header.sim_time_ns),
+            position: xyz(&s.position),
+            velocity: xyz(&s.velocity),
+            euler: msg::Euler {
+                phi: s.euler[0],
+                theta: s.euler[1],
+                psi: s.euler[2],
+            },
+            body_rates: msg::Rates {
+                p: s.body_rates[0],
+                q: s.body_rates[1],
+                r: s.body_rates[2],
+            },
+            rotor_speeds: &s.rotor_speeds,
+        })
+        .unwrap()
+    }
+
+    fn json_reference(r: &ReferenceSample) -> serde_json::Value {
+        serde_json::to_value(msg::Reference {
+            seq: r.header.seq,
+            t: secs(r.header.sim_time_ns),
+            position: xyz(&r.position),
+            velocity: xyz(&r.velocity),
+            acceleration: xyz(&r.acceleration),
+            jerk: xyz(&r.jerk),
+            snap: xyz(&r.snap),
+            psi: r.psi[0],
+            psi_dot: r.psi[1],
+            psi_ddot: r.psi[2],
+        })
+        .unwrap()
+    }
+
+    fn json_command(c: &ActuatorCommand, applied: Option<bool>) -> serde_json::Value {
+        serde_json::to_value(msg::Command {
+            seq: c.state_seq,
+            t: secs(c.header.sim_time_ns),
+            u1: c.u[0],
+            u2: c.u[1],
+            u3: c.u[2],
+            u4: c.u[3],
+            saturation: c.saturation,
+            saturation_flags: saturation_names(c.saturation),
+            lyapunov: msg::XyzPsi {
+                z: c.lyapunov[0],
+                x: c.lyapunov[1],
+                y: c.lyapunov[2],
+                psi: c.lyapunov[3],
+            },
+            reference: msg::XyzPsi {
+                x: c.reference[0],
+                y: c.reference[1],
+                z: c.reference[2],
+                psi: c.reference[3],
+            },
+            applied,
+        })
+        .unwrap()
+    }
+
+    fn json_cycle(c: &CycleReport) -> serde_json::Value {
+        serde_json::to_value(msg::Cycle {
+            seq: c.header.seq,
+            t: secs(c.header.sim_time_ns),
+            outcome: if c.outcome == OUTCOME_ON_TIME {
+                "on_time"
+            } else {
+                "held"
+            },
+            host_stalls: c.host_stalls,
+            loop_misses: c.loop_misses,
+            slips: c.slips,
+            round_trip_us: opt_us(c.round_trip_ns),
+            wake_jitter_us: opt_us(c.wake_jitter_ns),
+            deadline_slack_us: opt_us(c.deadline_slack_ns),
+        })
+        .unwrap()
+    }
+
+    fn json_sensors(s: &SensorSample) -> serde_json::Value {
+        let has = |bit: u32| s.present & bit != 0;
+        serde_json::to_value(msg::Sensors {
+            seq: s.header.seq,
+            t: secs(s.header.sim_time_ns),
+            present: msg::Readings(s.present),
+            imu: has(sensor::IMU).then(|| msg::Imu {
+                t: secs(s.imu_time_ns),
+                gyro: xyz(&s.gyro),
+                accel: xyz(&s.accel),
+                saturated: has(sensor::IMU_SATURATED),
+            }),
+            barometer: has(sensor::BAROMETER).then_some(msg::Barometer {
+                t: secs(s.barometer_time_ns),
+                altitude: s.altitude,
+            }),
+            magnetometer: has(sensor::MAGNETOMETER).then(|| msg::Magnetometer {
+                t: secs(s.magnetometer_time_ns),
+                field: xyz(&s.field),
+            }),
+            fix: has(sensor::FIX).then(|| msg::Fix {
+                measured_t: secs(s.fix_measured_ns),
+                available_t: secs(s.fix_available_ns),
+                position: xyz(&s.fix_position),
+            }),
+            rotor_speeds: &s.rotor_speeds,
+        })
+        .unwrap()
+    }
+
+    fn json_status(s: &proto::Status) -> serde_json::Value {
+        let scaled = |v: &[f64; 3], k: f64| xyz(&[k * v[0], k * v[1], k * v[2]]);
+        serde_json::to_value(msg::Status {
+            seq: s.seq,
+            t: secs(s.t_ns),
+            position_sigma: xyz(&s.position_sigma),
+            position_3sigma: scaled(&s.position_sigma, 3.0),
+            position_minus_3sigma: scaled(&s.position_sigma, -3.0),
+            velocity_sigma: xyz(&s.velocity_sigma),
+            velocity_3sigma: scaled(&s.velocity_sigma, 3.0),
+            velocity_minus_3sigma: scaled(&s.velocity_sigma, -3.0),
+            attitude_sigma: xyz(&s.attitude_sigma),
+            attitude_3sigma: scaled(&s.attitude_sigma, 3.0),
+            attitude_minus_3sigma: scaled(&s.attitude_sigma, -3.0),
+            position_error: s.position_error.as_ref().map(xyz),
+            velocity_error: s.velocity_error.as_ref().map(xyz),
+            attitude_error: s.attitude_error.as_ref().map(xyz),
+            accel_bias: xyz(&s.accel_bias),
+            gyro_bias: xyz(&s.gyro_bias),
+            rejected: s.rejected,
+            rejected_readings: msg::Readings(s.rejected),
+            compute_cpu_us: s.compute_cpu_us,
+            sensors_to_publish_us: s.sensors_to_publish_us,
+        })
+        .unwrap()
+    }
+
+    /// Numbers of every kind a message may hold: zeros of both signs, integers, fractions,
+    /// tiny and huge magnitudes.
+    /// `z` is the second zero: -0.0, or 0.0 for the canonical check (prost-reflect's encoder
+    /// leaves -0.0 out, comparing with 0.0, where protobuf's own runtimes and this encoder write
+    /// it: the fleet's tests say the same).
+    fn value(z: f64, k: u64, slot: usize) -> f64 {
+        let special: [f64; 8] = [0.0, z, 1.0, -2.5, 1e-300, -1.7e308, 0.1, 3.0e-5];
+        let i = (k as usize * 7 + slot * 3) % 11;
+        special
+            .get(i)
+            .copied()
+            .unwrap_or(k as f64 * 0.37 - slot as f64 * 1.1)
+    }
+
+    fn values<const N: usize>(z: f64, k: u64, first: usize) -> [f64; N] {
+        std::array::from_fn(|i| value(z, k, first + i))
+    }
+
+    /// Checks that `bytes` decodes (prost-reflect, from the descriptor written in the file) and
+    /// re-encodes to the same bytes: the canonical form, every field declared.
+    fn canonical(pool: &prost_reflect::DescriptorPool, name: &str, bytes: &[u8], z: f64) {
+        // A -0.0 anywhere (also 3 sigma of a zero sigma): prost-reflect's re-encoding is no
+        // reference for it.
+        if z.is_sign_negative() || bytes.windows(8).any(|w| w == (-0.0f64).to_le_bytes()) {
+            return;
+        }
+        let d = pool.get_message_by_name(name).unwrap();
+        let m = prost_reflect::DynamicMessage::decode(d, bytes).unwrap();
+        assert_eq!(
+            prost::Message::encode_to_vec(&m),
+            bytes,
+            "{name}: not canonical"
+        );
+    }
+
+    #[test]
+    fn the_protobuf_messages_decode_to_their_json_form_exactly_and_are_canonical() {
+        let pool = prost_reflect::DescriptorPool::decode(proto::descriptor_bytes()).unwrap();
+        let tf_pool =
+            prost_reflect::DescriptorPool::decode(proto::FRAME_TRANSFORM_DESCRIPTOR).unwrap();
+        let mut buf = Vec::new();
+        let decode = |m: &'static proto::Msg, b: &[u8]| proto::decode(m, b).unwrap();
+        for (z, k) in [-0.0, 0.0]
+            .into_iter()
+            .flat_map(|z| (0..40u64).map(move |k| (z, k)))
+        {
+            let header = shared_types::Header::new(k * k * 1_000_003, k * 999_999_937);
+            let s = VehicleState {
+                header,
+                position: values(z, k, 0),
+                velocity: values(z, k, 3),
+                euler: values(z, k, 6),
+                body_rates: values(z, k, 9),
+                rotor_speeds: values(z, k, 12),
+            };
+            proto::encode_state(&mut buf, &s);
+            assert_eq!(decode(&proto::VEHICLE_STATE, &buf), json_state(&s), "{k}");
+            canonical(&pool, "quadsim.VehicleState", &buf, z);
+
+            proto::encode_frame_transform(&mut buf, &s);
+            canonical(&tf_pool, "foxglove.FrameTransform", &buf, z);
+            let tf = decode(&proto::FRAME_TRANSFORM, &buf);
+            let q = quaternion(&s.euler);
+            let t = header.sim_time_ns;
+            assert_eq!(
+                tf,
+                json!({
+                    "timestamp": {"seconds": t / 1_000_000_000, "nanos": t % 1_000_000_000},
+                    "parent_frame_id": "world", "child_frame_id": "body",
+                    "translation": {"x": s.position[0], "y": s.position[1], "z": s.position[2]},
+                    "rotation": {"x": q[0], "y": q[1], "z": q[2], "w": q[3]},
+                })
+            );
+
+            let r = ReferenceSample {
+                header,
+                position: values(z, k, 1),
+                velocity: values(z, k, 2),
+                acceleration: values(z, k, 4),
+                jerk: values(z, k, 5),
+                snap: values(z, k, 7),
+                psi: values(z, k, 8),
+            };
+            proto::encode_reference(&mut buf, &r);
+            assert_eq!(decode(&proto::REFERENCE_SAMPLE, &buf), json_reference(&r));
+            canonical(&pool, "quadsim.ReferenceSample", &buf, z);
+
+            let c = ActuatorCommand {
+                header,
+                state_seq: k * 3,
+                u: values(z, k, 2),
+                saturation: (k as u32 * 5) % 64,
+                lyapunov: values(z, k, 6),
+                reference: values(z, k, 10),
+                ..Default::default()
+            };
+            for applied in [None, Some(false), Some(true)] {
+                proto::encode_command(&mut buf, &c, applied);
+                assert_eq!(
+                    decode(&proto::ACTUATOR_COMMAND, &buf),
+                    json_command(&c, applied)
+                );
+                canonical(&pool, "quadsim.ActuatorCommand", &buf, z);
+            }
+
+            let e = values(z, k, 3);
+            proto::encode_tracking_error(&mut buf, k, header.sim_time_ns, e);
+            let json_e = serde_json::to_value(msg::TrackingError {
+                seq: k,
+                t: secs(header.sim_time_ns),
+                x: e[0],
+                y: e[1],
+                z: e[2],
+                psi: e[3],
+            })
+            .unwrap();
+            assert_eq!(decode(&proto::TRACKING_ERROR, &buf), json_e);
+            canonical(&pool, "quadsim.TrackingError", &buf, z);
+
+            let duration = |slot: u64| match (k + slot) % 3 {
+                0 => NO_DURATION,
+                1 => 0,
+                _ => k * 1_234 + slot,
+            };
+            let cycle = CycleReport {
+                header,
+                outcome: if k % 4 == 1 {
+                    shared_types::OUTCOME_HELD
+                } else {
+                    OUTCOME_ON_TIME
+                },
+                host_stalls: k / 3,
+                loop_misses: k / 5,
+                slips: k / 7,
+                round_trip_ns: duration(0),
+                wake_jitter_ns: duration(1),
+                deadline_slack_ns: duration(2),
+                ..Default::default()
+            };
+            proto::encode_cycle(&mut buf, &cycle);
+            assert_eq!(decode(&proto::CYCLE, &buf), json_cycle(&cycle));
+            canonical(&pool, "quadsim.Cycle", &buf, z);
+
+            let (_, mut sample, _, _) = estimation_tick(k, 0);
+            sample.gyro = values(z, k, 0);
+            sample.present |= if k % 9 == 4 { 0 } else { sensor::IMU };
+            if k % 9 == 4 {
+                sample.present &= !sensor::IMU;
+            }
+            proto::encode_sensors(&mut buf, &sample);
+            assert_eq!(decode(&proto::SENSOR_SAMPLE, &buf), json_sensors(&sample));
+            canonical(&pool, "quadsim.SensorSample", &buf, z);
+
+            let some = |slot: usize| {
+                (k as usize + slot)
+                    .is_multiple_of(2)
+                    .then(|| values(z, k, slot))
+            };
+            let status = proto::Status {
+                seq: k,
+                t_ns: header.sim_time_ns,
+                position_sigma: values(z, k, 0),
+                velocity_sigma: values(z, k, 1),
+                attitude_sigma: values(z, k, 2),
+                position_error: some(3),
+                velocity_error: some(4),
+                attitude_error: some(4),
+                accel_bias: values(z, k, 5),
+                gyro_bias: values(z, k, 6),
+                rejected: (k as u32) % 16,
+                compute_cpu_us: k.is_multiple_of(3).then_some(value(z, k, 1)),
+                sensors_to_publish_us: k.is_multiple_of(5).then_some(value(z, k, 2)),
+            };
+            proto::encode_estimate_status(&mut buf, &status);
+            assert_eq!(decode(&proto::ESTIMATE_STATUS, &buf), json_status(&status));
+            canonical(&pool, "quadsim.EstimateStatus", &buf, z);
+        }
+    }
+
+    #[test]
+    fn the_one_vehicle_descriptor_matches_the_messages_and_tf_is_foxgloves() {
+        use prost_reflect::{DescriptorPool, Kind};
+        let check = |pool: &DescriptorPool, m: &proto::Msg| {
+            let d = pool
+                .get_message_by_name(m.full_name)
+                .unwrap_or_else(|| panic!("{}", m.full_name));
+            assert_eq!(d.fields().count(), m.fields.len(), "{}", m.full_name);
+            for f in m.fields {
+                let pf = d.get_field(f.number).unwrap();
+                assert_eq!(pf.name(), f.name, "{}", m.full_name);
+                assert_eq!(pf.is_list(), f.label == proto::Label::Repeated);
+                let kind = match f.ty {
+                    proto::Ty::Double => matches!(pf.kind(), Kind::Double),
+                    proto::Ty::Uint64 => matches!(pf.kind(), Kind::Uint64),
+                    proto::Ty::Uint32 => matches!(pf.kind(), Kind::Uint32),
+                    proto::Ty::Int64 => matches!(pf.kind(), Kind::Int64),
+                    proto::Ty::Int32 => matches!(pf.kind(), Kind::Int32),
+                    proto::Ty::Bool => matches!(pf.kind(), Kind::Bool),
+                    proto::Ty::String => matches!(pf.kind(), Kind::String),
+                    proto::Ty::Message(sub) => {
+                        matches!(pf.kind(), Kind::Message(ref s) if s.full_name() == sub.full_name)
+                    }
+                };
+                assert!(kind, "{}.{}", m.full_name, f.name);
+                let scalar = !matches!(f.ty, proto::Ty::Message(_));
+                if scalar && f.label != proto::Label::Repeated {
+                    assert_eq!(
+                        pf.supports_presence(),
+                        f.label == proto::Label::Optional,
+                        "{}.{}",
+                        m.full_name,
+                        f.name
+                    );
+                }
+            }
+        };
+        let pool = DescriptorPool::decode(proto::descriptor_bytes()).unwrap();
+        for m in proto::FILE_MESSAGES {
+            check(&pool, m);
+        }
+        // `/tf`: the decoder's description is Foxglove's published descriptor.
+        let foxglove = DescriptorPool::decode(proto::FRAME_TRANSFORM_DESCRIPTOR).unwrap();
+        for m in [
+            &proto::FRAME_TRANSFORM,
+            &proto::TIMESTAMP,
+            &proto::FOXGLOVE_VECTOR3,
+            &proto::QUATERNION,
+        ] {
+            check(&foxglove, m);
+        }
+    }
+
+    #[test]
+    fn a_background_writer_writes_the_same_file() {
+        let scenario = shared_types::config::Scenario::paper();
+        let planner = Planner::from_scenario(&scenario).unwrap();
+        let run = json!({"mode": "test"});
+        for fleet in [None, Some(3)] {
+            let mut here = FlightLog::start(std::io::Cursor::new(Vec::new()), &run, fleet).unwrap();
+            let mut there = FlightLog::start(std::io::Cursor::new(Vec::new()), &run, fleet)
+                .unwrap()
+                .in_background(|| {})
+                .unwrap();
+            for _ in 0..40 {
+                fly(&mut here, &planner, fleet.is_some());
+                fly(&mut there, &planner, fleet.is_some());
+                here.flush().unwrap();
+                there.flush().unwrap();
+            }
+            assert_eq!(here.counts(), there.counts());
+            let here = here.finish_into_inner().into_inner();
+            let there = there.finish_into_inner().into_inner();
+            assert!(here.len() > 4 * BATCH_BYTES / 10, "{} bytes", here.len());
+            assert!(here == there, "{fleet:?}");
+        }
+        // The next segment is written in the background too.
+        let log = FlightLog::new(std::io::Cursor::new(Vec::new()), &run)
+            .unwrap()
+            .in_background(|| {})
+            .unwrap();
+        let (mut next, first) = log
+            .split_segment(std::io::Cursor::new(Vec::new()), &run)
+            .unwrap();
+        assert!(matches!(next.writer, Sink::Thread(_)));
+        next.write_state(&VehicleState::default()).unwrap();
+        first.finish().unwrap();
+        assert_eq!(next.finish().unwrap().states, 1);
     }
 
     #[test]

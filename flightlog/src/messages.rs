@@ -17,13 +17,26 @@ use std::path::Path;
 #[derive(Debug, Clone, Copy)]
 pub struct Message<'a> {
     pub topic: &'a str,
-    /// The channel's message encoding: `json` or `protobuf`.
+    /// The channel's message encoding: `json` or `protobuf` ([`Message::json`] decodes either).
     pub encoding: &'a str,
     /// The MCAP sequence number (per topic, as the writer numbered it).
     pub sequence: u32,
     /// Log time: the simulation time, ns.
     pub log_time: u64,
     pub data: &'a [u8],
+}
+
+impl Message<'_> {
+    /// The message in its JSON form: a JSON message parsed; a protobuf message of a one-vehicle
+    /// topic decoded ([`super::proto::decode`]) to the fields and values its JSON form had.
+    /// None for the fleet topics (protobuf, one message per tick: `read::decode_fleet_*`).
+    pub fn json(&self) -> Result<Option<serde_json::Value>, LogError> {
+        match self.encoding {
+            "json" => Ok(Some(serde_json::from_slice(self.data)?)),
+            "protobuf" => super::proto::decode_topic(self.topic, self.data).transpose(),
+            _ => Ok(None),
+        }
+    }
 }
 
 /// How a read of a log ended.

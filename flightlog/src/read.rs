@@ -158,12 +158,25 @@ fn read_message(
             *hi = (*hi).max(seq);
         })
         .or_insert((seq, seq));
-    // The fleet topics are protobuf (read by [`visit_fleet`]); the fleet's 3D view is large
-    // and holds nothing the flight needs.
-    if m.encoding != "json" || topic == topics::SCENE_FLEET {
+    // The topics the flight is made of. The fleet topics are read by [`visit_fleet`]; the
+    // fleet's 3D view is large and holds nothing the flight needs, nor do the others.
+    const READ: [&str; 9] = [
+        topics::STATE,
+        topics::COMMAND,
+        topics::CYCLE,
+        topics::GAP,
+        topics::SCENE,
+        topics::PATH,
+        topics::SENSORS,
+        topics::ESTIMATE_STATUS,
+        topics::RUN,
+    ];
+    if !READ.contains(&topic.as_str()) {
         return Ok(());
     }
-    let v: Value = serde_json::from_slice(m.data)?;
+    let Some(v) = m.json()? else {
+        return Ok(());
+    };
     match topic.as_str() {
         topics::STATE => {
             let seq = v["seq"].as_u64().unwrap_or(0);

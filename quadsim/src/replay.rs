@@ -170,9 +170,6 @@ pub fn read(path: &Path) -> Result<Recorded, ReplayError> {
             fleet = true;
             return Ok(());
         }
-        if m.encoding != "json" {
-            return Ok(());
-        }
         let wanted = [
             topics::RUN,
             topics::STATE,
@@ -184,7 +181,9 @@ pub fn read(path: &Path) -> Result<Recorded, ReplayError> {
         if !wanted.contains(&topic) {
             return Ok(());
         }
-        let v: Value = serde_json::from_slice(m.data).map_err(LogError::from)?;
+        let Some(v) = m.json()? else {
+            return Ok(());
+        };
         let seq = v["seq"].as_u64();
         let t_ns = m.log_time;
         match topic {

@@ -119,7 +119,11 @@ impl<'a> Segments<'a> {
     /// message of every segment. The next segment's file is created ahead, in the background.
     pub fn create(&mut self, contents: Contents, tap: Option<Box<dyn Tap>>) -> Result<Log> {
         let info = serde_json::to_value(&self.run_info)?;
-        let mut log = FlightLog::create_with(&self.path, &info, contents, tap)?;
+        // The MCAP writer (its indexes and zstd) on a thread of its own at ordinary priority,
+        // off the recorder's real-time priority (and CPU) that it would inherit: the drain only
+        // encodes, and waits for the writer only when BATCHES_IN_FLIGHT batches are queued.
+        let mut log = FlightLog::create_with(&self.path, &info, contents, tap)?
+            .in_background(|| runtime::realtime::demote_current_thread(None))?;
         log.write_scene_window(self.planner, self.duration, self.window(0))?;
         log.flush()?;
         self.prepare(None)?;

@@ -64,7 +64,7 @@ fn messages(mcap: &Path) -> BTreeMap<String, BTreeMap<u32, Value>> {
     let mut out: BTreeMap<String, BTreeMap<u32, Value>> = BTreeMap::new();
     for_each_message(mcap, |m| {
         if TOPICS.contains(&m.topic) {
-            let mut v: Value = serde_json::from_slice(m.data).map_err(LogError::from)?;
+            let mut v: Value = m.json()?.expect("a one-vehicle topic");
             for key in TIMING {
                 v.as_object_mut().unwrap().remove(key);
             }

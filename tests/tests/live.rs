@@ -147,11 +147,29 @@ fn check_handshake(session: &Value) {
     assert_eq!(session["unknown_subscription"], 0);
 }
 
-/// A topic of a session: every message decoded against its advertised JSON schema.
+/// The per-tick topics of a one-vehicle log, protobuf (the others are JSON).
+const PROTOBUF_TOPICS: [&str; 6] = [
+    "/quadsim/state",
+    "/quadsim/reference",
+    "/quadsim/command",
+    "/quadsim/tracking_error",
+    "/quadsim/cycle",
+    "/tf",
+];
+
+/// A topic of a session: every message decoded against its advertised schema (JSON schema,
+/// or protobuf descriptor set for the per-tick and the fleet topics).
 fn decoded<'a>(session: &'a Value, topic: &str) -> &'a Value {
     let t = &session["topics"][topic];
     let n = t["messages"].as_u64().unwrap_or(0);
-    assert_eq!(t["schema_encoding"], "jsonschema", "{topic}: {t}");
+    let protobuf = PROTOBUF_TOPICS.contains(&topic) || topic.starts_with("/quadsim/fleet/");
+    let (message, schema) = if protobuf {
+        ("protobuf", "protobuf")
+    } else {
+        ("json", "jsonschema")
+    };
+    assert_eq!(t["schema_encoding"], schema, "{topic}: {t}");
+    assert_eq!(t["encoding"], message, "{topic}: {t}");
     assert_eq!(
         t["decoded"].as_u64(),
         Some(n),
@@ -319,9 +337,13 @@ fn a_late_client_gets_every_state_at_1_khz_and_a_client_that_stops_reading_stall
         last >= 9_500,
         "the slow client reads the run's last states: {stalled}"
     );
+    // What it could not take was dropped for it alone, if anything: since the per-tick topics
+    // are protobuf (a third of their JSON bytes: 6.5 MB of states in 40 s, 18.9 MB as JSON), the SDK's queue and the socket's
+    // buffers may hold all of a 7 s stall (a run of 2026-12-24: 9404 states of 9404, seq
+    // 597..=10000). The run not waiting for it is `check_run`'s: every state in the file.
     assert!(
-        num(&stalled, "/distinct_states") < last - first + 1,
-        "the server dropped for the slow client: {stalled}"
+        num(&stalled, "/distinct_states") <= last - first + 1,
+        "the slow client got each state once at most: {stalled}"
     );
 
     let live = check_run(&out, &o, 10);

@@ -70,7 +70,9 @@ fn run(cli: Cli) -> Result<()> {
         fleet_log_every: 1,
     })?;
     let contents = Contents::of(&scenario);
-    let mut log = FlightLog::create_with(&mcap_path, &run_info, contents, None)?;
+    // The MCAP writer (its indexes and zstd) on a thread of its own: the loop only encodes.
+    let mut log =
+        FlightLog::create_with(&mcap_path, &run_info, contents, None)?.in_background(|| {})?;
     let started = std::time::Instant::now();
     let flown = if contents.sensors || contents.estimator {
         run_with_estimation(&scenario, out.as_mut(), &mut log)?
