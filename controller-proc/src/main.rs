@@ -49,6 +49,8 @@ fn run() -> Result<()> {
     let scenario = cli.common.scenario()?;
     let mut node = controller::fleet_from_scenario(&scenario).context("building the controller")?;
     let vehicles = node.vehicles();
+    // The references used are for a log in the same process (quadsim sim): not kept here.
+    node.keep_references(false);
     let lead = scenario.planner.lead_ticks as usize;
 
     let cfg = ipc::config(&cli.common.prefix, cli.common.delivery())?;

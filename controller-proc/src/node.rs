@@ -16,6 +16,7 @@
 //!    alone; then, off the critical path, the request that keeps the planner ahead.
 
 use crate::ControlLaw;
+use std::mem::MaybeUninit;
 use runtime::crew::{pieces, Crew, Split};
 use runtime::fault_injection::{Action, Injector};
 use runtime::inbox::{check_contract, Inbox, Refusal};
@@ -166,7 +167,10 @@ struct AnswerContext {
 struct Lanes<'a, L> {
     first: usize,
     members: &'a mut [Member<L>],
-    commands: &'a mut [ActuatorCommand],
+    /// Where the commands are written: the node's own, or a loan of the command service
+    /// ([`ControllerNode::answer_into`]); only ever written.
+    commands: &'a mut [MaybeUninit<ActuatorCommand>],
+    /// The references used (empty: not kept).
     used: &'a mut [ReferenceSample],
     saturated: u64,
     rejected: u64,
@@ -183,7 +187,11 @@ impl<L: ControlLaw> Split for Lanes<'_, L> {
     fn split_at(self, mid: usize) -> (Self, Self) {
         let (m0, m1) = self.members.split_at_mut(mid);
         let (c0, c1) = self.commands.split_at_mut(mid);
-        let (u0, u1) = self.used.split_at_mut(mid);
+        let (u0, u1) = if self.used.is_empty() {
+            (&mut [][..], &mut [][..])
+        } else {
+            self.used.split_at_mut(mid)
+        };
         let part = |first, members, commands, used| Lanes {
             first,
             members,
@@ -262,10 +270,19 @@ impl<L: ControlLaw> Lanes<'_, L> {
             if c.poison && faults.poisons_vehicle(i as u32) {
                 command.u[0] = f64::NAN;
             }
-            self.commands[j] = command;
-            self.used[j] = reference;
+            self.commands[j].write(command);
+            if let Some(used) = self.used.get_mut(j) {
+                *used = reference;
+            }
         }
     }
+}
+
+/// `s` seen as slots to write.
+fn as_uninit<T: Copy>(s: &mut [T]) -> &mut [MaybeUninit<T>] {
+    // SAFETY: MaybeUninit<T> has the layout of T, and the lanes only ever write initialised
+    // values into these slots (never `MaybeUninit::uninit()`), so `s` stays initialised.
+    unsafe { &mut *(s as *mut [T] as *mut [MaybeUninit<T>]) }
 }
 
 #[derive(Clone)]
@@ -439,7 +456,25 @@ impl<L: ControlLaw> ControllerNode<L> {
     /// [`ControllerNode::answer`], the vehicles' laws computed in chunks shared by `crew` (the
     /// same commands whatever the crew).
     pub fn answer_on(&mut self, crew: &mut Crew, batch: &[VehicleState]) -> Answer {
-        let Some(first) = batch.first() else {
+        let mut commands = std::mem::take(&mut self.commands);
+        let answer = self.answer_into(crew, batch, as_uninit(&mut commands));
+        self.commands = commands;
+        answer
+    }
+
+    /// [`ControllerNode::answer_on`], the commands written into `out` (one slot per vehicle,
+    /// every one written: a loan of the command service, written in place) instead of the
+    /// node's own. The caller stamps the receive, compute and publish times.
+    pub fn answer_into(
+        &mut self,
+        crew: &mut Crew,
+        batch: &[VehicleState],
+        out: &mut [MaybeUninit<ActuatorCommand>],
+    ) -> Answer {
+        assert_eq!(out.len(), self.members.len(), "one command slot per vehicle");
+        // Only a whole fleet's states are answered (ControllerNode::take_state takes no
+        // other): every slot is then written.
+        let Some(first) = batch.first().filter(|_| batch.len() == out.len()) else {
             return Answer {
                 publish: false,
                 held_reference: false,
@@ -479,7 +514,7 @@ impl<L: ControlLaw> ControllerNode<L> {
         let whole = Lanes {
             first: 0,
             members: &mut self.members,
-            commands: &mut self.commands,
+            commands: out,
             used: &mut self.used,
             saturated: 0,
             rejected: 0,
@@ -555,8 +590,18 @@ impl<L: ControlLaw> ControllerNode<L> {
         &mut self.commands
     }
 
+    /// Whether the references used are kept for [`ControllerNode::references`] (default: yes;
+    /// a process that does not log them turns it off).
+    pub fn keep_references(&mut self, keep: bool) {
+        self.used = if keep {
+            vec![ReferenceSample::default(); self.members.len()]
+        } else {
+            Vec::new()
+        };
+    }
+
     /// The references of the last [`ControllerNode::answer`], one per vehicle (the hover point
-    /// where the reference was missing).
+    /// where the reference was missing); empty when not kept.
     pub fn references(&self) -> &[ReferenceSample] {
         &self.used
     }
@@ -847,11 +892,16 @@ mod tests {
         s.faults.command.vehicles = vec![5];
         let mut one = crate::fleet_from_scenario(&s).unwrap();
         let mut two = one.clone();
+        // Writes into slots of its own (as a loan's), and keeps no references.
+        let mut three = one.clone();
+        three.keep_references(false);
+        let mut slots = vec![MaybeUninit::new(ActuatorCommand::default()); 40];
         let mut crew = Crew::with_helper("test-helper", || {}).unwrap();
         for k in 0..200 {
             let r = reference_of(k, 0.01 * k as f64, 40);
             one.on_reference(&r).unwrap();
             two.on_reference(&r).unwrap();
+            three.on_reference(&r).unwrap();
         }
         for k in 0..100 {
             let batch: Vec<_> = (0..40u32)
@@ -871,6 +921,22 @@ mod tests {
             let a = one.answer(&batch);
             let b = two.answer_on(&mut crew, &batch);
             assert_eq!(a, b);
+            three.take_state(&batch).unwrap();
+            assert!(three.next_state().is_some());
+            for slot in slots.iter_mut() {
+                slot.write(ActuatorCommand {
+                    u: [f64::INFINITY; 4],
+                    ..ActuatorCommand::default()
+                });
+            }
+            assert_eq!(three.answer_into(&mut crew, &batch, &mut slots), a);
+            // SAFETY: every slot was written above (and again by answer_into).
+            let written: Vec<ActuatorCommand> =
+                slots.iter().map(|c| unsafe { c.assume_init() }).collect();
+            assert_eq!(format!("{:?}", one.commands()), format!("{written:?}"));
+            assert!(three.references().is_empty());
+            // Part of a fleet is not answered (and nothing is written).
+            assert!(!three.answer_into(&mut crew, &batch[..39], &mut slots).publish);
             assert_eq!(
                 format!("{:?}", one.commands()),
                 format!("{:?}", two.commands())

@@ -280,7 +280,9 @@ fn answer_all<L: ControlLaw>(
             // Lockstep is exact: wait for the planner rather than hold a reference.
             return Err(LoopError::PlannerSilent { tick: k });
         }
-        let answer = node.answer_on(&mut ports.crew, batch.payload());
+        // The commands are written straight into their loan (no staging copy).
+        let mut loan = ports.commands.loan(node.vehicles() as usize)?;
+        let answer = node.answer_into(&mut ports.crew, batch.payload(), loan.entries());
         drop(batch);
         let compute_cpu_ns = if lockstep {
             0
@@ -288,14 +290,17 @@ fn answer_all<L: ControlLaw>(
             thread_cpu_ns().saturating_sub(cpu_wake)
         };
         let t_pub = monotonic_ns();
-        for command in node.commands_mut() {
-            command.state_received_ns = t_wake;
-            command.header.version = ports.version;
-            command.compute_cpu_ns = compute_cpu_ns;
-            command.header.publish_time_ns = t_pub;
-        }
         if answer.publish {
-            ports.commands.send(node.commands())?;
+            let version = ports.version;
+            // SAFETY: answer_into wrote every vehicle's slot of the loan.
+            unsafe {
+                ports.commands.send_loan(loan, |command| {
+                    command.state_received_ns = t_wake;
+                    command.header.version = version;
+                    command.compute_cpu_ns = compute_cpu_ns;
+                    command.header.publish_time_ns = t_pub;
+                })
+            }?;
         }
         compute.record(t_pub - t_wake);
         if answer.held_reference

@@ -47,6 +47,12 @@ fn run() -> Result<()> {
         return Ok(());
     }
 
+    // The cycle reports are for recorders (and a bridge to a remote one), which subscribe
+    // before the plant starts: with none, they are not written at all.
+    let (cycle_readers, _) = ports.cycles.peers()?;
+    if cycle_readers == 0 {
+        eprintln!("plant-proc: no subscriber of the cycle reports: they are not written");
+    }
     let live = Arc::new(Live::default());
     let trees =
         planner::Planner::from_scenario(&scenario).context("planning the scene for the metrics")?;
@@ -55,6 +61,7 @@ fn run() -> Result<()> {
         .context("expanding the fleet for the metrics")?;
     // Each vehicle's metrics (its clearance of the trees) are the node's, every tick.
     let mut node = node.with_trees(&trees.geometry().trees);
+    node.set_cycle_reports(cycle_readers > 0);
     let format = cli
         .trajectory_format
         .unwrap_or_else(|| TrajectoryFormat::default_for(vehicles));

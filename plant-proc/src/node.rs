@@ -24,6 +24,7 @@ use crate::metrics::Metrics;
 use crate::sensors::{Kinematics, Readings, Sensors};
 use crate::separation::Separation;
 use crate::{Plant, PlantError};
+use std::mem::MaybeUninit;
 use runtime::crew::{pieces, Crew, Split};
 use runtime::fault_injection::{Action, Injector};
 use runtime::inbox::{check_contract, Refusal};
@@ -145,6 +146,38 @@ struct SettleContext {
     not_our_code: u64,
     loop_misses: u64,
     slips: u64,
+    /// Someone reads the cycle reports: they are written.
+    cycle_reports: bool,
+}
+
+impl SettleContext {
+    /// Vehicle `i`'s cycle report of the tick (`timely`: its command came in time; `applied`:
+    /// the command it flies over the tick).
+    #[inline]
+    fn report(&self, i: usize, timely: bool, applied: &[f64; 4]) -> CycleReport {
+        let mut header = Header::new(self.tick, self.sim_time_ns);
+        header.flags = self.report_flags;
+        header.vehicle = i as u32;
+        header.vehicles = self.vehicles;
+        CycleReport {
+            header,
+            round_trip_ns: self.round_trip_ns,
+            wake_jitter_ns: self.wake_jitter_ns,
+            deadline_slack_ns: self.deadline_slack_ns,
+            outcome: if timely {
+                OUTCOME_ON_TIME
+            } else {
+                OUTCOME_HELD
+            },
+            _reserved: 0,
+            // On the wire: misses not caused by our code (host stall, controller late or
+            // descheduled), and true loop misses.
+            host_stalls: self.not_our_code,
+            loop_misses: self.loop_misses,
+            slips: self.slips,
+            applied_u: *applied,
+        }
+    }
 }
 
 /// The fleet-wide values each vehicle's outgoing state needs.
@@ -164,7 +197,9 @@ struct PrepareContext {
 struct Lanes<'a> {
     first: usize,
     fleet: &'a mut [Vehicle],
-    measured: &'a mut [VehicleState],
+    /// Where the states for the controller are written: the node's own, or a loan of the
+    /// state service ([`PlantNode::advance_into`]); only ever written.
+    measured: &'a mut [MaybeUninit<VehicleState>],
     truth: &'a mut [VehicleState],
     reports: &'a mut [CycleReport],
     rows: &'a mut [Row],
@@ -192,10 +227,13 @@ enum Job<'a> {
 /// The node's lanes, borrowed field by field (the node's other fields stay usable).
 macro_rules! lanes {
     ($node:expr) => {
+        lanes!($node, as_uninit(&mut $node.measured))
+    };
+    ($node:expr, $measured:expr) => {
         Lanes {
             first: 0,
             fleet: &mut $node.fleet,
-            measured: &mut $node.measured,
+            measured: $measured,
             truth: &mut $node.truth,
             reports: &mut $node.reports,
             rows: &mut $node.rows,
@@ -292,28 +330,9 @@ impl Lanes<'_> {
                     ..v.held
                 };
             }
-            let mut header = Header::new(k, c.sim_time_ns);
-            header.flags = c.report_flags;
-            header.vehicle = i as u32;
-            header.vehicles = c.vehicles;
-            self.reports[j] = CycleReport {
-                header,
-                round_trip_ns: c.round_trip_ns,
-                wake_jitter_ns: c.wake_jitter_ns,
-                deadline_slack_ns: c.deadline_slack_ns,
-                outcome: if vehicle_timely {
-                    OUTCOME_ON_TIME
-                } else {
-                    OUTCOME_HELD
-                },
-                _reserved: 0,
-                // On the wire: misses not caused by our code (host stall, controller late or
-                // descheduled), and true loop misses.
-                host_stalls: c.not_our_code,
-                loop_misses: c.loop_misses,
-                slips: c.slips,
-                applied_u: v.held.u,
-            };
+            if c.cycle_reports {
+                self.reports[j] = c.report(i, vehicle_timely, &v.held.u);
+            }
             self.rows[j] = Row::new(&self.truth[j], &v.held);
             v.metrics.add(&self.rows[j]);
             self.applied[j] = v.held;
@@ -364,7 +383,7 @@ impl Lanes<'_> {
             if c.poison && faults.poisons_vehicle(i) {
                 state.position = [f64::NAN; 3];
             }
-            self.measured[j] = state;
+            self.measured[j].write(state);
         }
     }
 
@@ -376,6 +395,13 @@ impl Lanes<'_> {
             Err(e) => self.error = Some(e),
         }
     }
+}
+
+/// `s` seen as slots to write.
+fn as_uninit<T: Copy>(s: &mut [T]) -> &mut [MaybeUninit<T>] {
+    // SAFETY: MaybeUninit<T> has the layout of T, and the lanes only ever write initialised
+    // values into these slots (never `MaybeUninit::uninit()`), so `s` stays initialised.
+    unsafe { &mut *(s as *mut [T] as *mut [MaybeUninit<T>]) }
 }
 
 /// Counts over the fleet of the vehicles' failsafes.
@@ -440,6 +466,11 @@ pub struct PlantNode {
     readings: Vec<Readings>,
     /// The readings as wire samples (empty without `[sensors]`).
     sensor_samples: Vec<SensorSample>,
+    /// The cycle reports are written (someone reads them).
+    cycle_reports: bool,
+    /// The flags and the contract version of the states last prepared (their headers are the
+    /// true states' otherwise).
+    prepared: (u32, u32),
 }
 
 /// Each vehicle's true state at the start of `scenario` (on its pad), as a plant node begins:
@@ -524,6 +555,8 @@ impl PlantNode {
             } else {
                 Vec::new()
             },
+            cycle_reports: true,
+            prepared: (0, 0),
         };
         for (i, v) in node.fleet.iter().enumerate() {
             node.truth[i] = v.plant.sample();
@@ -620,7 +653,8 @@ impl PlantNode {
         let context = self.prepare_context(version);
         let mut lanes = lanes!(self);
         lanes.prepare(&context, &self.state_faults);
-        self.sim_time_ns = self.measured[0].header.sim_time_ns;
+        self.prepared = (context.flags, version);
+        self.sim_time_ns = self.truth[0].header.sim_time_ns;
         publish
     }
 
@@ -696,13 +730,18 @@ impl PlantNode {
     /// vehicle's readings with the header of its state (as last prepared, or marked as the end
     /// of the run) stamped `publish_ns`, and its rotor speeds (the motors' telemetry).
     pub fn sensor_samples(&mut self, publish_ns: u64) -> &[SensorSample] {
+        let (flags, version) = self.prepared;
+        // The state's header is the true state's, with the flags and version it was prepared
+        // with; the state noise leaves the rotor speeds as they are.
         for ((out, r), s) in self
             .sensor_samples
             .iter_mut()
             .zip(&self.readings)
-            .zip(&self.measured)
+            .zip(&self.truth)
         {
             let mut header = s.header;
+            header.flags = flags;
+            header.version = version;
             header.publish_time_ns = publish_ns;
             *out = r.to_sample(header, s.rotor_speeds);
         }
@@ -713,6 +752,7 @@ impl PlantNode {
     /// controller, and through it the planner).
     pub fn end_of_run_states(&mut self, now_ns: u64, version: u32) -> &[VehicleState] {
         let flags = self.flags() | FLAG_END_OF_RUN;
+        self.prepared = (flags, version);
         for (i, v) in self.fleet.iter().enumerate() {
             let mut state = v.plant.measured_sample();
             state.header.flags = flags;
@@ -814,6 +854,31 @@ impl PlantNode {
         controller_dead: bool,
         version: u32,
     ) -> Result<(Settled, bool), PlantError> {
+        let mut measured = std::mem::take(&mut self.measured);
+        let result = self.advance_into(
+            crew,
+            woke_ns,
+            controller_dead,
+            version,
+            as_uninit(&mut measured),
+        );
+        self.measured = measured;
+        result
+    }
+
+    /// [`PlantNode::advance`], the states of tick k + 1 for the controller written into
+    /// `out` (one slot per vehicle, every one written: a loan of the state service, written
+    /// in place) instead of the node's own ([`PlantNode::states`] keeps the ones before).
+    /// Their publish time is left to the caller.
+    pub fn advance_into(
+        &mut self,
+        crew: &mut Crew,
+        woke_ns: u64,
+        controller_dead: bool,
+        version: u32,
+        out: &mut [MaybeUninit<VehicleState>],
+    ) -> Result<(Settled, bool), PlantError> {
+        assert_eq!(out.len(), self.fleet.len(), "one state slot per vehicle");
         let (settled, settle) = self.settle_context(woke_ns, controller_dead);
         self.tick += 1;
         let publish = self.state_faults_decide();
@@ -824,7 +889,7 @@ impl PlantNode {
             if let Some(t) = self.positions_t.take() {
                 self.separation.add(t, &self.positions);
             }
-            let mut lanes = lanes!(self);
+            let mut lanes = lanes!(self, out);
             lanes.advance(&settle, &prepare, faults);
             (lanes.transitions, lanes.error.take())
         } else {
@@ -836,7 +901,7 @@ impl PlantNode {
                 t,
                 positions: &self.positions,
             });
-            let lanes = pieces::<_, PIECES>(lanes!(self), MIN_PIECE);
+            let lanes = pieces::<_, PIECES>(lanes!(self, out), MIN_PIECE);
             for (slot, piece) in jobs[1..].iter_mut().zip(lanes) {
                 *slot = piece.map(Job::Lanes);
             }
@@ -863,7 +928,8 @@ impl PlantNode {
         };
         self.collect_transitions(transitions);
         self.keep_positions();
-        self.sim_time_ns = self.measured[0].header.sim_time_ns;
+        self.prepared = (prepare.flags, version);
+        self.sim_time_ns = self.truth[0].header.sim_time_ns;
         match error {
             Some(e) => Err(e),
             None => Ok((settled, publish)),
@@ -932,6 +998,7 @@ impl PlantNode {
             not_our_code: counts.not_our_code(),
             loop_misses: counts.code_misses(),
             slips: self.slips,
+            cycle_reports: self.cycle_reports,
         };
         (settled, context)
     }
@@ -988,6 +1055,18 @@ impl PlantNode {
                 }
             }
         }
+    }
+
+    /// Whether the cycle reports are written (default: yes). A loop whose cycle reports
+    /// nobody reads (no recorder) turns them off: settling skips them, [`PlantNode::reports`]
+    /// then keeps the last ones written.
+    pub fn set_cycle_reports(&mut self, on: bool) {
+        self.cycle_reports = on;
+    }
+
+    /// The cycle reports are written.
+    pub fn cycle_reports(&self) -> bool {
+        self.cycle_reports
     }
 
     /// Each vehicle's cycle report of the last settled tick (publish time left to the caller).
@@ -1581,5 +1660,63 @@ mod tests {
         assert_eq!(a.ticks(), one.ticks());
         assert_eq!((a.ticks(), a.closest()), (b.ticks(), b.closest()));
         assert!(a.closest().is_some());
+    }
+
+    #[test]
+    fn states_written_in_place_equal_the_nodes_own_and_so_do_the_sensor_samples() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/mocap.toml");
+        let mut sc = Scenario::load_or_paper(Some(std::path::Path::new(path))).unwrap();
+        sc.run.duration = 0.1;
+        sc.fleet.vehicles = 24;
+        let settings = Settings {
+            lockstep: true,
+            ..Settings::default()
+        };
+        let mut own = PlantNode::new(&sc, settings).unwrap();
+        let mut in_place = own.clone();
+        let mut crew = Crew::with_helper("test-helper", || {}).unwrap();
+        own.start(0);
+        in_place.start(0);
+        assert!(own.prepare_states(CONTRACT_VERSION));
+        assert!(in_place.prepare_states(CONTRACT_VERSION));
+        let bits = |s: &[VehicleState]| format!("{s:?}");
+        // A loan's slots hold whatever was there: garbage, not zeros.
+        let mut slots = vec![MaybeUninit::new(VehicleState::default()); 24];
+        let mut loaned: Vec<VehicleState> = own.states().to_vec();
+        let mut t = 1_000;
+        while !own.done() {
+            t += 1_000;
+            assert_eq!(bits(own.states()), bits(&loaned), "tick {}", own.tick());
+            assert_eq!(
+                format!("{:?}", own.sensor_samples(t)),
+                format!("{:?}", in_place.sensor_samples(t))
+            );
+            own.stamp_states(t);
+            // Each sensor sample carries its state's header (and its rotor speeds).
+            let samples = own.sensor_samples(t).to_vec();
+            for (sample, state) in samples.iter().zip(own.states()) {
+                assert_eq!(sample.header, state.header);
+                assert_eq!(sample.rotor_speeds, state.rotor_speeds);
+            }
+            own.state_sent(t);
+            in_place.state_sent(t);
+            let batch = fleet_answer(&own, own.states(), t);
+            own.on_commands(&batch, t).unwrap();
+            in_place.on_commands(&batch, t).unwrap();
+            for slot in slots.iter_mut() {
+                slot.write(VehicleState {
+                    position: [f64::NAN; 3],
+                    ..VehicleState::default()
+                });
+            }
+            let a = own.advance(&mut crew, t, false, CONTRACT_VERSION).unwrap();
+            let b = in_place
+                .advance_into(&mut crew, t, false, CONTRACT_VERSION, &mut slots)
+                .unwrap();
+            assert_eq!(a, b);
+            // SAFETY: every slot was written above (and again by advance_into).
+            loaned = slots.iter().map(|s| unsafe { s.assume_init() }).collect();
+        }
+        assert!(own.sensor_samples(t).iter().all(|s| s.header.vehicles == 24));
     }
 }

@@ -128,9 +128,23 @@ pub fn run(
                 sleep_until(deadline);
             }
             let looked = monotonic_ns();
-            // Settle tick k, step, and prepare the states of k + 1, in one pass over the fleet.
-            let (settled, publish) =
-                node.advance(&mut ports.crew, looked, watchdog.gone(), options.version)?;
+            // Settle tick k, step, and prepare the states of k + 1, in one pass over the fleet,
+            // the states written straight into their loan (no staging copy).
+            let mut loan = ports
+                .states
+                .loan(node.vehicles() as usize)
+                .map_err(|source| LoopError::Delivery {
+                    tick: node.tick(),
+                    what: "state",
+                    source,
+                })?;
+            let (settled, publish) = node.advance_into(
+                &mut ports.crew,
+                looked,
+                watchdog.gone(),
+                options.version,
+                loan.entries(),
+            )?;
             let k = settled.tick;
             if let Some(l) = settled.lateness_ns {
                 h.wake.record(l);
@@ -153,21 +167,23 @@ pub fn run(
             live.link_misses
                 .store(counts.link_misses, Ordering::Relaxed);
             // For recorders: what happened to the states of tick k (no wake-up event:
-            // recorders poll).
-            let t = monotonic_ns();
-            for report in node.reports_mut() {
-                report.header.publish_time_ns = t;
+            // recorders poll). Not written when nobody reads them.
+            if node.cycle_reports() {
+                let t = monotonic_ns();
+                for report in node.reports_mut() {
+                    report.header.publish_time_ns = t;
+                }
+                // A failed delivery (lockstep: a stuck subscriber) ends the run with its report.
+                ports
+                    .cycles
+                    .publish(node.reports())
+                    .map_err(|source| LoopError::Delivery {
+                        tick: k,
+                        what: "cycle report",
+                        source,
+                    })?;
             }
-            // A failed delivery (lockstep: a stuck subscriber) ends the run with its report.
-            ports
-                .cycles
-                .publish(node.reports())
-                .map_err(|source| LoopError::Delivery {
-                    tick: k,
-                    what: "cycle report",
-                    source,
-                })?;
-            let sent = send_state(node, ports, publish)?;
+            let sent = send_state_loan(node, ports, publish.then_some(loan))?;
             h.compute.record(sent.saturating_sub(looked));
             if node.tick() == WARMUP {
                 mark = Some(Mark::take(loans(ports), node.tick()));
@@ -220,6 +236,41 @@ fn send_state(
                 what: "state",
                 source,
             })?;
+    }
+    node.state_sent(t);
+    Ok(t)
+}
+
+/// Publishes the states written into `loan` by [`PlantNode::advance_into`] (`None`: fault
+/// injection dropped them), stamped right before the send; returns that time.
+fn send_state_loan(
+    node: &mut PlantNode,
+    ports: &mut Ports<'_>,
+    loan: Option<ipc::Loan<VehicleState>>,
+) -> Result<u64, LoopError> {
+    let t = monotonic_ns();
+    // The sensors first: the estimator between the plant and the controller starts sooner.
+    if let Some(sensors) = ports.sensors.as_mut() {
+        sensors
+            .send(node.sensor_samples(t))
+            .map_err(|source| LoopError::Delivery {
+                tick: node.tick(),
+                what: "sensor sample",
+                source,
+            })?;
+    }
+    if let Some(loan) = loan {
+        // SAFETY: advance_into wrote every vehicle's slot of the loan.
+        unsafe {
+            ports
+                .states
+                .send_loan(loan, |s| s.header.publish_time_ns = t)
+        }
+        .map_err(|source| LoopError::Delivery {
+            tick: node.tick(),
+            what: "state",
+            source,
+        })?;
     }
     node.state_sent(t);
     Ok(t)

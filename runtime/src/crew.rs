@@ -296,7 +296,8 @@ fn helper_loop(shared: &Shared) {
                 break;
             }
             if std::time::Instant::now() < spin_until {
-                std::hint::spin_loop();
+                // The other process's thread on this CPU (lockstep) runs meanwhile.
+                crate::ipc::yield_cpu();
                 continue;
             }
             shared.sleeping.store(true, Ordering::Release);

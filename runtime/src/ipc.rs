@@ -586,6 +586,11 @@ pub fn live_nodes(cfg: &Config) -> Result<(Vec<String>, u64), IpcError> {
 /// Busy-polls `subscriber` for up to `spin_ns` (the polling wake-up setting); true when samples
 /// are there. 0 returns at once. Spinning suits a loop with a CPU of its own under SCHED_OTHER
 /// (under SCHED_FIFO the kernel's RT throttling stops a spinner for 50 ms of every second).
+///
+/// Each look that finds nothing yields the CPU (`sched_yield`): a thread of the other process
+/// runnable on this CPU (the peer's crew helper, in a lockstep fleet on two CPUs) computes
+/// instead of waiting for the spinner's time slice to end; alone on its CPU the spinner gets it
+/// straight back.
 #[inline]
 pub fn spin_for_samples<T: std::fmt::Debug + ZeroCopySend>(
     subscriber: &Subscriber<Svc, [T], ()>,
@@ -602,7 +607,16 @@ pub fn spin_for_samples<T: std::fmt::Debug + ZeroCopySend>(
         if crate::clock::monotonic_ns() >= end {
             return false;
         }
-        std::hint::spin_loop();
+        yield_cpu();
+    }
+}
+
+/// Gives the CPU to another runnable thread of this CPU, if there is one (`sched_yield`).
+#[inline]
+pub fn yield_cpu() {
+    // SAFETY: sched_yield takes no argument and cannot fail on Linux.
+    unsafe {
+        libc::sched_yield();
     }
 }
 
@@ -653,6 +667,19 @@ pub fn peer(cfg: &Config, name: &str) -> Peer {
     }
 }
 
+/// A sample loaned from a [`Sender`]: its entries are written where its subscribers read them.
+pub struct Loan<T: std::fmt::Debug + ZeroCopySend + Copy + 'static> {
+    sample: iceoryx2::sample_mut_uninit::SampleMutUninit<Svc, [std::mem::MaybeUninit<T>], ()>,
+}
+
+impl<T: std::fmt::Debug + ZeroCopySend + Copy + 'static> Loan<T> {
+    /// The entries, to write.
+    #[inline]
+    pub fn entries(&mut self) -> &mut [std::mem::MaybeUninit<T>] {
+        self.sample.payload_mut()
+    }
+}
+
 /// One outgoing service of a node: its publisher, the event that wakes its subscribers (if
 /// any), and the count of samples sent (one zero-copy loan each, a slice of entries). A failed
 /// delivery names the service and the stuck subscriber's node ([`name_stuck`]).
@@ -695,6 +722,46 @@ impl<'n, T: std::fmt::Debug + ZeroCopySend + Copy + 'static> Sender<'n, T> {
         publish(&self.publisher, entries)
             .map_err(|e| name_stuck::<T, _>(self.node, &self.name, e))?;
         self.sent += 1;
+        Ok(())
+    }
+
+    /// Loans a sample of `entries` entries, to be written in place (in the shared memory, no
+    /// staging copy) and sent by [`Sender::send_loan`]; dropped unsent, it goes back.
+    #[inline]
+    pub fn loan(&mut self, entries: usize) -> Result<Loan<T>, IpcError> {
+        let sample = self
+            .publisher
+            .loan_slice_uninit(entries)
+            .map_err(|e| setup("loan", e))?;
+        Ok(Loan { sample })
+    }
+
+    /// Sends `loan`, each entry passed through `stamp` first (its publish time), and wakes
+    /// the subscribers.
+    ///
+    /// # Safety
+    /// Every entry of `loan` has been written ([`Loan::entries`]).
+    #[inline]
+    pub unsafe fn send_loan(
+        &mut self,
+        loan: Loan<T>,
+        stamp: impl FnMut(&mut T),
+    ) -> Result<(), IpcError> {
+        // SAFETY: the caller wrote every entry.
+        let mut sample = unsafe { loan.sample.assume_init() };
+        sample.payload_mut().iter_mut().for_each(stamp);
+        sample
+            .send()
+            .map_err(|e| match e {
+                iceoryx2::port::SendError::UnableToDeliver => IpcError::SubscriberStuck {
+                    port: (u128::from(STUCK_PORT[0].load(Ordering::Relaxed)) << 64)
+                        | u128::from(STUCK_PORT[1].load(Ordering::Relaxed)),
+                },
+                e => setup("send", e),
+            })
+            .map_err(|e| name_stuck::<T, _>(self.node, &self.name, e))?;
+        self.sent += 1;
+        self.notify();
         Ok(())
     }
 
