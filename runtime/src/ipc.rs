@@ -587,10 +587,12 @@ pub fn live_nodes(cfg: &Config) -> Result<(Vec<String>, u64), IpcError> {
 /// are there. 0 returns at once. Spinning suits a loop with a CPU of its own under SCHED_OTHER
 /// (under SCHED_FIFO the kernel's RT throttling stops a spinner for 50 ms of every second).
 ///
-/// Each look that finds nothing yields the CPU (`sched_yield`): a thread of the other process
-/// runnable on this CPU (the peer's crew helper, in a lockstep fleet on two CPUs) computes
-/// instead of waiting for the spinner's time slice to end; alone on its CPU the spinner gets it
-/// straight back.
+/// After the first [`PURE_SPIN_NS`], each look that finds nothing yields the CPU
+/// (`sched_yield`): a thread of the other process runnable on this CPU (the peer's crew helper,
+/// in a lockstep fleet on two CPUs) computes instead of waiting for the spinner's time slice to
+/// end; alone on its CPU the spinner gets it straight back. A sample that comes within the
+/// first microseconds (one vehicle in lockstep: a whole tick takes about 2 us) is caught
+/// without a system call.
 #[inline]
 pub fn spin_for_samples<T: std::fmt::Debug + ZeroCopySend>(
     subscriber: &Subscriber<Svc, [T], ()>,
@@ -599,17 +601,27 @@ pub fn spin_for_samples<T: std::fmt::Debug + ZeroCopySend>(
     if spin_ns == 0 {
         return false;
     }
-    let end = crate::clock::monotonic_ns() + spin_ns;
+    let start = crate::clock::monotonic_ns();
+    let end = start + spin_ns;
+    let pure_until = start + PURE_SPIN_NS;
     loop {
         if subscriber.has_samples().unwrap_or(false) {
             return true;
         }
-        if crate::clock::monotonic_ns() >= end {
+        let now = crate::clock::monotonic_ns();
+        if now >= end {
             return false;
         }
-        yield_cpu();
+        if now < pure_until {
+            std::hint::spin_loop();
+        } else {
+            yield_cpu();
+        }
     }
 }
+
+/// How long [`spin_for_samples`] spins without yielding the CPU, ns.
+pub const PURE_SPIN_NS: u64 = 5_000;
 
 /// Gives the CPU to another runnable thread of this CPU, if there is one (`sched_yield`).
 #[inline]
