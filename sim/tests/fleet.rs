@@ -150,6 +150,55 @@ fn a_sweep_over_kx1_flies_sixteen_variants_equal_to_sixteen_runs_with_those_gain
     assert_eq!(text.lines().count(), 17);
 }
 
+/// The 64-vehicle fleet of the layout rule: lanes of 8 columns, wind gusts and state noise
+/// seeded per vehicle (stride 3), and a sweep over controller.kx1.
+fn sixty_four() -> Scenario {
+    let mut fleet = preset("realistic-wind.toml");
+    fleet.run.duration = 5.0;
+    fleet.fleet.vehicles = 64;
+    fleet.fleet.columns = 8;
+    fleet.fleet.spacing = [1.5, 2.0];
+    fleet.fleet.seed_stride = 3;
+    fleet.plant.state_noise.position_std = 0.002;
+    fleet.plant.state_noise.velocity_std = 0.01;
+    fleet.fleet.sweep = vec![Sweep {
+        key: "controller.kx1".into(),
+        from: Some(2.0),
+        to: Some(6.0),
+        ..Sweep::default()
+    }];
+    fleet.validate().unwrap();
+    fleet
+}
+
+#[test]
+fn sixty_four_vehicles_with_a_sweep_gusts_and_noise_fly_as_sixty_four_single_runs() {
+    let fleet = sixty_four();
+    let offsets = fleet.fleet.offsets();
+    let flown = rows(&fleet);
+    assert_eq!(flown.len(), 64);
+    for (i, offset) in offsets.iter().enumerate() {
+        // Built by hand: one vehicle at its point, its seeds, its gain.
+        let mut one = preset("realistic-wind.toml");
+        one.run.duration = 5.0;
+        one.fleet.layout = Layout::Points;
+        one.fleet.points = vec![*offset];
+        one.plant.state_noise.position_std = 0.002;
+        one.plant.state_noise.velocity_std = 0.01;
+        one.plant.wind.seed += 3 * i as u64;
+        one.plant.state_noise.seed += 3 * i as u64;
+        one.controller.kx1 = 2.0 + 4.0 * i as f64 / 63.0;
+        one.validate().unwrap();
+        let single = rows(&one);
+        if let Some((k, a, b)) = first_difference(&flown[i], &single[0]) {
+            panic!(
+                "vehicle {i} (offset {offset:?}) differs at row {k}:\n fleet  {a:?}\n single {b:?}"
+            );
+        }
+    }
+    assert_ne!(flown[0], flown[9]);
+}
+
 #[test]
 fn one_vehicle_fleet_is_the_single_vehicle_run() {
     // The default scenario is a fleet of one: the same rows as before fleets existed is checked

@@ -34,6 +34,53 @@ fn rows_by_vehicle(path: &Path) -> BTreeMap<u32, Vec<Vec<u64>>> {
 }
 
 #[test]
+fn sixty_four_vehicles_with_a_sweep_gusts_and_noise_through_the_processes_equal_the_in_process_fleet(
+) {
+    // The fleet of sim/tests/fleet.rs's 64-vehicle rule (equal, vehicle by vehicle, to 64
+    // single runs), through the processes on two threads each: states and commands written in
+    // place in their loans by the crews, bit for bit the in-process fleet.
+    let out = fresh_dir("fleet64");
+    let base = std::fs::read_to_string(root().join("scenarios/realistic-wind.toml")).unwrap();
+    let text = base
+        .replace("position_std = 0.0 ", "position_std = 0.002 ")
+        .replace("velocity_std = 0.0 ", "velocity_std = 0.01 ")
+        + "\n[fleet]\nvehicles = 64\ncolumns = 8\nspacing = [1.5, 2.0]\nseed_stride = 3\n\n\
+           [[fleet.sweep]]\nkey = \"controller.kx1\"\nfrom = 2.0\nto = 6.0\n";
+    assert_ne!(text, base);
+    let cfg = scenario_file(&out, "fleet64.toml", &text);
+    let cfg = cfg.to_str().unwrap();
+    let prefix = unique_prefix("f64");
+    let o = launch_into(
+        &out,
+        &prefix,
+        &[
+            "--lockstep",
+            "--config",
+            cfg,
+            "--duration",
+            "5",
+            "--threads",
+            "2",
+        ],
+    );
+    assert!(o.status.success(), "{}", describe(&o));
+    let sim = out.join("sim");
+    in_process(&sim, &["--config", cfg, "--duration", "5"]);
+    let multi = rows_by_vehicle(&out.join("trajectory.parquet"));
+    let single = rows_by_vehicle(&sim.join("trajectory.parquet"));
+    assert_eq!(multi.len(), 64);
+    assert!(multi.values().all(|rows| rows.len() == 5_000));
+    for (v, rows) in &multi {
+        assert!(rows == &single[v], "vehicle {v} differs from the in-process fleet");
+    }
+    // The noise and the sweep were applied: the vehicles differ.
+    assert_ne!(multi[&0], multi[&9]);
+    let plant = report(&out, "plant");
+    assert_eq!(num(&plant, "/threads"), 2);
+    assert_eq!(num(&plant, "/misses"), 0);
+}
+
+#[test]
 fn sixteen_vehicles_in_lockstep_on_two_threads_each_equal_the_in_process_fleet() {
     let out = fresh_dir("fleet16");
     let prefix = unique_prefix("f16");
