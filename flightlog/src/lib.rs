@@ -9,14 +9,17 @@
 //! health events: the quadsim schemas in `flightlog/schemas/quadsim/`; the 3D scene as
 //! Foxglove's well-known `SceneUpdate` in `flightlog/schemas/foxglove/`, vendored, MIT). Log
 //! time is the simulation time. The same writer serves the in-process run and the recorder
-//! process, so every run leaves the same kind of file. Chunks are zstd-compressed;
+//! process, so every run leaves the same kind of file. Chunks are compressed whole, zstd level
+//! -1 by default ([`ChunkCompression`]: `QUADSIM_LOG_COMPRESSION=zstd:<level>|lz4|none`), by the
+//! crate's own MCAP writer (`mcap_out`); the `mcap` crate reads them;
 //! [`FlightLog::flush`] closes the open chunk so that a writer killed afterwards leaves a file
 //! whose flushed part a streaming reader still reads.
 //!
-//! The messages are encoded on the caller's thread; the MCAP writer (its indexes and the zstd
-//! compression of its chunks) runs on a thread of its own once [`FlightLog::in_background`] is
-//! asked for, fed by a bounded channel of encoded records: a full channel makes the caller wait
-//! (nothing is dropped), so the log stays lossless.
+//! The messages are encoded on the caller's thread and appended to the open chunk; the
+//! compression of full chunks and the file run on a thread of its own once
+//! [`FlightLog::in_background`] is asked for, fed by a bounded channel of chunks: a full channel
+//! makes the caller wait (nothing is dropped), so the log stays lossless, and the writer's errors
+//! come back from the next flush, full chunk or finish.
 //!
 //! A log made for a fleet ([`FlightLog::new_fleet`]) has, besides these, the fleet topics: one
 //! protobuf message per topic per tick carrying every vehicle ([`fleet`]), and a decimated 3D
@@ -29,7 +32,6 @@
 //! state on [`topics::ESTIMATE_STATUS`] (docs/SENSORS.md, "In the log").
 
 use mcap::records::MessageHeader;
-use mcap::{Compression, WriteOptions, Writer};
 use planner::Planner;
 use serde::Serialize;
 use serde_json::json;
@@ -39,6 +41,7 @@ use shared_types::{
 };
 #[cfg(test)]
 use shared_types::{NO_DURATION, OUTCOME_ON_TIME};
+#[cfg(test)]
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufWriter, Seek, Write};
@@ -46,7 +49,11 @@ use std::path::Path;
 use std::sync::mpsc::{Receiver, SyncSender};
 use std::thread::JoinHandle;
 
+pub use mcap_out::ChunkCompression;
+use mcap_out::{Chunk, McapFile};
+
 pub mod fleet;
+mod mcap_out;
 pub mod messages;
 pub mod proto;
 pub mod read;
@@ -250,6 +257,8 @@ pub use shared_types::report::recorder::Messages as Counts;
 /// The MCAP writer of a run.
 pub struct FlightLog<W: Write + Seek> {
     writer: Sink<W>,
+    /// How the chunks are compressed (the next segments' too).
+    compression: ChunkCompression,
     /// The writer runs on a thread of its own (this function called first on it), and so will
     /// the next segment's.
     background: Option<fn()>,
@@ -857,15 +866,9 @@ impl<W: Write + Seek> FlightLog<W> {
         mut tap: Option<Box<dyn Tap>>,
     ) -> Result<Self, LogError> {
         let fleet = contents.fleet;
-        let options = WriteOptions::new()
-            .compression(Some(Compression::Zstd))
-            .compression_threads(0)
-            .compression_level(1)
-            .chunk_size(Some(256 * 1024))
-            .profile("")
-            .library(concat!("quadsim ", env!("CARGO_PKG_VERSION")));
-        let mut writer = options.create(w)?;
-        let meta = BTreeMap::new();
+        let compression = ChunkCompression::from_env()?;
+        let mut writer = McapFile::new(w, concat!("quadsim ", env!("CARGO_PKG_VERSION")))?;
+        writer.set_compression(compression)?;
         let mut infos = Vec::new();
         let mut channel = |topic: &'static str,
                            name: &'static str,
@@ -877,7 +880,7 @@ impl<W: Write + Seek> FlightLog<W> {
                 "protobuf"
             };
             let id = writer.add_schema(name, schema_encoding, schema)?;
-            let id = writer.add_channel(id, topic, encoding, &meta)?;
+            let id = writer.add_channel(id, topic, encoding)?;
             infos.push(ChannelInfo {
                 id,
                 topic,
@@ -952,7 +955,8 @@ impl<W: Write + Seek> FlightLog<W> {
                 .transpose()?,
         };
         let mut log = Self {
-            writer: Sink::Here(Box::new(writer)),
+            writer: Sink::here(writer),
+            compression,
             background: None,
             ch,
             fleet,
@@ -1492,6 +1496,9 @@ impl<W: Write + Seek> FlightLog<W> {
     ) -> Result<(FlightLog<W2>, Unfinished<W>), LogError> {
         let tap = self.tap.take();
         let mut next = FlightLog::start_tapped(w, run, self.contents, tap)?;
+        if next.compression != self.compression {
+            next.set_compression(self.compression)?;
+        }
         if let Some(init) = self.background {
             next = next.in_background(init)?;
         }
@@ -1508,36 +1515,56 @@ impl<W: Write + Seek> FlightLog<W> {
         self.writer.flush()
     }
 
+    /// How the chunks are compressed from now on (the open chunk is closed first), in this
+    /// segment and the next. The default is [`ChunkCompression::ENV`]'s, else zstd level -1.
+    pub fn set_compression(&mut self, c: ChunkCompression) -> Result<(), LogError> {
+        self.writer.set_compression(c)?;
+        self.compression = c;
+        Ok(())
+    }
+
+    /// How the chunks are compressed.
+    pub fn compression(&self) -> ChunkCompression {
+        self.compression
+    }
+
     /// Finishes the file and gives back the writer it was written into.
     #[cfg(test)]
     fn finish_into_inner(self) -> W {
-        let mut writer = self.writer.into_writer().unwrap();
-        writer.finish().unwrap();
-        writer.into_inner()
+        let mut file = self.writer.into_file().unwrap();
+        file.finish().unwrap();
+        file.into_inner()
     }
 
-    /// Writes the summary and footer (after every record sent to a background writer).
+    /// Writes the summary and footer (after every record sent to a background writer), and
+    /// returns the first error the writer met, if any.
     pub fn finish(self) -> Result<Counts, LogError> {
-        let mut writer = self.writer.into_writer()?;
-        writer.finish()?;
+        let mut file = self.writer.into_file()?;
+        file.finish()?;
         Ok(self.counts)
     }
 
     /// Moves the MCAP writer (its indexes and the compression of its chunks) to a thread of its
     /// own, which calls `init` first (e.g. to leave a real-time priority it would inherit). The
     /// messages are still encoded, counted and handed to the tap on the caller's thread; they
-    /// reach the writer in batches through a bounded channel (at most [`BATCHES_IN_FLIGHT`]
-    /// batches of about [`BATCH_BYTES`]): when it is full the caller waits, so nothing is lost.
+    /// are built into the open chunk there, and each full chunk ([`CHUNK_BYTES`]) goes to the
+    /// writer through a bounded channel (at most [`CHUNKS_IN_FLIGHT`] chunks): when it is full
+    /// the caller waits, so nothing is lost. The writer's first error comes back from the next
+    /// call that hands it something ([`FlightLog::flush`], a full chunk) and from
+    /// [`FlightLog::finish`].
     /// The next segments' writers ([`FlightLog::split_segment`]) run in the background too.
     pub fn in_background(mut self, init: fn()) -> Result<Self, LogError>
     where
         W: Send + 'static,
     {
         self.background = Some(init);
-        let Sink::Here(writer) = self.writer else {
+        if !matches!(self.writer.to, To::Here(_)) {
             return Ok(self);
+        }
+        let To::Here(file) = std::mem::replace(&mut self.writer.to, To::Gone) else {
+            unreachable!("checked above")
         };
-        self.writer = Sink::Thread(Background::start(*writer, init)?);
+        self.writer.to = To::Thread(Background::start(*file, init)?);
         Ok(self)
     }
 }
@@ -1548,134 +1575,165 @@ pub struct Unfinished<W: Write + Seek>(Sink<W>);
 impl<W: Write + Seek> Unfinished<W> {
     /// Writes the summary and footer (after every record sent to a background writer).
     pub fn finish(self) -> Result<(), LogError> {
-        self.0.into_writer()?.finish()?;
+        self.0.into_file()?.finish()?;
         Ok(())
     }
 }
 
-/// A background writer's batch: this many bytes of records, about, before it is sent.
-pub const BATCH_BYTES: usize = 64 * 1024;
-/// Batches on their way to a background writer, at most, before the caller waits.
-pub const BATCHES_IN_FLIGHT: usize = 32;
+/// The open chunk is handed to the writer (compressed and written) once its records hold this
+/// many bytes, uncompressed.
+pub const CHUNK_BYTES: usize = 256 * 1024;
+/// Chunks on their way to a background writer, at most, before the caller waits.
+pub const CHUNKS_IN_FLIGHT: usize = 16;
 
-/// Where a log's records go: the MCAP writer itself, or the thread that owns it.
-enum Sink<W: Write + Seek> {
-    Here(Box<Writer<W>>),
-    Thread(Background<W>),
+/// Where a log's records go: the open chunk, built on the caller's thread, then the file, here
+/// or on the thread that owns it.
+struct Sink<W: Write> {
+    chunk: Chunk,
+    to: To<W>,
 }
 
-impl<W: Write + Seek> Sink<W> {
+enum To<W: Write> {
+    Here(Box<McapFile<W>>),
+    Thread(Background<W>),
+    /// Taken ([`Sink::into_file`]).
+    Gone,
+}
+
+impl<W: Write> Sink<W> {
+    fn here(file: McapFile<W>) -> Self {
+        Self {
+            chunk: Chunk::with_capacity(CHUNK_BYTES + 4096),
+            to: To::Here(Box::new(file)),
+        }
+    }
+
+    #[inline]
     fn write(&mut self, header: &MessageHeader, data: &[u8]) -> Result<(), LogError> {
-        match self {
-            Sink::Here(w) => Ok(w.write_to_known_channel(header, data)?),
-            Sink::Thread(b) => b.write(header, data),
+        self.chunk
+            .message(header.channel_id, header.sequence, header.log_time, data);
+        if self.chunk.len() >= CHUNK_BYTES {
+            self.seal()?;
+        }
+        Ok(())
+    }
+
+    /// Hands the open chunk to the file.
+    fn seal(&mut self) -> Result<(), LogError> {
+        if self.chunk.is_empty() {
+            return Ok(());
+        }
+        match &mut self.to {
+            To::Here(f) => f.write_chunk(&mut self.chunk),
+            To::Thread(b) => {
+                let next = b
+                    .free
+                    .try_recv()
+                    .unwrap_or_else(|_| Chunk::with_capacity(CHUNK_BYTES + 4096));
+                let chunk = std::mem::replace(&mut self.chunk, next);
+                b.send(Job::Chunk(chunk))
+            }
+            To::Gone => Err(gone()),
         }
     }
 
+    /// Closes the open chunk and flushes the file.
     fn flush(&mut self) -> Result<(), LogError> {
-        match self {
-            Sink::Here(w) => Ok(w.flush()?),
-            Sink::Thread(b) => b.send(Job::Flush),
+        self.seal()?;
+        match &mut self.to {
+            To::Here(f) => f.flush(),
+            To::Thread(b) => b.send(Job::Flush),
+            To::Gone => Err(gone()),
         }
     }
 
-    /// The MCAP writer, once every record sent to it is written.
-    fn into_writer(self) -> Result<Writer<W>, LogError> {
-        match self {
-            Sink::Here(w) => Ok(*w),
-            Sink::Thread(b) => b.stop(),
+    fn set_compression(&mut self, c: ChunkCompression) -> Result<(), LogError> {
+        self.seal()?;
+        match &mut self.to {
+            To::Here(f) => f.set_compression(c),
+            To::Thread(b) => b.send(Job::Compression(c)),
+            To::Gone => Err(gone()),
         }
+    }
+
+    /// The file, once every record is written to it.
+    fn into_file(mut self) -> Result<McapFile<W>, LogError> {
+        self.seal()?;
+        match std::mem::replace(&mut self.to, To::Gone) {
+            To::Here(f) => Ok(*f),
+            To::Thread(b) => b.stop(),
+            To::Gone => Err(gone()),
+        }
+    }
+}
+
+impl<W: Write> Drop for Sink<W> {
+    /// A log dropped unfinished still writes what it holds (its file is finished then).
+    fn drop(&mut self) {
+        if !matches!(self.to, To::Gone) {
+            let _ = self.seal();
+        }
+    }
+}
+
+fn gone() -> LogError {
+    LogError::Io {
+        path: "(the flight log's writer thread)".into(),
+        source: std::io::Error::other("the writer stopped after an error"),
     }
 }
 
 /// What a background writer is sent.
 enum Job {
-    /// Records, each `channel: u16, sequence: u32, log_time: u64, length: u32` (little endian)
-    /// and its bytes.
-    Records(Vec<u8>),
+    /// A full chunk, to compress and write.
+    Chunk(Chunk),
     Flush,
+    Compression(ChunkCompression),
 }
-
-/// The size of a record's head in a batch.
-const RECORD_HEAD: usize = 2 + 4 + 8 + 4;
 
 /// The handle of a background writer.
-struct Background<W: Write + Seek> {
-    batch: Vec<u8>,
+struct Background<W: Write> {
     jobs: Option<SyncSender<Job>>,
-    /// Emptied batches coming back, for reuse (no allocation per batch once warm).
-    free: Receiver<Vec<u8>>,
-    thread: Option<JoinHandle<Result<Writer<W>, LogError>>>,
+    /// Emptied chunks coming back, for reuse (no allocation per chunk once warm).
+    free: Receiver<Chunk>,
+    thread: Option<JoinHandle<Result<McapFile<W>, LogError>>>,
 }
 
-impl<W: Write + Seek> Background<W> {
-    fn start(mut writer: Writer<W>, init: fn()) -> Result<Self, LogError>
+impl<W: Write> Background<W> {
+    fn start(mut file: McapFile<W>, init: fn()) -> Result<Self, LogError>
     where
         W: Send + 'static,
     {
-        let (jobs, inbox) = std::sync::mpsc::sync_channel::<Job>(BATCHES_IN_FLIGHT);
-        let (give_back, free) = std::sync::mpsc::sync_channel::<Vec<u8>>(BATCHES_IN_FLIGHT + 2);
+        let (jobs, inbox) = std::sync::mpsc::sync_channel::<Job>(CHUNKS_IN_FLIGHT);
+        let (give_back, free) = std::sync::mpsc::sync_channel::<Chunk>(CHUNKS_IN_FLIGHT + 2);
         let thread = std::thread::Builder::new()
             .name("flight-log".into())
-            .spawn(move || -> Result<Writer<W>, LogError> {
+            .spawn(move || -> Result<McapFile<W>, LogError> {
                 init();
                 for job in inbox {
                     match job {
-                        Job::Records(mut batch) => {
-                            write_batch(&mut writer, &batch)?;
-                            batch.clear();
-                            let _ = give_back.try_send(batch);
+                        Job::Chunk(mut chunk) => {
+                            file.write_chunk(&mut chunk)?;
+                            let _ = give_back.try_send(chunk);
                         }
-                        Job::Flush => writer.flush()?,
+                        Job::Flush => file.flush()?,
+                        Job::Compression(c) => file.set_compression(c)?,
                     }
                 }
-                Ok(writer)
+                Ok(file)
             })
             .map_err(|source| LogError::Io {
                 path: "(the flight log's writer thread)".into(),
                 source,
             })?;
         Ok(Self {
-            batch: Vec::with_capacity(BATCH_BYTES + 4096),
             jobs: Some(jobs),
             free,
             thread: Some(thread),
         })
     }
 
-    fn write(&mut self, header: &MessageHeader, data: &[u8]) -> Result<(), LogError> {
-        let b = &mut self.batch;
-        b.extend_from_slice(&header.channel_id.to_le_bytes());
-        b.extend_from_slice(&header.sequence.to_le_bytes());
-        b.extend_from_slice(&header.log_time.to_le_bytes());
-        b.extend_from_slice(&(data.len() as u32).to_le_bytes());
-        b.extend_from_slice(data);
-        if b.len() >= BATCH_BYTES {
-            self.ship()?;
-        }
-        Ok(())
-    }
-
-    /// Sends the batch being filled, if any.
-    fn ship(&mut self) -> Result<(), LogError> {
-        if self.batch.is_empty() {
-            return Ok(());
-        }
-        let next = self
-            .free
-            .try_recv()
-            .unwrap_or_else(|_| Vec::with_capacity(BATCH_BYTES + 4096));
-        let batch = std::mem::replace(&mut self.batch, next);
-        self.send_job(Job::Records(batch))
-    }
-
-    /// Sends the batch being filled, then `job`.
     fn send(&mut self, job: Job) -> Result<(), LogError> {
-        self.ship()?;
-        self.send_job(job)
-    }
-
-    fn send_job(&mut self, job: Job) -> Result<(), LogError> {
         let sent = self.jobs.as_ref().map(|j| j.send(job).is_ok());
         if sent == Some(true) {
             return Ok(());
@@ -1683,22 +1741,16 @@ impl<W: Write + Seek> Background<W> {
         // The thread stopped: it says why.
         match self.join() {
             Err(e) => Err(e),
-            Ok(_) => Err(LogError::Io {
-                path: "(the flight log's writer thread)".into(),
-                source: std::io::Error::other("the writer stopped"),
-            }),
+            Ok(_) => Err(gone()),
         }
     }
 
-    /// Sends what is left, waits for the thread to write it, and takes its writer back.
-    fn stop(mut self) -> Result<Writer<W>, LogError> {
-        if self.jobs.is_some() {
-            self.ship()?;
-        }
+    /// Waits for the thread to write every chunk sent, and takes its file back.
+    fn stop(mut self) -> Result<McapFile<W>, LogError> {
         self.join()
     }
 
-    fn join(&mut self) -> Result<Writer<W>, LogError> {
+    fn join(&mut self) -> Result<McapFile<W>, LogError> {
         drop(self.jobs.take());
         match self.thread.take() {
             Some(t) => t.join().unwrap_or_else(|_| {
@@ -1707,33 +1759,9 @@ impl<W: Write + Seek> Background<W> {
                     source: std::io::Error::other("the thread panicked"),
                 })
             }),
-            None => Err(LogError::Io {
-                path: "(the flight log's writer thread)".into(),
-                source: std::io::Error::other("the writer stopped after an error"),
-            }),
+            None => Err(gone()),
         }
     }
-}
-
-/// Writes the records of a batch.
-fn write_batch<W: Write + Seek>(writer: &mut Writer<W>, mut batch: &[u8]) -> Result<(), LogError> {
-    while batch.len() >= RECORD_HEAD {
-        let (head, rest) = batch.split_at(RECORD_HEAD);
-        let channel_id = u16::from_le_bytes([head[0], head[1]]);
-        let sequence = u32::from_le_bytes(head[2..6].try_into().unwrap());
-        let log_time = u64::from_le_bytes(head[6..14].try_into().unwrap());
-        let len = u32::from_le_bytes(head[14..18].try_into().unwrap()) as usize;
-        let (data, rest) = rest.split_at(len);
-        let header = MessageHeader {
-            channel_id,
-            sequence,
-            log_time,
-            publish_time: log_time,
-        };
-        writer.write_to_known_channel(&header, data)?;
-        batch = rest;
-    }
-    Ok(())
 }
 
 /// File of segment `index` of the log `first` (`flight.mcap`): the first segment is `first`
@@ -2726,7 +2754,7 @@ mod tests {
             assert_eq!(here.counts(), there.counts());
             let here = here.finish_into_inner().into_inner();
             let there = there.finish_into_inner().into_inner();
-            assert!(here.len() > 4 * BATCH_BYTES / 10, "{} bytes", here.len());
+            assert!(here.len() > CHUNK_BYTES / 10, "{} bytes", here.len());
             assert!(here == there, "{fleet:?}");
         }
         // The next segment is written in the background too.
@@ -2737,10 +2765,138 @@ mod tests {
         let (mut next, first) = log
             .split_segment(std::io::Cursor::new(Vec::new()), &run)
             .unwrap();
-        assert!(matches!(next.writer, Sink::Thread(_)));
+        assert!(matches!(next.writer.to, To::Thread(_)));
         next.write_state(&VehicleState::default()).unwrap();
         first.finish().unwrap();
         assert_eq!(next.finish().unwrap().states, 1);
+    }
+
+    /// A file that takes `left` bytes, then fails every write.
+    struct FullDisk {
+        left: usize,
+        inner: std::io::Cursor<Vec<u8>>,
+    }
+
+    impl Write for FullDisk {
+        fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+            if b.len() > self.left {
+                return Err(std::io::Error::other("disk full"));
+            }
+            self.left -= b.len();
+            self.inner.write(b)
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    impl Seek for FullDisk {
+        fn seek(&mut self, pos: std::io::SeekFrom) -> std::io::Result<u64> {
+            self.inner.seek(pos)
+        }
+    }
+
+    #[test]
+    fn a_background_writers_error_comes_back_from_flush_and_finish() {
+        let scenario = shared_types::config::Scenario::paper();
+        let planner = Planner::from_scenario(&scenario).unwrap();
+        let run = json!({"mode": "test"});
+        let disk = FullDisk {
+            left: 1 << 20,
+            inner: std::io::Cursor::new(Vec::new()),
+        };
+        let mut log = FlightLog::new(disk, &run)
+            .unwrap()
+            .in_background(|| {})
+            .unwrap();
+        log.write_scene(&planner, 2.0).unwrap();
+        // The error comes back from the call that hands the writer a chunk or a flush.
+        let mut failed = None;
+        for k in 0..100_000u64 {
+            let s = VehicleState {
+                header: shared_types::Header::new(k, k * 1_000_000),
+                position: [k as f64 * 0.01, 0.5, 1.0],
+                ..Default::default()
+            };
+            let done = log.write_state(&s).and_then(|()| {
+                if k % 1000 == 0 {
+                    std::thread::sleep(std::time::Duration::from_millis(1));
+                    log.flush()
+                } else {
+                    Ok(())
+                }
+            });
+            if let Err(e) = done {
+                failed = Some(e);
+                break;
+            }
+        }
+        let e = failed.expect("the writer's error comes back");
+        assert!(e.to_string().contains("disk full"), "{e}");
+        assert!(log.finish().is_err(), "finish reports it too");
+        // A log written here reports it at once, from the write that fills a chunk.
+        let disk = FullDisk {
+            left: 1 << 20,
+            inner: std::io::Cursor::new(Vec::new()),
+        };
+        let mut log = FlightLog::new(disk, &run).unwrap();
+        let failed = (0..100_000u64).find_map(|k| {
+            let s = VehicleState {
+                header: shared_types::Header::new(k, k * 1_000_000),
+                ..Default::default()
+            };
+            log.write_state(&s).err()
+        });
+        assert!(failed.is_some());
+        assert!(log.finish().is_err());
+    }
+
+    #[test]
+    fn every_chunk_compression_reads_back_the_same_messages() {
+        let scenario = shared_types::config::Scenario::paper();
+        let planner = Planner::from_scenario(&scenario).unwrap();
+        let run = json!({"mode": "test"});
+        let mut seen = Vec::new();
+        for c in ["none", "lz4", "zstd", "zstd:1", "zstd:-5"] {
+            let c = ChunkCompression::parse(c).unwrap();
+            let mut log =
+                FlightLog::start(std::io::Cursor::new(Vec::new()), &run, Some(3)).unwrap();
+            log.set_compression(c).unwrap();
+            for _ in 0..40 {
+                fly(&mut log, &planner, true);
+                log.flush().unwrap();
+            }
+            let bytes = log.finish_into_inner().into_inner();
+            let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+            let stats = summary.stats.as_ref().unwrap();
+            assert!(summary.chunk_indexes.len() > 1);
+            let messages: Vec<_> = mcap::MessageStream::new(&bytes)
+                .unwrap()
+                .map(|m| {
+                    let m = m.unwrap();
+                    (m.channel.id, m.sequence, m.log_time, m.data.into_owned())
+                })
+                .collect();
+            assert_eq!(stats.message_count, messages.len() as u64);
+            let per_channel: u64 = stats.channel_message_counts.values().sum();
+            assert_eq!(per_channel, messages.len() as u64);
+            // Through the chunk indexes, as Foxglove reads a finished file.
+            let mut indexed = 0;
+            for chunk in &summary.chunk_indexes {
+                let index = summary.read_message_indexes(&bytes, chunk).unwrap();
+                for entries in index.values() {
+                    for e in entries {
+                        summary.seek_message(&bytes, chunk, e).unwrap();
+                        indexed += 1;
+                    }
+                }
+            }
+            assert_eq!(indexed, messages.len());
+            seen.push(messages);
+        }
+        assert!(seen.windows(2).all(|w| w[0] == w[1]));
+        assert!(ChunkCompression::parse("zstd:99").is_none());
+        assert!(ChunkCompression::parse("gzip").is_none());
     }
 
     #[test]

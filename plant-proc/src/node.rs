@@ -24,7 +24,6 @@ use crate::metrics::Metrics;
 use crate::sensors::{Kinematics, Readings, Sensors};
 use crate::separation::Separation;
 use crate::{Plant, PlantError};
-use std::mem::MaybeUninit;
 use runtime::crew::{pieces, Crew, Split};
 use runtime::fault_injection::{Action, Injector};
 use runtime::inbox::{check_contract, Refusal};
@@ -34,6 +33,7 @@ use shared_types::{
     ActuatorCommand, CycleReport, EstimateStatus, Finite, Header, SensorSample, VehicleState,
     CONTRACT_VERSION, FLAG_END_OF_RUN, FLAG_LOCKSTEP, NO_DURATION, OUTCOME_HELD, OUTCOME_ON_TIME,
 };
+use std::mem::MaybeUninit;
 
 /// What the plant does with a late wake-up of its own (a host stall).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
@@ -375,15 +375,15 @@ impl Lanes<'_> {
                     },
                 );
             }
-            let mut state = v.plant.measured_sample();
-            state.header.flags = c.flags;
-            state.header.version = c.version;
-            state.header.vehicle = i;
-            state.header.vehicles = c.vehicles;
+            // The true state with the state noise of its tick (Plant::measured_sample), written
+            // once into its slot.
+            let slot = self.measured[j].write(*truth);
+            v.plant.add_state_noise(slot);
+            slot.header.flags = c.flags;
+            slot.header.version = c.version;
             if c.poison && faults.poisons_vehicle(i) {
-                state.position = [f64::NAN; 3];
+                slot.position = [f64::NAN; 3];
             }
-            self.measured[j].write(state);
         }
     }
 
@@ -1717,6 +1717,9 @@ mod tests {
             // SAFETY: every slot was written above (and again by advance_into).
             loaned = slots.iter().map(|s| unsafe { s.assume_init() }).collect();
         }
-        assert!(own.sensor_samples(t).iter().all(|s| s.header.vehicles == 24));
+        assert!(own
+            .sensor_samples(t)
+            .iter()
+            .all(|s| s.header.vehicles == 24));
     }
 }

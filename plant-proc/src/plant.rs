@@ -186,10 +186,17 @@ impl Plant {
     /// [`Plant::sample`] (the truth) and control with this.
     pub fn measured_sample(&self) -> VehicleState {
         let mut s = self.sample();
-        if let Some(n) = &self.noise {
-            n.apply(self.tick, &mut s);
-        }
+        self.add_state_noise(&mut s);
         s
+    }
+
+    /// Adds the `[plant.state_noise]` of tick k = [`Plant::tick`] to `s` (this tick's
+    /// [`Plant::sample`]): [`Plant::measured_sample`] in place.
+    #[inline]
+    pub fn add_state_noise(&self, s: &mut VehicleState) {
+        if let Some(n) = &self.noise {
+            n.apply(self.tick, s);
+        }
     }
 
     /// The state as a wire sample for tick k = [`Plant::tick`].

@@ -121,7 +121,8 @@ impl<'a> Segments<'a> {
         let info = serde_json::to_value(&self.run_info)?;
         // The MCAP writer (its indexes and zstd) on a thread of its own at ordinary priority,
         // off the recorder's real-time priority (and CPU) that it would inherit: the drain only
-        // encodes, and waits for the writer only when BATCHES_IN_FLIGHT batches are queued.
+        // encodes into the open chunk, and waits for the writer only when CHUNKS_IN_FLIGHT full
+        // chunks are queued.
         let mut log = FlightLog::create_with(&self.path, &info, contents, tap)?
             .in_background(|| runtime::realtime::demote_current_thread(None))?;
         log.write_scene_window(self.planner, self.duration, self.window(0))?;
