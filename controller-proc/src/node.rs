@@ -16,7 +16,6 @@
 //!    alone; then, off the critical path, the request that keeps the planner ahead.
 
 use crate::ControlLaw;
-use std::mem::MaybeUninit;
 use runtime::crew::{pieces, Crew, Split};
 use runtime::fault_injection::{Action, Injector};
 use runtime::inbox::{check_contract, Inbox, Refusal};
@@ -25,6 +24,7 @@ use shared_types::{
     ActuatorCommand, Finite, Header, ReferenceRequest, ReferenceSample, VehicleState,
     FLAG_END_OF_RUN, FLAG_LOCKSTEP,
 };
+use std::mem::MaybeUninit;
 
 /// Reference ring size (a power of two above twice the largest planner lead).
 pub const RING: usize = 4096;
@@ -471,7 +471,11 @@ impl<L: ControlLaw> ControllerNode<L> {
         batch: &[VehicleState],
         out: &mut [MaybeUninit<ActuatorCommand>],
     ) -> Answer {
-        assert_eq!(out.len(), self.members.len(), "one command slot per vehicle");
+        assert_eq!(
+            out.len(),
+            self.members.len(),
+            "one command slot per vehicle"
+        );
         // Only a whole fleet's states are answered (ControllerNode::take_state takes no
         // other): every slot is then written.
         let Some(first) = batch.first().filter(|_| batch.len() == out.len()) else {
@@ -936,7 +940,11 @@ mod tests {
             assert_eq!(format!("{:?}", one.commands()), format!("{written:?}"));
             assert!(three.references().is_empty());
             // Part of a fleet is not answered (and nothing is written).
-            assert!(!three.answer_into(&mut crew, &batch[..39], &mut slots).publish);
+            assert!(
+                !three
+                    .answer_into(&mut crew, &batch[..39], &mut slots)
+                    .publish
+            );
             assert_eq!(
                 format!("{:?}", one.commands()),
                 format!("{:?}", two.commands())

@@ -299,10 +299,7 @@ mod tests {
         let mut best: Pair = (f64::INFINITY, (0, 0));
         for i in 0..positions.len() {
             for j in i + 1..positions.len() {
-                let c = (
-                    distance(&positions[i], &positions[j]),
-                    (i as u32, j as u32),
-                );
+                let c = (distance(&positions[i], &positions[j]), (i as u32, j as u32));
                 if better(c, best) {
                     best = c;
                 }
@@ -407,7 +404,10 @@ mod tests {
         s.add(0.001, &positions);
         assert!(!s.listed);
         let (d, pair) = brute_pair(&positions);
-        assert_eq!(s.closest().map(|c| (c.distance, c.vehicles)), Some((d, pair)));
+        assert_eq!(
+            s.closest().map(|c| (c.distance, c.vehicles)),
+            Some((d, pair))
+        );
         assert_eq!(s.ticks_below(), 2);
     }
 

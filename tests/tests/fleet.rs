@@ -71,7 +71,10 @@ fn sixty_four_vehicles_with_a_sweep_gusts_and_noise_through_the_processes_equal_
     assert_eq!(multi.len(), 64);
     assert!(multi.values().all(|rows| rows.len() == 5_000));
     for (v, rows) in &multi {
-        assert!(rows == &single[v], "vehicle {v} differs from the in-process fleet");
+        assert!(
+            rows == &single[v],
+            "vehicle {v} differs from the in-process fleet"
+        );
     }
     // The noise and the sweep were applied: the vehicles differ.
     assert_ne!(multi[&0], multi[&9]);
