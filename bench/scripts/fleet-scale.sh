@@ -150,5 +150,5 @@ with open(f"{out}/report.md", "w") as f:
                 f"{fmt(r.get('log_loss'))} | {fmt(r.get('cyclictest_max_us'))} | {fmt(r.get('lockstep_vehicle_steps_per_s'))} |\n")
 print(open(f"{out}/report.md").read())
 PY
-./target/release/quadsim log scale-plot --csv "$out/table.csv" --out "$out/fleet-scale.png"
+"${CARGO_TARGET_DIR:-target}/release/quadsim" log scale-plot --csv "$out/table.csv" --out "$out/fleet-scale.png"
 echo "fleet-scale: $out/report.md, $out/table.csv, $out/fleet-scale.png" >&2
