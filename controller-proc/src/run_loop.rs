@@ -208,7 +208,12 @@ fn answer_all<L: ControlLaw>(
     let mut planner_gone_reported = false;
     loop {
         // Found by polling: no syscall; woken by the event: drain it.
-        let polled = ipc::spin_for_samples(&ports.states, options.poll_ns);
+        // With a crew helper, the plant's helper computes on this CPU meanwhile.
+        let polled = if ports.crew.threads() > 1 {
+            ipc::spin_for_samples_giving_way(&ports.states, options.poll_ns)
+        } else {
+            ipc::spin_for_samples(&ports.states, options.poll_ns)
+        };
         let woke = if polled {
             Wake::Ready
         } else {

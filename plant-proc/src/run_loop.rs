@@ -313,7 +313,13 @@ fn wait_for_answer(
         } else {
             options.poll_ns.min(deadline.saturating_sub(now))
         };
-        if ipc::spin_for_samples(&ports.commands, spin) {
+        // With a crew helper, the controller's helper computes on this CPU meanwhile.
+        let polled = if ports.crew.threads() > 1 {
+            ipc::spin_for_samples_giving_way(&ports.commands, spin)
+        } else {
+            ipc::spin_for_samples(&ports.commands, spin)
+        };
+        if polled {
             continue;
         }
         let timeout = if options.lockstep {

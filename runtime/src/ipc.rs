@@ -586,24 +586,40 @@ pub fn live_nodes(cfg: &Config) -> Result<(Vec<String>, u64), IpcError> {
 /// Busy-polls `subscriber` for up to `spin_ns` (the polling wake-up setting); true when samples
 /// are there. 0 returns at once. Spinning suits a loop with a CPU of its own under SCHED_OTHER
 /// (under SCHED_FIFO the kernel's RT throttling stops a spinner for 50 ms of every second).
-///
-/// After the first [`PURE_SPIN_NS`], each look that finds nothing yields the CPU
-/// (`sched_yield`): a thread of the other process runnable on this CPU (the peer's crew helper,
-/// in a lockstep fleet on two CPUs) computes instead of waiting for the spinner's time slice to
-/// end; alone on its CPU the spinner gets it straight back. A sample that comes within the
-/// first microseconds (one vehicle in lockstep: a whole tick takes about 2 us) is caught
-/// without a system call.
 #[inline]
 pub fn spin_for_samples<T: std::fmt::Debug + ZeroCopySend>(
     subscriber: &Subscriber<Svc, [T], ()>,
     spin_ns: u64,
+) -> bool {
+    spin(subscriber, spin_ns, u64::MAX)
+}
+
+/// [`spin_for_samples`] for a loop whose CPU a thread of the other process needs meanwhile (a
+/// lockstep fleet on two CPUs, each loop with a crew helper on the other one): after the first
+/// [`PURE_SPIN_NS`], each look that finds nothing yields the CPU (`sched_yield`), so that the
+/// peer's helper computes instead of waiting for the spinner's time slice to end. Not for a
+/// loop alone on its CPU: there a yield buys nothing, and under a CPU hog (stress-ng) each one
+/// hands it a whole time slice.
+#[inline]
+pub fn spin_for_samples_giving_way<T: std::fmt::Debug + ZeroCopySend>(
+    subscriber: &Subscriber<Svc, [T], ()>,
+    spin_ns: u64,
+) -> bool {
+    spin(subscriber, spin_ns, PURE_SPIN_NS)
+}
+
+#[inline]
+fn spin<T: std::fmt::Debug + ZeroCopySend>(
+    subscriber: &Subscriber<Svc, [T], ()>,
+    spin_ns: u64,
+    pure_ns: u64,
 ) -> bool {
     if spin_ns == 0 {
         return false;
     }
     let start = crate::clock::monotonic_ns();
     let end = start + spin_ns;
-    let pure_until = start + PURE_SPIN_NS;
+    let pure_until = start.saturating_add(pure_ns);
     loop {
         if subscriber.has_samples().unwrap_or(false) {
             return true;
@@ -620,7 +636,7 @@ pub fn spin_for_samples<T: std::fmt::Debug + ZeroCopySend>(
     }
 }
 
-/// How long [`spin_for_samples`] spins without yielding the CPU, ns.
+/// How long [`spin_for_samples_giving_way`] spins without yielding the CPU, ns.
 pub const PURE_SPIN_NS: u64 = 5_000;
 
 /// Gives the CPU to another runnable thread of this CPU, if there is one (`sched_yield`).
