@@ -88,10 +88,6 @@ fn run() -> Result<()> {
         mlock: cli.common.mlock,
     };
     let run = run_loop::run(&mut node, &mut ports, &watch, &options);
-    // The watchdogs' registry scans allocate on their own threads: stopped (joined) before the
-    // report reads the process's live heap, so that it reads the loop's alone.
-    watch.plant.stop();
-    watch.planner.stop();
     if !matches!(run.end, Ok(run_loop::End::PlantGone)) {
         // The run is over: the planner can go (after a lost plant it finds out for itself).
         let _ = ports.end_of_run();
